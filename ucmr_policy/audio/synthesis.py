@@ -1,0 +1,537 @@
+"""Procedural pouring audio driven by the simulation's physics (docs: notes/simulation.md §3).
+
+Every 50 ms control tick the simulator reports what the stream did (`TickAcoustics`);
+`PouringSynth.render` turns that into audio whose category (noise / pour-in / pour-out) is
+audible and measurable, because each category comes from a different physical source:
+
+* pour-in, water: stream-impact noise + Minnaert bubbles, filtered by the target cup's air
+  column (a pipe closed at the liquid surface): odd-harmonic resonances whose pitch rises as the
+  cup fills.
+* pour-in, sand: dense short noise grains, no bubbles, through the same air column but with a
+  lower Q (grains land on a sand heap that damps the column).
+* pour-out: the stream hits the table: a fixed splash band (water) or a bright hiss (sand); there
+  is no air column, so nothing rises with the fill.
+* always: a quiet room-noise loop plus motor hum and gear whine that grow with joint speed.
+
+Filter states, bubble tails, grain tails and oscillator phases carry over between ticks, so
+consecutive renders join without clicks; one `np.random.Generator` drives everything, so the
+same seed and tick sequence give bit-identical audio. Work per tick is a handful of numpy calls
+(no per-sample Python), which keeps a 50 ms tick at 48 kHz well under a millisecond.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+import scipy.signal
+
+from ucmr_policy.physics import air_column_resonances
+
+MATERIALS = ("water", "sand")
+
+# Minnaert: f = sqrt(3 gamma P0 / rho) / (2 pi r) with gamma = 1.4, P0 = 101.3 kPa,
+# rho = 1000 kg/m^3 gives f * r = 3.26 Hz m; the rounded literature value is 3.29.
+MINNAERT_HZ_M = 3.29
+# van den Doel 2005 bubble damping d = 0.13 f + 0.0072 f^1.5 (1/s), viscous + thermal + radiation.
+BUBBLE_DAMPING_LINEAR = 0.13
+BUBBLE_DAMPING_POWER = 0.0072
+
+_UNIFORM_TO_UNIT_VARIANCE = math.sqrt(12.0)  # uniform on [-0.5, 0.5) has variance 1/12
+_SILENT = 1e-10  # a filter state below this (about -200 dBFS) is treated as rung out
+
+
+@dataclass(frozen=True)
+class AudioConfig:
+    """Every tunable of the synthesiser. Levels are linear RMS at full scale 1.0.
+
+    The pour levels are calibrated so that a `reference_flow_ml_s` stream landing at
+    `reference_impact_speed_m_s` gives roughly -20 dBFS RMS for all four pour sounds (similar
+    loudness for pour-in and pour-out, as the paper reports), while the room noise sits near
+    -60 dBFS and the motor near -50 dBFS at 1 rad/s: noise is far quieter than any pour.
+    """
+
+    sample_rate: int = 48_000
+
+    # Background: the "noise" class.
+    room_noise_level: float = 1e-3  # RMS, -60 dBFS: a quiet lab
+    room_noise_corner_hz: float = 300.0  # rumble is flat below, falls 3 dB/oct (pink) above
+    room_noise_loop_s: float = 8.0  # pre-rendered seamless loop: a slice per tick, not a filter
+    motor_noise_per_rad_s: float = 3e-3  # RMS of hum + whine per rad/s of joint speed
+    motor_hum_hz: float = 100.0  # drive electronics hum, present whenever the joints move
+    motor_hum_fraction: float = 0.5  # share of the motor power in the hum (rest: whine)
+    motor_whine_base_hz: float = 600.0  # gear-mesh whine pitch as the joints start moving ...
+    motor_whine_hz_per_rad_s: float = 400.0  # ... rising with joint speed
+
+    # Loudness of a stream: power grows with flow (more impacts, bubbles, grains per second) and
+    # amplitude with impact speed (radiated power ~ kinetic energy flux ~ v^2).
+    reference_flow_ml_s: float = 20.0
+    reference_impact_speed_m_s: float = 1.5  # a stream falling ~11 cm
+    min_impact_speed_m_s: float = 0.3  # a landing stream has fallen a few mm at least
+    impact_speed_exponent: float = 1.0
+
+    # Water into the cup.
+    water_impact_noise_level: float = 0.045  # broadband stream-impact noise at reference flow
+    bubble_level: float = 0.2  # peak amplitude of a bubble at reference speed
+    bubbles_per_ml: float = 15.0  # bubbles entrained per ml landing in the cup
+    max_bubble_rate_hz: float = 1500.0  # entrainment saturates; also bounds the cost of a tick
+    bubble_radius_range_m: tuple[float, float] = (0.6e-3, 3.5e-3)  # 5.5 kHz .. 0.94 kHz
+    # Size density ~ r^-alpha: Deane & Stokes (2002) measured alpha ~ 10/3 above ~1 mm under
+    # breaking waves, so small bubbles dominate in number.
+    bubble_size_exponent: float = 10.0 / 3.0
+    # Amplitude ~ r^k. A bubble's energy ~ a^2 / d with d ~ r^-1.35 here; with the size density
+    # above, k = 0 makes the bubble layer nearly white, so no bubble bump competes with the air
+    # column for the spectral peak (and the resonated level stays flat over the fill).
+    bubble_amplitude_exponent: float = 0.0
+    bubble_chirp: float = 0.1  # xi in f(t) = f0 (1 + xi d t): a rising bubble's pitch creeps up
+    bubble_bank_size: int = 48  # radii are drawn from a pre-rendered log-spaced bank
+    bubble_tail_level: float = 1e-3  # bubbles are truncated once decayed to -60 dB
+    water_resonance_q: tuple[float, ...] = (15.0, 10.0, 7.0)  # Q of air-column modes 1, 3, 5
+
+    # Sand into the cup.
+    sand_grain_level: float = 0.019  # mean grain amplitude at reference speed
+    sand_grains_per_ml: float = 100.0  # audible grain impacts per ml (clusters, not grains)
+    grain_duration_range_s: tuple[float, float] = (1e-3, 5e-3)
+    sand_resonance_q: tuple[float, ...] = (6.0, 4.0, 3.0)  # weaker shaping than water
+
+    # Out of the cup: the stream hits the table.
+    water_splash_level: float = 0.40  # RMS at reference flow
+    water_splash_band_hz: tuple[float, float] = (150.0, 1500.0)  # table splash: low and broad
+    sand_hiss_level: float = 0.017  # mean grain amplitude at reference speed
+    sand_hiss_highpass_hz: float = 6000.0  # grains on a hard table: a bright hiss
+
+    # Mechanics of the synthesiser.
+    # The air column is re-tuned this often within a tick. Near full at 20 ml/s f1 moves ~1% per
+    # tick while the resonance is f1/Q ~ 7% wide, so two steps are already inaudible.
+    resonator_updates_per_tick: int = 2
+    gain_ramp_s: float = 0.005  # level changes between ticks are ramped over this (no clicks)
+    fill_compensation_hz: float = 1000.0  # resonated power ~ f1: normalise so level tracks flow
+    max_resonance_fraction: float = 0.9  # of Nyquist; keeps a tiny cup's modes representable
+    room_noise_seed: int = 20_240_611  # the loop is fixed per config; reset picks its offset
+
+    def __post_init__(self) -> None:
+        positive = (
+            "sample_rate", "room_noise_corner_hz", "room_noise_loop_s", "motor_hum_hz",
+            "reference_flow_ml_s", "reference_impact_speed_m_s", "min_impact_speed_m_s",
+            "bubbles_per_ml", "max_bubble_rate_hz", "bubble_bank_size", "bubble_tail_level",
+            "sand_grains_per_ml", "sand_hiss_highpass_hz", "resonator_updates_per_tick",
+            "gain_ramp_s", "fill_compensation_hz", "max_resonance_fraction",
+        )  # fmt: skip
+        for name in positive:
+            value = getattr(self, name)
+            if not np.isfinite(value) or value <= 0:
+                raise ValueError(f"AudioConfig.{name} must be positive and finite, got {value!r}")
+        for item in fields(self):
+            if item.name.endswith("_exponent"):
+                continue  # exponents may be negative
+            value = getattr(self, item.name)
+            values = value if isinstance(value, tuple) else (value,)
+            if any(not np.isfinite(v) or v < 0 for v in values):
+                raise ValueError(f"AudioConfig.{item.name} must be finite and >= 0, got {value!r}")
+        if len(self.water_resonance_q) != len(self.sand_resonance_q) or not self.water_resonance_q:
+            raise ValueError("AudioConfig.water_resonance_q and sand_resonance_q need one Q per mode")
+        if min(self.water_resonance_q + self.sand_resonance_q) <= 0.5:
+            raise ValueError("AudioConfig resonance Q values must exceed 0.5 (a resonance)")
+        for name in ("bubble_radius_range_m", "grain_duration_range_s", "water_splash_band_hz"):
+            low, high = getattr(self, name)
+            if not 0 < low <= high:
+                raise ValueError(f"AudioConfig.{name} must be (low, high) with 0 < low <= high")
+        nyquist = self.sample_rate / 2
+        if self.water_splash_band_hz[1] >= nyquist or self.sand_hiss_highpass_hz >= nyquist:
+            raise ValueError("AudioConfig table filter frequencies must lie below Nyquist")
+        if self.max_resonance_fraction >= 1 or self.motor_hum_fraction > 1:
+            raise ValueError("AudioConfig max_resonance_fraction < 1, motor_hum_fraction <= 1")
+
+    @property
+    def n_modes(self) -> int:
+        return len(self.water_resonance_q)
+
+
+@dataclass(frozen=True)
+class TickAcoustics:
+    """What the physics did during one interval (the simulator fills this every 50 ms tick)."""
+
+    duration_s: float  # usually 0.05
+    material: str  # "water" | "sand"
+    flow_in_ml_s: float  # stream rate landing inside the target cup
+    flow_out_ml_s: float  # stream rate landing on the table (spill)
+    impact_speed_m_s: float  # speed of the stream where it lands
+    air_column_start_m: float  # target cup air column (rim to liquid surface) at tick start
+    air_column_end_m: float  # ... and at tick end (interpolated within the tick)
+    cup_radius_m: float  # target cup inner radius
+    joint_speed_rad_s: float  # norm of performer joint velocities (motor noise)
+
+    def __post_init__(self) -> None:
+        # Checked once here so render() can trust every field (and a bad value names itself).
+        if self.material not in MATERIALS:
+            raise ValueError(f"TickAcoustics.material must be one of {MATERIALS}, got {self.material!r}")
+        for name in _TICK_NUMBERS:
+            value = getattr(self, name)
+            if not isinstance(value, (int, float, np.integer, np.floating)) or not math.isfinite(value):
+                raise ValueError(f"TickAcoustics.{name} must be a finite number, got {value!r}")
+            if value < 0 or (value == 0 and name in _TICK_POSITIVE):
+                kind = "positive" if name in _TICK_POSITIVE else ">= 0"
+                raise ValueError(f"TickAcoustics.{name} must be {kind}, got {value!r}")
+
+
+_TICK_NUMBERS = (
+    "duration_s", "flow_in_ml_s", "flow_out_ml_s", "impact_speed_m_s", "air_column_start_m",
+    "air_column_end_m", "cup_radius_m", "joint_speed_rad_s",
+)  # fmt: skip
+_TICK_POSITIVE = frozenset({"duration_s", "cup_radius_m"})
+
+
+def _ramp(previous: float, target: float, n: int, ramp_n: int) -> float | np.ndarray:
+    """Gain envelope for one tick: `previous` slides to `target` over the first `ramp_n` samples.
+
+    Returns a scalar when nothing changes, which keeps the common steady-state case cheap.
+    """
+    if previous == target:
+        return target
+    envelope = np.full(n, target)
+    m = min(ramp_n, n)
+    envelope[:m] = np.linspace(previous, target, m + 1)[1:]
+    return envelope
+
+
+class _BubbleBank:
+    """Minnaert bubbles as damped, slightly rising sinusoids (van den Doel 2005).
+
+    The bank holds one pre-rendered waveform per radius; a tick adds its Poisson arrivals by
+    slicing (a loop over bubbles, not samples) and keeps the part that rings past the tick end.
+    """
+
+    def __init__(self, config: AudioConfig) -> None:
+        fs = config.sample_rate
+        r_min, r_max = config.bubble_radius_range_m
+        radii = np.geomspace(r_min, r_max, config.bubble_bank_size)
+        f0 = np.minimum(MINNAERT_HZ_M / radii, config.max_resonance_fraction * fs / 2)
+        damping = BUBBLE_DAMPING_LINEAR * f0 + BUBBLE_DAMPING_POWER * f0**1.5
+        self.lengths = np.ceil(-math.log(config.bubble_tail_level) / damping * fs).astype(int)
+        t = np.arange(self.lengths.max()) / fs
+        phase = 2 * np.pi * f0[:, None] * (t + 0.5 * config.bubble_chirp * damping[:, None] * t**2)
+        amplitude = (radii / r_max) ** config.bubble_amplitude_exponent
+        # Bank entries are log-spaced, so density r^-alpha per unit r is r^(1 - alpha) per entry.
+        weights = radii ** (1.0 - config.bubble_size_exponent)
+        self._cumulative = np.cumsum(weights) / weights.sum()
+        waveforms = amplitude[:, None] * np.exp(-damping[:, None] * t) * np.sin(phase)
+        self.waveforms = [w[:length] for w, length in zip(waveforms, self.lengths.tolist())]
+        self.max_length = int(self.lengths.max())
+        self.reset()
+
+    def reset(self) -> None:
+        self._tail = np.zeros(0)
+
+    @property
+    def ringing(self) -> bool:
+        return self._tail.size > 0
+
+    def render(self, rng: np.random.Generator, n: int, count: int, gain: float) -> np.ndarray | None:
+        """`count` bubbles starting uniformly within the tick (Poisson arrivals given the count)."""
+        if count == 0 and not self.ringing:
+            return None
+        buffer = np.zeros(n + self.max_length)
+        buffer[: self._tail.size] += self._tail
+        end = self._tail.size
+        if count:
+            starts = rng.integers(0, n, count)
+            which = np.searchsorted(self._cumulative, rng.random(count))
+            amplitudes = gain * rng.uniform(0.5, 1.0, count)
+            for start, index, amplitude in zip(starts.tolist(), which.tolist(), amplitudes.tolist()):
+                waveform = self.waveforms[index]
+                buffer[start : start + waveform.size] += amplitude * waveform
+                end = max(end, start + waveform.size)
+        self._tail = buffer[n:end]
+        return buffer[:n]
+
+
+class _GrainTrain:
+    """Poisson noise grains of random duration (1-5 ms), amplitude-modulating white noise.
+
+    The envelope is a cumulative sum of +a at each onset and -a at each offset, so any number of
+    overlapping grains costs one bincount; offsets past the tick end are carried to the next tick.
+    """
+
+    def __init__(self, config: AudioConfig) -> None:
+        low, high = config.grain_duration_range_s
+        self._duration_range = (max(1, round(low * config.sample_rate)), round(high * config.sample_rate))
+        self.reset()
+
+    def reset(self) -> None:
+        self._pending_at = np.zeros(0, dtype=np.int64)
+        self._pending_step = np.zeros(0)
+
+    @property
+    def ringing(self) -> bool:
+        return self._pending_at.size > 0
+
+    def envelope(self, rng: np.random.Generator, n: int, count: int, gain: float) -> np.ndarray | None:
+        if count == 0 and not self.ringing:
+            return None
+        starts = rng.integers(0, n, count)
+        ends = starts + rng.integers(self._duration_range[0], self._duration_range[1] + 1, count)
+        amplitudes = gain * rng.exponential(1.0, count)
+        positions = np.concatenate((starts, ends, self._pending_at))
+        steps = np.concatenate((amplitudes, -amplitudes, self._pending_step))
+        inside = positions < n
+        level = -self._pending_step.sum()  # grains still sounding when the tick starts
+        envelope = level + np.cumsum(np.bincount(positions[inside], steps[inside], minlength=n))
+        self._pending_at = positions[~inside] - n
+        self._pending_step = steps[~inside]
+        return envelope
+
+
+class _AirColumnResonator:
+    """Cascade of all-pole resonators at the air-column modes, re-tuned within a tick.
+
+    The cascade runs as one all-pole `lfilter` per sub-block. Its state is rebuilt before each
+    sub-block from the last outputs (direct-form-I semantics), so changing the coefficients
+    never makes a click. Each mode has unity gain at DC (Klatt's cascade formant synthesiser),
+    so the first mode gives the dominant peak and the higher odd modes fall off above it.
+    """
+
+    def __init__(self, config: AudioConfig) -> None:
+        self._fs = config.sample_rate
+        self._order = 2 * config.n_modes
+        self._max_hz = config.max_resonance_fraction * config.sample_rate / 2
+        self._blocks = config.resonator_updates_per_tick
+        self.reset()
+
+    def reset(self) -> None:
+        self._recent = np.zeros(self._order)  # the last outputs, oldest first
+
+    @property
+    def ringing(self) -> bool:
+        return bool(np.abs(self._recent).max() > _SILENT)
+
+    def process(
+        self, x: np.ndarray, modes_start_hz: np.ndarray, modes_end_hz: np.ndarray, q: tuple[float, ...]
+    ) -> np.ndarray:
+        # The coefficients are a dozen scalars: plain Python floats beat numpy calls on them.
+        n, order, fs = x.size, self._order, self._fs
+        blocks = min(self._blocks, n)
+        inverse_start = [1.0 / f for f in modes_start_hz.tolist()]
+        inverse_end = [1.0 / f for f in modes_end_hz.tolist()]
+        y = np.empty(n)
+        for block in range(blocks):
+            # 1/f_k is linear in the air column length, so interpolating periods is exact for a
+            # column that changes linearly during the tick.
+            position = (block + 0.5) / blocks
+            denominator = [1.0]
+            for inv_start, inv_end, mode_q in zip(inverse_start, inverse_end, q):
+                freq = min(1.0 / ((1 - position) * inv_start + position * inv_end), self._max_hz)
+                radius = math.exp(-math.pi * freq / (mode_q * fs))
+                b1 = -2.0 * radius * math.cos(2.0 * math.pi * freq / fs)
+                b2 = radius * radius
+                product = denominator + [0.0, 0.0]  # multiply by (1 + b1 z^-1 + b2 z^-2)
+                for i, coefficient in enumerate(denominator):
+                    product[i + 1] += coefficient * b1
+                    product[i + 2] += coefficient * b2
+                denominator = product
+            a = np.array(denominator)
+            # Transposed-direct-form state that continues the past outputs under the new a:
+            # zi[k] = -sum_j a[k + 1 + j] y[-1 - j].
+            zi = -np.convolve(a[1:], self._recent)[order - 1 :]
+            lo, hi = n * block // blocks, n * (block + 1) // blocks
+            gain = [sum(denominator)]  # unity gain at DC
+            y[lo:hi], _ = scipy.signal.lfilter(gain, a, x[lo:hi], zi=zi)
+            self._recent = np.concatenate((self._recent, y[lo:hi]))[-order:]
+        return y
+
+
+class _FixedFilter:
+    """A time-invariant IIR (the table's splash band, the hiss high-pass) with carried state."""
+
+    def __init__(self, b: np.ndarray, a: np.ndarray) -> None:
+        self._b, self._a = b, a
+        self.reset()
+
+    def reset(self) -> None:
+        self._zi = np.zeros(max(len(self._a), len(self._b)) - 1)
+
+    @property
+    def ringing(self) -> bool:
+        return bool(np.abs(self._zi).max() > _SILENT)
+
+    def process(self, x: np.ndarray) -> np.ndarray:
+        y, self._zi = scipy.signal.lfilter(self._b, self._a, x, zi=self._zi)
+        return y
+
+
+def _room_noise_loop(config: AudioConfig) -> np.ndarray:
+    """A seamless (circular) loop of pink-above-the-corner room noise at `room_noise_level` RMS."""
+    rng = np.random.default_rng(config.room_noise_seed)
+    n = round(config.room_noise_loop_s * config.sample_rate)
+    freqs = np.fft.rfftfreq(n, 1.0 / config.sample_rate)
+    shape = 1.0 / np.sqrt(1.0 + freqs / config.room_noise_corner_hz)
+    shape[0] = 0.0  # no DC offset
+    spectrum = shape * (rng.standard_normal(freqs.size) + 1j * rng.standard_normal(freqs.size))
+    loop = np.fft.irfft(spectrum, n)
+    return loop * (config.room_noise_level / np.sqrt(np.mean(loop**2)))
+
+
+class PouringSynth:
+    """Renders one tick of pouring audio at a time, continuing seamlessly from the last tick."""
+
+    def __init__(self, config: AudioConfig, rng: np.random.Generator) -> None:
+        self.config = config
+        fs = config.sample_rate
+        self._ramp_n = max(1, round(config.gain_ramp_s * fs))
+        self._room_loop = _room_noise_loop(config)
+        self._bubbles = _BubbleBank(config)
+        self._grains_in = _GrainTrain(config)
+        self._grains_out = _GrainTrain(config)
+        self._resonator = _AirColumnResonator(config)
+        self._splash = _FixedFilter(*scipy.signal.butter(2, config.water_splash_band_hz, "bandpass", fs=fs))
+        self._hiss = _FixedFilter(*scipy.signal.butter(2, config.sand_hiss_highpass_hz, "highpass", fs=fs))
+        self._hum_step = 2 * np.pi * config.motor_hum_hz / fs
+        self._hum_amplitude = math.sqrt(2 * config.motor_hum_fraction)  # unit-RMS tone mix
+        self._whine_amplitude = math.sqrt(2 * (1 - config.motor_hum_fraction))
+        self.reset(rng)
+
+    def reset(self, rng: np.random.Generator) -> None:
+        """Start a new recording: silent filters, zero gains, new randomness."""
+        self._rng = rng
+        self._room_position = int(rng.integers(0, self._room_loop.size))
+        self._bubbles.reset()
+        self._grains_in.reset()
+        self._grains_out.reset()
+        self._resonator.reset()
+        self._splash.reset()
+        self._hiss.reset()
+        self._hum_phase = 0.0
+        self._whine_phase = 0.0
+        self._joint_speed = 0.0
+        self._impact_noise_gain = 0.0
+        self._splash_gain = 0.0
+
+    def render(self, tick: TickAcoustics) -> np.ndarray:
+        """Audio for one tick: float32, round(duration_s * sample_rate) samples, |x| <= 1."""
+        n = round(tick.duration_s * self.config.sample_rate)
+        out = self._room_noise(n)
+        if n == 0:
+            return out.astype(np.float32)
+        self._add_motor(out, tick.joint_speed_rad_s)
+        self._add_pour_in(out, tick)
+        self._add_pour_out(out, tick)
+        np.clip(out, -1.0, 1.0, out=out)
+        return out.astype(np.float32)
+
+    # -- sources -------------------------------------------------------------------------------
+
+    def _white(self, n: int) -> np.ndarray:
+        """Unit-variance uniform noise: 3x cheaper than Gaussian, and Gaussian once filtered."""
+        x = self._rng.random(n)
+        x -= 0.5
+        x *= _UNIFORM_TO_UNIT_VARIANCE
+        return x
+
+    def _room_noise(self, n: int) -> np.ndarray:
+        loop = self._room_loop
+        start = self._room_position
+        self._room_position = (start + n) % loop.size
+        if start + n <= loop.size:
+            return loop[start : start + n].copy()
+        return np.take(loop, np.arange(start, start + n), mode="wrap")
+
+    def _add_motor(self, out: np.ndarray, joint_speed: float) -> None:
+        """Hum at a fixed pitch plus gear whine whose pitch follows the joint speed.
+
+        Both are proportional to speed, and phases carry over, so the tones never click. The
+        sines run in float32 (10x faster; phases stay below ~50 rad, so the error is < 1e-5).
+        """
+        config = self.config
+        n = out.size
+        speed = _ramp(self._joint_speed, joint_speed, n, self._ramp_n)
+        self._joint_speed = joint_speed
+        if joint_speed == 0 and np.max(speed) == 0:
+            return
+        steps = np.arange(1, n + 1, dtype=np.float32)
+        tones = np.sin(steps * np.float32(self._hum_step) + np.float32(self._hum_phase))
+        tones *= np.float32(self._hum_amplitude)
+        self._hum_phase = (self._hum_phase + n * self._hum_step) % (2 * np.pi)
+        to_step = 2 * np.pi / config.sample_rate
+        if np.ndim(speed):  # the pitch glides with the speed ramp
+            whine_steps = to_step * (config.motor_whine_base_hz + config.motor_whine_hz_per_rad_s * speed)
+            whine_phase = np.cumsum(whine_steps)
+            last_phase = float(whine_phase[-1])
+            whine_phase = whine_phase.astype(np.float32)
+        else:
+            whine_step = to_step * (config.motor_whine_base_hz + config.motor_whine_hz_per_rad_s * speed)
+            whine_phase = steps * np.float32(whine_step)
+            last_phase = n * whine_step
+        whine_phase += np.float32(self._whine_phase)
+        self._whine_phase = (self._whine_phase + last_phase) % (2 * np.pi)
+        tones += np.float32(self._whine_amplitude) * np.sin(whine_phase)
+        out += tones * (config.motor_noise_per_rad_s * speed)
+
+    def _speed_gain(self, tick: TickAcoustics) -> float:
+        config = self.config
+        speed = max(tick.impact_speed_m_s, config.min_impact_speed_m_s)
+        return (speed / config.reference_impact_speed_m_s) ** config.impact_speed_exponent
+
+    def _add_pour_in(self, out: np.ndarray, tick: TickAcoustics) -> None:
+        """Impact noise + bubbles (water) or grains (sand), resonated by the cup's air column."""
+        config, rng, n = self.config, self._rng, out.size
+        flow = tick.flow_in_ml_s
+        water = tick.material == "water"
+        modes_start = air_column_resonances(tick.air_column_start_m, tick.cup_radius_m, config.n_modes)
+        modes_end = air_column_resonances(tick.air_column_end_m, tick.cup_radius_m, config.n_modes)
+        # Resonated power grows with f1 (bandwidth f1/Q at constant peak gain): normalise it out
+        # so that loudness follows the flow, not the fill.
+        fill_gain = math.sqrt(2 * config.fill_compensation_hz / (modes_start[0] + modes_end[0]))
+        gain = self._speed_gain(tick) * fill_gain
+
+        excitation = None
+        noise_gain = config.water_impact_noise_level * math.sqrt(flow / config.reference_flow_ml_s)
+        noise_gain = noise_gain * gain if water else 0.0
+        if noise_gain > 0 or self._impact_noise_gain > 0:
+            excitation = self._white(n)
+            excitation *= _ramp(self._impact_noise_gain, noise_gain, n, self._ramp_n)
+        self._impact_noise_gain = noise_gain
+
+        bubble_rate = min(config.bubbles_per_ml * flow, config.max_bubble_rate_hz) if water else 0.0
+        count = int(rng.poisson(bubble_rate * tick.duration_s)) if bubble_rate > 0 else 0
+        bubbles = self._bubbles.render(rng, n, count, config.bubble_level * gain)
+        if bubbles is not None:
+            excitation = bubbles if excitation is None else excitation + bubbles
+
+        grain_rate = 0.0 if water else config.sand_grains_per_ml * flow
+        count = int(rng.poisson(grain_rate * tick.duration_s)) if grain_rate > 0 else 0
+        envelope = self._grains_in.envelope(rng, n, count, config.sand_grain_level * gain)
+        if envelope is not None:
+            grains = self._white(n) * envelope
+            excitation = grains if excitation is None else excitation + grains
+
+        if excitation is None:
+            if not self._resonator.ringing:
+                return
+            excitation = np.zeros(n)
+        q = config.water_resonance_q if water else config.sand_resonance_q
+        out += self._resonator.process(excitation, modes_start, modes_end, q)
+
+    def _add_pour_out(self, out: np.ndarray, tick: TickAcoustics) -> None:
+        """Stream on the table: a fixed splash band (water) or hiss (sand); no air column."""
+        config, n = self.config, out.size
+        flow = tick.flow_out_ml_s
+        gain = self._speed_gain(tick)
+        water = tick.material == "water"
+
+        splash_gain = config.water_splash_level * math.sqrt(flow / config.reference_flow_ml_s)
+        splash_gain = splash_gain * gain if water else 0.0
+        if splash_gain > 0 or self._splash_gain > 0:
+            splash = self._white(n)
+            splash *= _ramp(self._splash_gain, splash_gain, n, self._ramp_n)
+            out += self._splash.process(splash)
+        elif self._splash.ringing:
+            out += self._splash.process(np.zeros(n))
+        self._splash_gain = splash_gain
+
+        grain_rate = 0.0 if water else config.sand_grains_per_ml * flow
+        count = int(self._rng.poisson(grain_rate * tick.duration_s)) if grain_rate > 0 else 0
+        envelope = self._grains_out.envelope(self._rng, n, count, config.sand_hiss_level * gain)
+        if envelope is not None:
+            out += self._hiss.process(self._white(n) * envelope)
+        elif self._hiss.ringing:
+            out += self._hiss.process(np.zeros(n))

@@ -1,0 +1,101 @@
+"""The one image-encoder interface every encoder (UCMR, ResNet50, simple CNN, later EC2 / R3M) shares.
+
+Input contract of `ImageEncoder.forward(images)`:
+  * shape (B, 3, H, W), channels first, RGB, any H and W (the encoder resizes to its own size);
+  * dtype uint8 in [0, 255], or floating point in [0, 1];
+  * output (B, feature_dim) float32 features.
+A LeRobot frame (H, W, 3) uint8 is turned into this with `images_from_hwc`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+def images_from_hwc(images: np.ndarray | torch.Tensor) -> torch.Tensor:
+    """(B, H, W, 3) or (H, W, 3) uint8 frames -> (B, 3, H, W) uint8 tensor."""
+    t = torch.as_tensor(images)
+    if t.ndim == 3:
+        t = t[None]
+    if t.ndim != 4 or t.shape[-1] != 3:
+        raise ValueError(f"expected (B, H, W, 3) frames, got shape {tuple(t.shape)}")
+    return t.permute(0, 3, 1, 2).contiguous()
+
+
+class ImageEncoder(nn.Module):
+    """Base class: subclasses set `feature_dim`, `image_size` and implement `encode`.
+
+    `forward` does the input handling (dtype, resize, ImageNet normalisation) once for all encoders,
+    so callers (policy, reward, figures) never need to know which encoder they hold.
+    """
+
+    feature_dim: int
+    image_size: int
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.register_buffer("_mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("_std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+
+    def preprocess(self, images: torch.Tensor) -> torch.Tensor:
+        """uint8 [0,255] or float [0,1] (B,3,H,W) -> normalised float (B,3,S,S) with S = image_size."""
+        if images.ndim != 4 or images.shape[1] != 3:
+            raise ValueError(f"expected (B, 3, H, W) images, got shape {tuple(images.shape)}")
+        x = images.to(self._mean.device)
+        x = x.float() / 255.0 if x.dtype == torch.uint8 else x.float()
+        if x.shape[-2:] != (self.image_size, self.image_size):
+            x = F.interpolate(x, size=(self.image_size, self.image_size), mode="bilinear", antialias=True,
+                              align_corners=False)
+        return (x - self._mean) / self._std
+
+    def encode(self, x: torch.Tensor) -> torch.Tensor:
+        """Features of already preprocessed images."""
+        raise NotImplementedError
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        return self.encode(self.preprocess(images))
+
+    def gradcam_layer(self) -> nn.Module:
+        """The spatial feature map Grad-CAM visualises (the last conv stage)."""
+        raise NotImplementedError
+
+
+_REGISTRY: dict[str, Callable[..., ImageEncoder]] = {}
+
+
+def register_encoder(name: str) -> Callable:
+    """Decorator that makes a factory (or class) available as `make_encoder(name, ...)`."""
+
+    def wrap(factory: Callable[..., ImageEncoder]) -> Callable[..., ImageEncoder]:
+        if name in _REGISTRY:
+            raise ValueError(f"encoder {name!r} is already registered")
+        _REGISTRY[name] = factory
+        return factory
+
+    return wrap
+
+
+def available_encoders() -> list[str]:
+    _import_builtin_encoders()
+    return sorted(_REGISTRY)
+
+
+def make_encoder(name: str, **kwargs) -> ImageEncoder:
+    """Build a registered encoder: "ucmr", "resnet50", "simple_cnn" (see each factory for kwargs)."""
+    _import_builtin_encoders()
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown encoder {name!r}; available: {sorted(_REGISTRY)}")
+    return _REGISTRY[name](**kwargs)
+
+
+def _import_builtin_encoders() -> None:
+    # Imported lazily so base.py has no import cycle with the modules that register themselves.
+    from ucmr_policy.encoders import baselines, ucmr  # noqa: F401

@@ -1,0 +1,88 @@
+"""Resumable training checkpoints, safetensors only (no pickle): model, optimizer, progress.
+
+Layout of `<output_dir>/checkpoints/last/`:
+  model.safetensors      model state dict (incl. BN running stats)
+  optimizer.safetensors  optimizer tensors; param groups and scalars in the file's JSON metadata
+  state.json             {"stage", "epoch" (epochs finished in that stage), "config"}
+A new checkpoint is written next to the old one and swapped in by renames, so a kill at any moment
+leaves a complete checkpoint behind.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import torch
+from safetensors import safe_open
+from safetensors.torch import load_file, save_file
+
+
+def optimizer_state_to_safetensors(state: dict) -> tuple[dict[str, torch.Tensor], dict[str, str]]:
+    tensors, scalars = {}, {}
+    for pid, per_param in state["state"].items():
+        for key, value in per_param.items():
+            if torch.is_tensor(value):
+                tensors[f"{pid}.{key}"] = value.detach().cpu().contiguous()
+            else:
+                scalars[f"{pid}.{key}"] = value
+    meta = {"param_groups": json.dumps(state["param_groups"]), "scalars": json.dumps(scalars)}
+    return tensors, meta
+
+
+def optimizer_state_from_safetensors(path: Path) -> dict:
+    with safe_open(str(path), "pt") as f:
+        meta = f.metadata()
+    state: dict[int, dict] = {}
+    for name, value in load_file(str(path)).items():
+        pid, key = name.split(".", 1)
+        state.setdefault(int(pid), {})[key] = value
+    for name, value in json.loads(meta["scalars"]).items():
+        pid, key = name.split(".", 1)
+        state.setdefault(int(pid), {})[key] = value
+    return {"state": state, "param_groups": json.loads(meta["param_groups"])}
+
+
+class CheckpointManager:
+    def __init__(self, output_dir: str | Path):
+        self.root = Path(output_dir) / "checkpoints"
+        self.last = self.root / "last"
+
+    def _complete(self, d: Path) -> bool:
+        return all((d / f).is_file() for f in ("model.safetensors", "optimizer.safetensors", "state.json"))
+
+    def find(self) -> Path | None:
+        """The newest complete checkpoint ("last", or "last.old" if a kill hit the swap)."""
+        for d in (self.last, self.root / "last.old"):
+            if self._complete(d):
+                return d
+        return None
+
+    def save(self, model: torch.nn.Module, optimizer: torch.optim.Optimizer, state: dict) -> Path:
+        tmp, old = self.root / "last.tmp", self.root / "last.old"
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir(parents=True)
+        save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()},
+                  str(tmp / "model.safetensors"))
+        tensors, meta = optimizer_state_to_safetensors(optimizer.state_dict())
+        save_file(tensors, str(tmp / "optimizer.safetensors"), metadata=meta)
+        (tmp / "state.json").write_text(json.dumps(state, indent=2, default=str))
+        shutil.rmtree(old, ignore_errors=True)
+        if self.last.exists():
+            self.last.rename(old)
+        tmp.rename(self.last)
+        shutil.rmtree(old, ignore_errors=True)
+        return self.last
+
+    @staticmethod
+    def load_state(ckpt: Path) -> dict:
+        return json.loads((ckpt / "state.json").read_text())
+
+    @staticmethod
+    def load_model(ckpt: Path, model: torch.nn.Module) -> None:
+        model.load_state_dict(load_file(str(ckpt / "model.safetensors")), strict=True)
+
+    @staticmethod
+    def load_optimizer(ckpt: Path, optimizer: torch.optim.Optimizer) -> None:
+        optimizer.load_state_dict(optimizer_state_from_safetensors(ckpt / "optimizer.safetensors"))

@@ -1,0 +1,108 @@
+"""What encoder training consumes: frames, their audio labels and performers, and the aux mixup pools.
+
+Plain numpy arrays so the trainer does not depend on where the frames came from (a LeRobot dataset
+through `from_lerobot`, the simulator, or the synthetic demo generator in tests).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ucmr_policy.audio.labels import LABEL_NAMES
+from ucmr_policy.encoders.mixup import PERFORMER_NAMES
+
+NUM_CLASSES = len(LABEL_NAMES)
+
+
+@dataclass
+class EncoderTrainingSet:
+    images: np.ndarray  # (N, H, W, 3) uint8 training frames (human demos + robot observations)
+    audio_label: np.ndarray | None  # (N,) int64 in {0: noise, 1: pour in, 2: pour out}
+    performer: np.ndarray  # (N,) int64, 0 = human, 1 = robot
+    episode_index: np.ndarray  # (N,) int64, unique across performers; used for held-out splits
+    aux_images: np.ndarray  # (M, H, W, 3) uint8 empty-handed "waving" frames for Task-Performer Mixup
+    aux_performer: np.ndarray  # (M,) int64, 0 = human, 1 = robot
+
+    @classmethod
+    def from_lerobot(cls, *args, **kwargs) -> EncoderTrainingSet:
+        """Build from LeRobot v3 datasets (demos, robot exploration, aux waving).
+
+        Provided by the data-tools module (schema owner); intentionally not implemented here.
+        """
+        raise NotImplementedError(
+            "EncoderTrainingSet.from_lerobot is provided by data_tools (the dataset schema owner) and is not "
+            "available yet; use --dataset.synthetic=true for a smoke run"
+        )
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+    def validate(self) -> EncoderTrainingSet:
+        """Raise one ValueError listing every problem, before any training starts."""
+        problems = []
+        n = len(self.images)
+        if self.images.ndim != 4 or self.images.shape[-1] != 3 or self.images.dtype != np.uint8:
+            problems.append(f"images must be (N, H, W, 3) uint8, got {self.images.shape} {self.images.dtype}")
+        if n == 0:
+            problems.append("no training images")
+        labels = self.audio_label
+        if labels is None or len(labels) == 0:
+            problems.append("no audio labels: the proxy task needs one audio class per frame (noise/pour in/pour out)")
+        else:
+            if len(labels) != n:
+                problems.append(f"audio_label has {len(labels)} entries for {n} images")
+            bad = sorted(set(np.unique(labels).tolist()) - set(range(NUM_CLASSES)))
+            if bad:
+                problems.append(f"audio labels outside {{0, 1, 2}} ({', '.join(LABEL_NAMES)}): {bad[:10]}")
+            present = sorted(set(np.unique(labels).tolist()) & set(range(NUM_CLASSES)))
+            if len(present) < 2:
+                names = [LABEL_NAMES[c] for c in present]
+                problems.append(f"only one audio class present ({names}); the proxy task needs at least two")
+        for name in ("performer", "episode_index"):
+            if len(getattr(self, name)) != n:
+                problems.append(f"{name} has {len(getattr(self, name))} entries for {n} images")
+        bad_perf = sorted(set(np.unique(self.performer).tolist()) - set(PERFORMER_NAMES))
+        if bad_perf:
+            problems.append(f"performer tags must be 0 (human) or 1 (robot), got {bad_perf}")
+        if len(self.aux_images) != len(self.aux_performer):
+            problems.append(f"{len(self.aux_images)} aux images but {len(self.aux_performer)} aux performer tags")
+        if len(self.aux_images) and (self.aux_images.ndim != 4 or self.aux_images.shape[1:] != self.images.shape[1:]
+                                     or self.aux_images.dtype != np.uint8):
+            problems.append(f"aux images must be uint8 {self.images.shape[1:]}, got {self.aux_images.shape} "
+                            f"{self.aux_images.dtype}")
+        for p in sorted(set(np.unique(self.performer).tolist()) & set(PERFORMER_NAMES)):
+            other = 1 - p
+            if not np.any(self.aux_performer == other):
+                problems.append(
+                    f"no auxiliary {PERFORMER_NAMES[other]} images: Task-Performer Mixup mixes every "
+                    f"{PERFORMER_NAMES[p]} frame with an empty-handed {PERFORMER_NAMES[other]} frame")
+        if problems:
+            raise ValueError("invalid encoder training set:\n  - " + "\n  - ".join(problems))
+        return self
+
+    def subset(self, mask: np.ndarray) -> EncoderTrainingSet:
+        """Rows where `mask` is true; the aux pools are shared."""
+        return EncoderTrainingSet(self.images[mask], self.audio_label[mask], self.performer[mask],
+                                  self.episode_index[mask], self.aux_images, self.aux_performer)
+
+    def split_by_episode(self, holdout_fraction: float = 0.2, seed: int = 0
+                         ) -> tuple[EncoderTrainingSet, EncoderTrainingSet]:
+        """(train, held-out) with whole episodes held out, the same fraction per performer.
+
+        Whole episodes, because neighbouring frames of one episode are near-duplicates; per performer,
+        so both splits contain human and robot frames. Aux pools are unlabeled and shared by both.
+        """
+        if not 0.0 < holdout_fraction < 1.0:
+            raise ValueError(f"holdout_fraction must be in (0, 1), got {holdout_fraction}")
+        rng = np.random.default_rng(seed)
+        held = []
+        for p in np.unique(self.performer):
+            eps = np.unique(self.episode_index[self.performer == p])
+            if len(eps) < 2:
+                raise ValueError(f"need >= 2 {PERFORMER_NAMES.get(int(p), p)} episodes to hold one out")
+            k = min(max(1, round(holdout_fraction * len(eps))), len(eps) - 1)
+            held.extend(rng.choice(eps, size=k, replace=False).tolist())
+        mask = np.isin(self.episode_index, held)
+        return self.subset(~mask), self.subset(mask)

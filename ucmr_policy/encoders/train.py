@@ -1,0 +1,276 @@
+"""UCMR training (paper §3.2-3.3, §4.1.1): Task-Performer Mixup, then ConLoss (SimSiam), then CroMLoss.
+
+    python recipes/train_encoder.py --config_path recipes/configs/encoder_cpu.yaml --dataset.root ...
+    accelerate launch recipes/train_encoder.py --config_path recipes/configs/encoder_paper.yaml ...
+
+Stage "con" trains backbone + head + SimSiam projector/predictor; stage "crom" trains backbone + head
++ classifier. Either can have 0 epochs (Table I's Net1 / Net2). A checkpoint is written after every
+epoch and a rerun of the same command continues after the last finished epoch. All randomness of an
+epoch (order, aux partners, mixing weights, views) comes from a generator seeded by (seed, stage,
+epoch), so a resumed run reproduces the uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+from tqdm.auto import tqdm
+
+from ucmr_policy.encoders.augment import AugmentConfig, augment_batch
+from ucmr_policy.encoders.checkpoint import CheckpointManager
+from ucmr_policy.encoders.data import EncoderTrainingSet
+from ucmr_policy.encoders.evaluate import classifier_accuracy, to_model_tensor
+from ucmr_policy.encoders.mixup import MixupConfig, TaskPerformerMixup
+from ucmr_policy.encoders.simsiam import simsiam_loss
+from ucmr_policy.encoders.synthetic import SyntheticConfig, make_synthetic_training_set
+from ucmr_policy.encoders.ucmr import UCMR, UCMRConfig
+
+logger = logging.getLogger(__name__)
+STAGES = ("con", "crom")
+
+
+@dataclass
+class StageConfig:
+    epochs: int
+    batch_size: int  # global batch (split over processes)
+
+
+@dataclass
+class DatasetConfig:
+    root: str | None = None  # local LeRobot dataset root, read by EncoderTrainingSet.from_lerobot
+    repo_id: str | None = None  # or a Hub dataset repo id
+    synthetic: bool = False  # cartoon demo data (ucmr_policy.encoders.synthetic); smoke runs only
+    synthetic_cfg: SyntheticConfig = field(default_factory=SyntheticConfig)
+    holdout_fraction: float = 0.2  # share of episodes (per performer) held out for evaluation
+    split_seed: int = 0
+
+
+@dataclass
+class EncoderTrainConfig:
+    model: UCMRConfig = field(default_factory=UCMRConfig)
+    dataset: DatasetConfig = field(default_factory=DatasetConfig)
+    mixup: MixupConfig = field(default_factory=MixupConfig)
+    con: StageConfig = field(default_factory=lambda: StageConfig(epochs=100, batch_size=64))  # §4.1.1
+    crom: StageConfig = field(default_factory=lambda: StageConfig(epochs=400, batch_size=32))  # §4.1.1
+    con_aug: AugmentConfig = field(default_factory=AugmentConfig)  # §3.3 view augmentations
+    # CroM stage: mixup only plus flips (the paper names no augmentation for it)
+    crom_aug: AugmentConfig = field(default_factory=lambda: dataclasses.replace(AugmentConfig.none(), flip_p=0.5))
+    lr: float = 2e-4  # §4.1.1: Adam, initial learning rate 0.0002
+    weight_decay: float = 0.0
+    seed: int = 0
+    output_dir: str = "outputs/encoder"
+    resume: bool = True  # continue from output_dir/checkpoints/last if it exists
+    eval_every: int = 0  # held-out eval every k epochs of the crom stage (0: only at the end)
+    mixed_precision: str = "no"  # accelerate: "no" | "fp16" | "bf16"
+    cpu: bool = False  # force CPU even if a GPU is visible
+    progress: bool = True  # tqdm bars
+
+
+@dataclass
+class TrainResult:
+    model: UCMR
+    metrics: dict
+    epochs_run: list[tuple[str, int]]  # (stage, epoch) pairs trained in this call, 1-based
+    history: list[dict]
+
+
+def load_training_set(cfg: DatasetConfig) -> EncoderTrainingSet:
+    if cfg.synthetic:
+        return make_synthetic_training_set(cfg.synthetic_cfg)
+    if cfg.root is None and cfg.repo_id is None:
+        raise ValueError("no dataset: give --dataset.root or --dataset.repo_id (or --dataset.synthetic=true)")
+    return EncoderTrainingSet.from_lerobot(root=cfg.root, repo_id=cfg.repo_id)
+
+
+def set_stage(model: UCMR, stage: str) -> list[nn.Parameter]:
+    """Freeze the head the stage does not use (so DDP sees no unused parameters); return trainables."""
+    model.simsiam_head.requires_grad_(stage == "con")
+    model.classifier.requires_grad_(stage == "crom")
+    model.backbone.requires_grad_(True)
+    model.head.requires_grad_(True)
+    return [p for p in model.parameters() if p.requires_grad]
+
+
+class _ConStep(nn.Module):
+    """Eq. 2: two augmented views of each mixed image, symmetric negative cosine with stop-grad."""
+
+    def __init__(self, model: UCMR, aug: AugmentConfig):
+        super().__init__()
+        self.model, self.aug = model, aug
+
+    def forward(self, mixed, labels, generator):
+        size = self.model.image_size
+        v1 = augment_batch(mixed, self.aug, size, generator)
+        v2 = augment_batch(mixed, self.aug, size, generator)
+        return simsiam_loss(*self.model.simsiam_outputs(v1, v2))
+
+
+class _CroMStep(nn.Module):
+    """Eq. 3: cross-entropy between the classifier's 3 logits and the audio label of the mixed image."""
+
+    def __init__(self, model: UCMR, aug: AugmentConfig):
+        super().__init__()
+        self.model, self.aug = model, aug
+
+    def forward(self, mixed, labels, generator):
+        x = augment_batch(mixed, self.aug, self.model.image_size, generator)
+        return F.cross_entropy(self.model.logits(x), labels)
+
+
+def _epoch_seed(seed: int, stage: str, epoch: int) -> int:
+    return (seed * 1_000_003 + STAGES.index(stage) * 10_007 + epoch) % (2**63)
+
+
+class Trainer:
+    """Holds the tensors, the accelerator and the checkpoints for one training run."""
+
+    def __init__(self, cfg: EncoderTrainConfig, data: EncoderTrainingSet | None = None):
+        from accelerate import Accelerator
+        from accelerate.utils import set_seed
+
+        self.cfg = cfg
+        data = (data if data is not None else load_training_set(cfg.dataset)).validate()
+        self.train_set, self.held_set = data.split_by_episode(cfg.dataset.holdout_fraction, cfg.dataset.split_seed)
+        self.acc = Accelerator(cpu=cfg.cpu, mixed_precision=cfg.mixed_precision)
+        self.device = self.acc.device
+        for stage in STAGES:
+            bs = getattr(cfg, stage).batch_size
+            if bs % self.acc.num_processes:
+                raise ValueError(f"{stage}.batch_size={bs} is not divisible by {self.acc.num_processes} processes")
+        set_seed(cfg.seed)
+        self.model = UCMR(cfg.model)
+        if self.acc.num_processes > 1 and self.device.type == "cuda":
+            self.model = nn.SyncBatchNorm.convert_sync_batchnorm(self.model)  # SimSiam uses SyncBN
+        self.model.to(self.device)
+        size = cfg.model.image_size
+        self.images = to_model_tensor(self.train_set.images, size)
+        self.performer = torch.as_tensor(self.train_set.performer)
+        self.labels = torch.as_tensor(self.train_set.audio_label)
+        self.held_images = to_model_tensor(self.held_set.images, size)
+        aux = to_model_tensor(data.aux_images, size).to(self.device)
+        self.mixup = TaskPerformerMixup(aux, torch.as_tensor(data.aux_performer), cfg.mixup)
+        self.mixup.check_pools(self.performer)
+        self.ckpt = CheckpointManager(cfg.output_dir)
+        self.out = Path(cfg.output_dir)
+        self.history: list[dict] = []
+
+    # -- checkpoints -------------------------------------------------------------------------------
+    def _resume_point(self) -> tuple[str, int] | None:
+        found = self.ckpt.find()
+        if found is None:
+            return None
+        if not self.cfg.resume:
+            raise ValueError(f"{self.out} already has a checkpoint ({found}); pass --resume=true to continue it "
+                             "or choose another --output_dir")
+        state = self.ckpt.load_state(found)
+        saved = state["config"]
+        now = json.loads(json.dumps(dataclasses.asdict(self.cfg), default=str))
+        for key in ("model", "dataset", "seed"):
+            if saved.get(key) != now.get(key):
+                raise ValueError(f"checkpoint in {self.out} was trained with a different `{key}` config; "
+                                 "use another --output_dir or the original config")
+        self.ckpt.load_model(found, self.model)
+        self.history = state.get("history", [])
+        return state["stage"], state["epoch"]
+
+    def _save(self, stage: str, epoch: int, optimizer) -> None:
+        self.acc.wait_for_everyone()
+        if self.acc.is_main_process:
+            state = {"stage": stage, "epoch": epoch, "config": dataclasses.asdict(self.cfg),
+                     "history": self.history}
+            self.ckpt.save(self.model, optimizer, state)
+        self.acc.wait_for_everyone()
+
+    # -- evaluation --------------------------------------------------------------------------------
+    def evaluate(self) -> dict:
+        """Held-out-episode accuracy of the classifier on mixed (the proxy task) and unmixed frames."""
+        held = self.held_set
+        perf = torch.as_tensor(held.performer)
+        mixed = classifier_accuracy(self.model, self.held_images, perf, held.audio_label, self.mixup, self.device)
+        plain = classifier_accuracy(self.model, self.held_images, perf, held.audio_label, None, self.device)
+        return {"heldout_acc_mixed": mixed, "heldout_acc_unmixed": plain, "n_heldout": len(held)}
+
+    # -- training ----------------------------------------------------------------------------------
+    def _run_epoch(self, step_module, optimizer, stage: str, epoch: int) -> float:
+        cfg, acc = self.cfg, self.acc
+        seed = _epoch_seed(cfg.seed, stage, epoch)
+        order = torch.randperm(len(self.images), generator=torch.Generator().manual_seed(seed))
+        per_rank = len(order) // acc.num_processes
+        order = order[acc.process_index * per_rank:(acc.process_index + 1) * per_rank]
+        gen = torch.Generator(device=self.device).manual_seed(seed + 7919 * acc.process_index)
+        bs = getattr(cfg, stage).batch_size // acc.num_processes
+        n_batches = max(1, len(order) // bs)  # drop the ragged last batch (BN needs full batches)
+        losses = []
+        bar = tqdm(range(n_batches), desc=f"{stage} {epoch}/{getattr(cfg, stage).epochs}", leave=False,
+                   disable=not (cfg.progress and acc.is_local_main_process))
+        for b in bar:
+            idx = order[b * bs:(b + 1) * bs]
+            x = self.images[idx].to(self.device, non_blocking=True)
+            mixed = self.mixup(x, self.performer[idx].to(self.device), generator=gen)
+            loss = step_module(mixed, self.labels[idx].to(self.device), gen)
+            optimizer.zero_grad(set_to_none=True)
+            acc.backward(loss)
+            optimizer.step()
+            losses.append(loss.detach())
+            if b % 10 == 0:
+                bar.set_postfix(loss=f"{loss.item():.4f}")
+        return float(torch.stack(losses).mean())
+
+    def fit(self, on_epoch_end: Callable[[str, int], None] | None = None) -> TrainResult:
+        cfg = self.cfg
+        resume = self._resume_point()
+        done_stage, done_epoch = resume if resume else (STAGES[0], 0)
+        epochs_run = []
+        if resume:
+            logger.info("resuming after %s epoch %d", done_stage, done_epoch)
+        for stage in STAGES:
+            n_epochs = getattr(cfg, stage).epochs
+            if STAGES.index(stage) < STAGES.index(done_stage):
+                continue
+            start = done_epoch if stage == done_stage else 0
+            if start >= n_epochs:
+                continue
+            params = set_stage(self.model, stage)
+            optimizer = torch.optim.Adam(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+            if start > 0:
+                self.ckpt.load_optimizer(self.ckpt.find(), optimizer)
+            step_cls = _ConStep if stage == "con" else _CroMStep
+            step_module = step_cls(self.model, cfg.con_aug if stage == "con" else cfg.crom_aug)
+            step_module, optimizer = self.acc.prepare(step_module, optimizer)
+            self.model.train()
+            for epoch in range(start + 1, n_epochs + 1):
+                t0 = time.perf_counter()
+                loss = self._run_epoch(step_module, optimizer, stage, epoch)
+                row = {"stage": stage, "epoch": epoch, "loss": loss, "seconds": time.perf_counter() - t0}
+                if stage == "crom" and cfg.eval_every and epoch % cfg.eval_every == 0 and epoch < n_epochs:
+                    row.update(self.evaluate())
+                self.history.append(row)
+                if self.acc.is_main_process:
+                    logger.info("%s", json.dumps(row))
+                self._save(stage, epoch, optimizer)
+                epochs_run.append((stage, epoch))
+                if on_epoch_end is not None:
+                    on_epoch_end(stage, epoch)
+            del step_module, optimizer
+            self.acc.free_memory()  # drop the stage's DDP wrapper before the next stage re-wraps the model
+        metrics = self.evaluate() if cfg.crom.epochs > 0 else {}
+        if self.acc.is_main_process:
+            self.model.save_pretrained(self.out / "encoder")
+            (self.out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+            (self.out / "history.json").write_text(json.dumps(self.history, indent=2))
+        return TrainResult(self.model, metrics, epochs_run, self.history)
+
+
+def train(cfg: EncoderTrainConfig, data: EncoderTrainingSet | None = None,
+          on_epoch_end: Callable[[str, int], None] | None = None) -> TrainResult:
+    """Train (or continue training) a UCMR encoder; see the module docstring."""
+    return Trainer(cfg, data).fit(on_epoch_end)

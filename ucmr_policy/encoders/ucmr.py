@@ -1,0 +1,88 @@
+"""The UCMR model (paper §3.2, Fig. 2): encoding module + SimSiam heads + 3-class classification module.
+
+    images -> backbone -> pooled -> Linear -> 512-d representation  (what the policy and reward use)
+                                             |-> projector -> predictor   (ConLoss, Eq. 2)
+                                             |-> classifier (3 logits)    (CroMLoss, Eq. 3)
+
+`save_pretrained(dir)` writes model.safetensors + config.json; `from_pretrained(dir_or_repo_id)`
+reads them back (safetensors only, strict key matching; no pickle).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from dataclasses import dataclass
+
+import torch
+from huggingface_hub import PyTorchModelHubMixin, constants, hf_hub_download
+from torch import nn
+
+from ucmr_policy.encoders.backbones import build_trunk
+from ucmr_policy.encoders.base import ImageEncoder, register_encoder
+from ucmr_policy.encoders.simsiam import SimSiamHead
+
+
+@dataclass
+class UCMRConfig:
+    backbone: str = "resnet50"  # paper §4.1.1
+    image_size: int = 244  # paper §4.1.1: "input images are resized to 244 x 244"
+    feature_dim: int = 512  # paper §4.1.2: the policy takes the 512-d UCMR feature
+    proj_dim: int = 2048  # SimSiam builder default (dim)
+    pred_dim: int = 512  # SimSiam builder default (pred_dim)
+    num_classes: int = 3  # noise / pour in / pour out (§3.1)
+    pretrained_path: str | None = None  # optional local ImageNet weights for the backbone at init
+
+
+class UCMR(ImageEncoder, PyTorchModelHubMixin, library_name="ucmr_policy", tags=["ucmr", "image-encoder"]):
+    def __init__(self, config: UCMRConfig | None = None):
+        super().__init__()
+        self.config = config = config or UCMRConfig()
+        self._hub_mixin_config = config  # so save_pretrained writes config.json even for UCMR()
+        trunk = build_trunk(config.backbone, config.pretrained_path)
+        self.backbone, self._cam_name = trunk.net, trunk.cam_layer
+        self.head = nn.Identity() if trunk.pool_dim == config.feature_dim else nn.Linear(trunk.pool_dim,
+                                                                                         config.feature_dim)
+        self.simsiam_head = SimSiamHead(config.feature_dim, config.proj_dim, config.pred_dim)
+        self.classifier = nn.Linear(config.feature_dim, config.num_classes)
+        self.feature_dim, self.image_size = config.feature_dim, config.image_size
+
+    def encode(self, x: torch.Tensor) -> torch.Tensor:
+        return self.head(self.backbone(x))
+
+    def logits(self, images: torch.Tensor) -> torch.Tensor:
+        """Proxy-task logits (noise / pour in / pour out) of raw or augmented images."""
+        return self.classifier(self(images))
+
+    def simsiam_outputs(self, view1: torch.Tensor, view2: torch.Tensor):
+        """(p1, p2, z1, z2) of two views, z detached; feed to `simsiam_loss`."""
+        return self.simsiam_head(self(view1), self(view2))
+
+    def gradcam_layer(self) -> nn.Module:
+        return self.backbone.get_submodule(self._cam_name)
+
+    @classmethod
+    def _from_pretrained(cls, *, model_id: str, revision, cache_dir, force_download, local_files_only, token,
+                         map_location: str = "cpu", strict: bool = True, config=None, **kwargs):
+        # The weights come from the checkpoint, so never re-read the ImageNet file named at training time.
+        if isinstance(config, dict):
+            config = UCMRConfig(**{k: v for k, v in config.items() if k in UCMRConfig.__dataclass_fields__})
+        config = dataclasses.replace(config or UCMRConfig(), pretrained_path=None)
+        model = cls(config)
+        if os.path.isdir(model_id):
+            model_file = os.path.join(model_id, constants.SAFETENSORS_SINGLE_FILE)
+        else:
+            model_file = hf_hub_download(repo_id=model_id, filename=constants.SAFETENSORS_SINGLE_FILE,
+                                         revision=revision, cache_dir=cache_dir, force_download=force_download,
+                                         token=token, local_files_only=local_files_only)
+        return cls._load_as_safetensor(model, model_file, map_location, strict)
+
+
+@register_encoder("ucmr")
+def make_ucmr(path: str | None = None, **config_kwargs) -> UCMR:
+    """A trained UCMR from a local dir / Hub repo id (`path`), or a fresh one from UCMRConfig fields."""
+    if path is not None:
+        if config_kwargs:
+            raise ValueError("pass either a pretrained path or config fields, not both")
+        return UCMR.from_pretrained(path)
+    return UCMR(UCMRConfig(**config_kwargs))

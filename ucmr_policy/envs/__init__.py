@@ -1,0 +1,19 @@
+"""The pouring simulator: scene, flow model, performers, tasks and scripted demonstrators."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+ENV_IDS = {
+    "ucmr_policy/PourWater-v0": "water",
+    "ucmr_policy/PourQuantitative-v0": "quantitative",
+    "ucmr_policy/PourSand-v0": "sand",
+}
+
+
+def register_envs() -> None:
+    """Register the three tasks once; the env truncates itself (max 10 macro steps by default)."""
+    for env_id, task in ENV_IDS.items():
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point="ucmr_policy.envs.pouring_env:PouringEnv",
+                         kwargs={"task": task})
