@@ -163,7 +163,8 @@ def _validate(
         raise ValueError(f"windows must hold real numbers, got dtype {windows.dtype}")
     if not np.all(np.isfinite(windows)):
         raise ValueError("windows contain NaN or infinite samples")
-    if not isinstance(sample_rate, (int, float, np.number)) or not np.isfinite(sample_rate) or sample_rate <= 0:
+    is_number = isinstance(sample_rate, (int, float, np.number)) and not isinstance(sample_rate, bool)
+    if not is_number or not np.isfinite(sample_rate) or sample_rate <= 0:
         raise ValueError(f"sample_rate must be a positive number, got {sample_rate!r}")
     if int(n_formants) != n_formants or n_formants < 1:
         raise ValueError(f"n_formants must be a positive integer, got {n_formants!r}")

@@ -32,7 +32,7 @@ from ucmr_policy.physics import air_column_resonances
 MATERIALS = ("water", "sand")
 
 # Minnaert: f = sqrt(3 gamma P0 / rho) / (2 pi r) with gamma = 1.4, P0 = 101.3 kPa,
-# rho = 1000 kg/m^3 gives f * r = 3.26 Hz m; the rounded literature value is 3.29.
+# rho = 1000 kg/m^3 gives f * r = 3.28 Hz m; 3.29 is the usual rounded value.
 MINNAERT_HZ_M = 3.29
 # van den Doel 2005 bubble damping d = 0.13 f + 0.0072 f^1.5 (1/s), viscous + thermal + radiation.
 BUBBLE_DAMPING_LINEAR = 0.13
@@ -90,15 +90,15 @@ class AudioConfig:
     water_resonance_q: tuple[float, ...] = (15.0, 10.0, 7.0)  # Q of air-column modes 1, 3, 5
 
     # Sand into the cup.
-    sand_grain_level: float = 0.019  # mean grain amplitude at reference speed
+    sand_grain_level: float = 0.038  # grain amplitude scale (exponential) at reference speed
     sand_grains_per_ml: float = 100.0  # audible grain impacts per ml (clusters, not grains)
     grain_duration_range_s: tuple[float, float] = (1e-3, 5e-3)
     sand_resonance_q: tuple[float, ...] = (6.0, 4.0, 3.0)  # weaker shaping than water
 
     # Out of the cup: the stream hits the table.
-    water_splash_level: float = 0.40  # RMS at reference flow
-    water_splash_band_hz: tuple[float, float] = (150.0, 1500.0)  # table splash: low and broad
-    sand_hiss_level: float = 0.017  # mean grain amplitude at reference speed
+    water_splash_level: float = 0.5  # RMS at reference flow
+    water_splash_band_hz: tuple[float, float] = (100.0, 1000.0)  # table splash: low and broad
+    sand_hiss_level: float = 0.033  # grain amplitude scale (exponential) at reference speed
     sand_hiss_highpass_hz: float = 6000.0  # grains on a hard table: a bright hiss
 
     # Mechanics of the synthesiser.
@@ -216,7 +216,7 @@ class _BubbleBank:
         weights = radii ** (1.0 - config.bubble_size_exponent)
         self._cumulative = np.cumsum(weights) / weights.sum()
         waveforms = amplitude[:, None] * np.exp(-damping[:, None] * t) * np.sin(phase)
-        self.waveforms = [w[:length] for w, length in zip(waveforms, self.lengths.tolist())]
+        self.waveforms = [w[:length] for w, length in zip(waveforms, self.lengths.tolist(), strict=True)]
         self.max_length = int(self.lengths.max())
         self.reset()
 
@@ -238,7 +238,9 @@ class _BubbleBank:
             starts = rng.integers(0, n, count)
             which = np.searchsorted(self._cumulative, rng.random(count))
             amplitudes = gain * rng.uniform(0.5, 1.0, count)
-            for start, index, amplitude in zip(starts.tolist(), which.tolist(), amplitudes.tolist()):
+            for start, index, amplitude in zip(
+                starts.tolist(), which.tolist(), amplitudes.tolist(), strict=True
+            ):
                 waveform = self.waveforms[index]
                 buffer[start : start + waveform.size] += amplitude * waveform
                 end = max(end, start + waveform.size)
@@ -247,10 +249,11 @@ class _BubbleBank:
 
 
 class _GrainTrain:
-    """Poisson noise grains of random duration (1-5 ms), amplitude-modulating white noise.
+    """Poisson noise grains of random duration (1-5 ms), as an envelope for white noise.
 
-    The envelope is a cumulative sum of +a at each onset and -a at each offset, so any number of
-    overlapping grains costs one bincount; offsets past the tick end are carried to the next tick.
+    Independent grains add in power, so the envelope is sqrt(sum of a_i^2 over the grains
+    sounding): a cumulative sum of +a^2 at each onset and -a^2 at each offset. Any number of
+    overlapping grains costs one bincount; offsets past the tick end carry to the next tick.
     """
 
     def __init__(self, config: AudioConfig) -> None:
@@ -271,15 +274,15 @@ class _GrainTrain:
             return None
         starts = rng.integers(0, n, count)
         ends = starts + rng.integers(self._duration_range[0], self._duration_range[1] + 1, count)
-        amplitudes = gain * rng.exponential(1.0, count)
+        powers = (gain * rng.exponential(1.0, count)) ** 2
         positions = np.concatenate((starts, ends, self._pending_at))
-        steps = np.concatenate((amplitudes, -amplitudes, self._pending_step))
+        steps = np.concatenate((powers, -powers, self._pending_step))
         inside = positions < n
-        level = -self._pending_step.sum()  # grains still sounding when the tick starts
-        envelope = level + np.cumsum(np.bincount(positions[inside], steps[inside], minlength=n))
+        level = -self._pending_step.sum()  # power of the grains still sounding at the tick start
+        power = level + np.cumsum(np.bincount(positions[inside], steps[inside], minlength=n))
         self._pending_at = positions[~inside] - n
         self._pending_step = steps[~inside]
-        return envelope
+        return np.sqrt(np.maximum(power, 0.0))  # the max drops cumsum rounding below zero
 
 
 class _AirColumnResonator:
@@ -319,7 +322,7 @@ class _AirColumnResonator:
             # column that changes linearly during the tick.
             position = (block + 0.5) / blocks
             denominator = [1.0]
-            for inv_start, inv_end, mode_q in zip(inverse_start, inverse_end, q):
+            for inv_start, inv_end, mode_q in zip(inverse_start, inverse_end, q, strict=True):
                 freq = min(1.0 / ((1 - position) * inv_start + position * inv_end), self._max_hz)
                 radius = math.exp(-math.pi * freq / (mode_q * fs))
                 b1 = -2.0 * radius * math.cos(2.0 * math.pi * freq / fs)
@@ -439,7 +442,7 @@ class PouringSynth:
         """Hum at a fixed pitch plus gear whine whose pitch follows the joint speed.
 
         Both are proportional to speed, and phases carry over, so the tones never click. The
-        sines run in float32 (10x faster; phases stay below ~50 rad, so the error is < 1e-5).
+        sines run in float32 (10x faster; in a 50 ms tick phases stay below ~50 rad: error < 1e-5).
         """
         config = self.config
         n = out.size

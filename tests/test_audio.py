@@ -1,0 +1,365 @@
+"""Behaviour of the pouring audio: physics shows up in the signal, and the features see it.
+
+Each test measures the rendered audio (Welch PSD, centroid, RMS, formants) rather than
+internals, so a synthesiser that merely ran without error would still fail.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import scipy.signal
+
+from ucmr_policy import physics
+from ucmr_policy.audio.formants import (
+    FORMANT_FEATURE_NAMES,
+    MISSING_BANDWIDTH_HZ,
+    MISSING_FORMANT_HZ,
+    SILENCE_DB,
+    formant_features,
+    formant_features_batch,
+)
+from ucmr_policy.audio.labels import NOISE, POUR_IN, POUR_OUT, label_from_flows
+from ucmr_policy.audio.synthesis import AudioConfig, PouringSynth, TickAcoustics
+
+FS = AudioConfig().sample_rate
+TICK_S = 0.05
+TICK_N = round(TICK_S * FS)
+CUP_RADIUS_M = 0.035
+CUP_VOLUME_ML = 200.0
+CUP_HEIGHT_M = CUP_VOLUME_ML / physics.ML_PER_M3 / (np.pi * CUP_RADIUS_M**2)  # 5.2 cm
+POUR_FLOW_ML_S = 20.0
+MATERIALS = ("water", "sand")
+FLOWS_BY_LABEL = {NOISE: (0.0, 0.0), POUR_IN: (POUR_FLOW_ML_S, 0.0), POUR_OUT: (0.0, POUR_FLOW_ML_S)}
+
+
+def air_column_at(fill: float) -> float:
+    return physics.air_column_m(fill * CUP_VOLUME_ML, CUP_RADIUS_M, CUP_HEIGHT_M)
+
+
+def first_resonance_hz(fill: float) -> float:
+    return float(physics.air_column_resonances(air_column_at(fill), CUP_RADIUS_M, 3)[0])
+
+
+def make_tick(
+    material: str = "water",
+    flow_in: float = 0.0,
+    flow_out: float = 0.0,
+    fill: float = 0.5,
+    *,
+    fill_end: float | None = None,
+    impact_speed: float = 1.5,
+    joint_speed: float = 0.5,
+) -> TickAcoustics:
+    return TickAcoustics(
+        duration_s=TICK_S,
+        material=material,
+        flow_in_ml_s=flow_in,
+        flow_out_ml_s=flow_out,
+        impact_speed_m_s=impact_speed,
+        air_column_start_m=air_column_at(fill),
+        air_column_end_m=air_column_at(fill if fill_end is None else fill_end),
+        cup_radius_m=CUP_RADIUS_M,
+        joint_speed_rad_s=joint_speed,
+    )
+
+
+def label_tick(material: str, label: int, fill: float = 0.5, **kwargs) -> TickAcoustics:
+    flow_in, flow_out = FLOWS_BY_LABEL[label]
+    assert label_from_flows(flow_in, flow_out) == label
+    return make_tick(material, flow_in, flow_out, fill, **kwargs)
+
+
+def render(ticks, seed: int = 0, config: AudioConfig | None = None) -> np.ndarray:
+    synth = PouringSynth(config or AudioConfig(), np.random.default_rng(seed))
+    return np.concatenate([synth.render(tick) for tick in ticks])
+
+
+def render_steady(tick: TickAcoustics, n_ticks: int = 20, seed: int = 0) -> np.ndarray:
+    """A steady sound, without the first tick (where levels ramp up from silence)."""
+    return render([tick] * n_ticks, seed)[TICK_N:].astype(np.float64)
+
+
+def welch_peak_hz(x: np.ndarray, low: float = 500.0, high: float = 5000.0) -> float:
+    freqs, psd = scipy.signal.welch(x, FS, nperseg=4096)
+    band = (freqs >= low) & (freqs <= high)
+    return float(freqs[band][np.argmax(psd[band])])
+
+
+def centroid_hz(x: np.ndarray) -> float:
+    freqs, psd = scipy.signal.welch(x, FS, nperseg=4096)
+    return float(np.sum(freqs * psd) / np.sum(psd))
+
+
+def rms_db(x: np.ndarray) -> float:
+    return float(10 * np.log10(np.mean(np.square(x, dtype=np.float64))))
+
+
+# -- synthesis: physics in the signal ------------------------------------------------------------
+
+
+@pytest.mark.parametrize("material", MATERIALS)
+def test_pour_in_pitch_rises_as_the_cup_fills(material):
+    fills = (0.1, 0.5, 0.9)
+    peaks = [welch_peak_hz(render_steady(label_tick(material, POUR_IN, fill))) for fill in fills]
+    assert peaks[0] < peaks[1] < peaks[2], peaks
+    for fill, peak in zip(fills, peaks, strict=True):
+        expected = first_resonance_hz(fill)
+        assert abs(peak / expected - 1) < 0.15, (material, fill, peak, expected)
+
+
+def test_first_resonance_matches_the_notes_table():
+    # notes/simulation.md §3: 1.27 kHz at 10% and 3.27 kHz at 90% for the 200 ml cup.
+    assert first_resonance_hz(0.1) == pytest.approx(1270, rel=0.02)
+    assert first_resonance_hz(0.9) == pytest.approx(3270, rel=0.02)
+
+
+@pytest.mark.parametrize("material", MATERIALS)
+def test_noise_is_far_quieter_than_either_pour(material):
+    level = {
+        label: rms_db(render_steady(label_tick(material, label, joint_speed=1.0)))
+        for label in (NOISE, POUR_IN, POUR_OUT)
+    }
+    assert level[NOISE] < min(level[POUR_IN], level[POUR_OUT]) - 10, level
+    # Pour-in and pour-out are told apart by spectrum, not loudness (paper §4.5).
+    assert abs(level[POUR_IN] - level[POUR_OUT]) < 6, level
+
+
+@pytest.mark.parametrize("fill", (0.1, 0.5, 0.9))
+def test_water_splash_on_the_table_is_duller_than_pour_in(fill):
+    pour_in = centroid_hz(render_steady(label_tick("water", POUR_IN, fill)))
+    pour_out = centroid_hz(render_steady(label_tick("water", POUR_OUT, fill)))
+    assert pour_out < 0.7 * pour_in, (pour_in, pour_out)
+
+
+@pytest.mark.parametrize("fill", (0.1, 0.5, 0.9))
+def test_sand_hiss_on_the_table_is_brighter_than_pour_in(fill):
+    pour_in = centroid_hz(render_steady(label_tick("sand", POUR_IN, fill)))
+    pour_out = centroid_hz(render_steady(label_tick("sand", POUR_OUT, fill)))
+    assert pour_out > 2.0 * pour_in, (pour_in, pour_out)
+
+
+@pytest.mark.parametrize("material", MATERIALS)
+def test_pour_out_has_no_air_column_resonance(material):
+    # The stream misses the cup, so the cup's fill must not change a single sample.
+    empty = render([label_tick(material, POUR_OUT, 0.05)] * 10, seed=3)
+    full = render([label_tick(material, POUR_OUT, 0.95)] * 10, seed=3)
+    np.testing.assert_array_equal(empty, full)
+
+
+@pytest.mark.parametrize("material", MATERIALS)
+@pytest.mark.parametrize("label", (POUR_IN, POUR_OUT))
+def test_loudness_grows_with_flow_rate(material, label):
+    levels = []
+    for flow in (5.0, 20.0, 60.0):
+        flow_in, flow_out = (flow, 0.0) if label == POUR_IN else (0.0, flow)
+        levels.append(rms_db(render_steady(make_tick(material, flow_in, flow_out))))
+    # Power ~ flow: about +6 dB per quadrupling, +4.8 dB per tripling.
+    assert levels[1] > levels[0] + 3 and levels[2] > levels[1] + 2.5, levels
+
+
+@pytest.mark.parametrize("material", MATERIALS)
+def test_loudness_grows_with_impact_speed(material):
+    slow = rms_db(render_steady(make_tick(material, POUR_FLOW_ML_S, impact_speed=0.8)))
+    fast = rms_db(render_steady(make_tick(material, POUR_FLOW_ML_S, impact_speed=2.5)))
+    assert fast > slow + 6, (slow, fast)
+
+
+def _episode(material: str) -> list[TickAcoustics]:
+    """Idle, filling at a changing rate, spilling, idle: every source switches on and off."""
+    ticks = [make_tick(material, joint_speed=0.2 * i) for i in range(4)]
+    fill = 0.1
+    for i in range(24):
+        flow = 10.0 + 2.0 * i
+        next_fill = fill + flow * TICK_S / CUP_VOLUME_ML
+        ticks.append(make_tick(material, flow, 0.0, fill, fill_end=next_fill, joint_speed=0.6))
+        fill = next_fill
+    ticks += [make_tick(material, 0.0, 15.0, fill, joint_speed=0.4) for _ in range(6)]
+    ticks += [make_tick(material, fill=fill, joint_speed=0.0) for _ in range(4)]
+    return ticks
+
+
+@pytest.mark.parametrize("material", MATERIALS)
+def test_same_seed_gives_identical_audio_and_another_seed_does_not(material):
+    ticks = _episode(material)
+    first = render(ticks, seed=7)
+    np.testing.assert_array_equal(first, render(ticks, seed=7))
+    assert not np.array_equal(first, render(ticks, seed=8))
+    synth = PouringSynth(AudioConfig(), np.random.default_rng(99))
+    for tick in ticks[:10]:
+        synth.render(tick)
+    synth.reset(np.random.default_rng(7))  # reset clears every state
+    np.testing.assert_array_equal(first, np.concatenate([synth.render(tick) for tick in ticks]))
+
+
+def _boundary_jump_ratio(x: np.ndarray) -> float:
+    """Mean |step| across tick boundaries over the mean |step| within ticks."""
+    steps = np.abs(np.diff(x.astype(np.float64)))
+    at_boundary = np.zeros(steps.size, dtype=bool)
+    at_boundary[TICK_N - 1 :: TICK_N] = True
+    return float(steps[at_boundary].mean() / steps[~at_boundary].mean())
+
+
+@pytest.mark.parametrize("material", MATERIALS)
+def test_no_clicks_at_tick_boundaries(material):
+    ticks = [make_tick(material, 20.0, 0.0, 0.1 + 0.02 * i, fill_end=0.12 + 0.02 * i) for i in range(40)]
+    joined = render(ticks)
+    assert _boundary_jump_ratio(joined) < 2.0
+    # The check has teeth: ticks rendered by fresh synthesisers (state lost) do click.
+    fresh = np.concatenate([render([tick], seed=i) for i, tick in enumerate(ticks)])
+    assert _boundary_jump_ratio(fresh) > 2.0
+
+
+def test_motor_tones_continue_in_phase_across_ticks():
+    quiet = dataclasses.replace(AudioConfig(), room_noise_level=0.0)
+    x = render([make_tick(joint_speed=1.0)] * 12, config=quiet)[TICK_N:].astype(np.float64)
+    steps = np.abs(np.diff(x))
+    boundary_steps = steps[TICK_N - 1 :: TICK_N]
+    assert boundary_steps.max() <= 1.01 * steps.max()
+    assert np.max(np.abs(x)) > 0  # the motor is audible at all
+
+
+@pytest.mark.parametrize("duration", (0.05, 0.0333, 0.2, 1e-3))
+def test_render_contract(duration):
+    synth = PouringSynth(AudioConfig(), np.random.default_rng(0))
+    tick = dataclasses.replace(make_tick("water", 5000.0, 5000.0, impact_speed=20.0), duration_s=duration)
+    out = synth.render(tick)
+    assert out.dtype == np.float32
+    assert out.shape == (round(duration * FS),)
+    assert np.all(np.isfinite(out)) and np.max(np.abs(out)) <= 1.0
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("duration_s", 0.0),
+        ("duration_s", -0.05),
+        ("material", "honey"),
+        ("flow_in_ml_s", -1.0),
+        ("flow_out_ml_s", float("nan")),
+        ("impact_speed_m_s", float("inf")),
+        ("air_column_start_m", -0.01),
+        ("cup_radius_m", 0.0),
+        ("joint_speed_rad_s", float("nan")),
+    ],
+)
+def test_bad_tick_raises_naming_the_field(field, value):
+    with pytest.raises(ValueError, match=field):
+        dataclasses.replace(make_tick(), **{field: value})
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("sample_rate", 0), ("room_noise_level", -1.0), ("water_resonance_q", (15.0, 10.0))],
+)
+def test_bad_config_raises_naming_the_field(field, value):
+    with pytest.raises(ValueError, match=field):
+        dataclasses.replace(AudioConfig(), **{field: value})
+
+
+# -- formants ------------------------------------------------------------------------------------
+
+
+def _noise_through_resonators(
+    seed: int, formants_hz=(700.0, 1800.0, 3000.0), bandwidths_hz=(80.0, 120.0, 160.0)
+):
+    """White noise through parallel two-pole resonators (a 50 ms window after settling)."""
+    excitation = np.random.default_rng(seed).standard_normal(3 * TICK_N)
+    out = np.zeros_like(excitation)
+    for freq, bandwidth in zip(formants_hz, bandwidths_hz, strict=True):
+        radius = np.exp(-np.pi * bandwidth / FS)
+        a = [1.0, -2 * radius * np.cos(2 * np.pi * freq / FS), radius**2]
+        out += scipy.signal.lfilter([1 - radius], a, excitation)
+    return out[-TICK_N:]
+
+
+def test_feature_vector_layout():
+    assert FORMANT_FEATURE_NAMES == (
+        "f1",
+        "f2",
+        "f3",
+        "f4",
+        "b1",
+        "b2",
+        "b3",
+        "b4",
+        "energy_db",
+        "centroid_hz",
+    )
+    features = formant_features(_noise_through_resonators(0), FS)
+    assert features.dtype == np.float32 and features.shape == (len(FORMANT_FEATURE_NAMES),)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_formants_of_known_resonators(seed):
+    features = formant_features(_noise_through_resonators(seed), FS)
+    np.testing.assert_allclose(features[:3], (700.0, 1800.0, 3000.0), rtol=0.10)
+
+
+@pytest.mark.parametrize(
+    "window",
+    [
+        np.zeros(TICK_N),
+        np.zeros(1),
+        1e-9 * np.random.default_rng(0).standard_normal(TICK_N),
+        np.full(TICK_N, 0.3),
+    ],
+    ids=["zeros", "one-zero", "near-silence", "dc"],
+)
+def test_formants_are_defined_on_silence(window):
+    features = formant_features(window, FS)
+    assert features.shape == (len(FORMANT_FEATURE_NAMES),)
+    assert np.all(np.isfinite(features))
+
+
+def test_all_zero_window_has_no_formants():
+    features = dict(zip(FORMANT_FEATURE_NAMES, formant_features(np.zeros(TICK_N), FS), strict=True))
+    assert [features[f"f{i}"] for i in range(1, 5)] == [MISSING_FORMANT_HZ] * 4
+    assert [features[f"b{i}"] for i in range(1, 5)] == [MISSING_BANDWIDTH_HZ] * 4
+    assert features["energy_db"] == SILENCE_DB and features["centroid_hz"] == 0.0
+
+
+@pytest.mark.parametrize("material", MATERIALS)
+def test_lowest_formant_of_pour_in_rises_with_fill(material):
+    medians = []
+    for fill in (0.1, 0.5, 0.9):
+        windows = render_steady(label_tick(material, POUR_IN, fill), n_ticks=21).reshape(-1, TICK_N)
+        medians.append(float(np.median(formant_features_batch(windows, FS)[:, 0])))
+        assert abs(medians[-1] / first_resonance_hz(fill) - 1) < 0.15, (fill, medians)
+    assert medians[0] < medians[1] < medians[2], medians
+
+
+@pytest.mark.parametrize("material", MATERIALS)
+def test_formant_energy_separates_noise_from_pouring(material):
+    energy = {}
+    for label in (NOISE, POUR_IN, POUR_OUT):
+        windows = render_steady(label_tick(material, label, joint_speed=1.0), n_ticks=11).reshape(-1, TICK_N)
+        energy[label] = formant_features_batch(windows, FS)[:, FORMANT_FEATURE_NAMES.index("energy_db")]
+    assert energy[NOISE].max() < min(energy[POUR_IN].min(), energy[POUR_OUT].min()) - 10
+
+
+def test_batch_matches_single_windows():
+    windows = np.stack([_noise_through_resonators(seed) for seed in range(5)] + [np.zeros(TICK_N)])
+    batch = formant_features_batch(windows, FS)
+    single = np.stack([formant_features(window, FS) for window in windows])
+    np.testing.assert_allclose(batch, single, rtol=1e-5, atol=1e-3)
+
+
+@pytest.mark.parametrize(
+    ("call", "message"),
+    [
+        (lambda: formant_features(np.zeros((2, TICK_N)), FS), "1-D"),
+        (lambda: formant_features_batch(np.zeros(TICK_N), FS), "2-D"),
+        (lambda: formant_features(np.zeros(0), FS), "empty"),
+        (lambda: formant_features_batch(np.zeros((0, TICK_N)), FS), "empty"),
+        (lambda: formant_features(np.array([0.0, np.nan, 0.0]), FS), "NaN"),
+        (lambda: formant_features(np.array([0.0, np.inf, 0.0]), FS), "infinite"),
+        (lambda: formant_features(np.zeros(TICK_N), 0), "sample_rate"),
+        (lambda: formant_features(np.zeros(TICK_N), -FS), "sample_rate"),
+    ],
+)
+def test_formants_reject_bad_input(call, message):
+    with pytest.raises(ValueError, match=message):
+        call()
