@@ -204,10 +204,16 @@ def _boundary_jump_ratio(x: np.ndarray) -> float:
 
 @pytest.mark.parametrize("material", MATERIALS)
 def test_no_clicks_at_tick_boundaries(material):
-    ticks = [make_tick(material, 20.0, 0.0, 0.1 + 0.02 * i, fill_end=0.12 + 0.02 * i) for i in range(40)]
+    # Filling from 5% to 95% over 120 ticks: the air column is re-tuned at every boundary. Steps
+    # are heavy-tailed (bubbles), so many boundaries keep the mean ratio near 1 (0.8-1.3 measured).
+    fills = np.linspace(0.05, 0.95, 121)
+    ticks = [
+        make_tick(material, 20.0, 0.0, start, fill_end=end)
+        for start, end in zip(fills[:-1], fills[1:], strict=True)
+    ]
     joined = render(ticks)
     assert _boundary_jump_ratio(joined) < 2.0
-    # The check has teeth: ticks rendered by fresh synthesisers (state lost) do click.
+    # The check has teeth: ticks rendered by fresh synthesisers (state lost) click (2.9-3.9).
     fresh = np.concatenate([render([tick], seed=i) for i, tick in enumerate(ticks)])
     assert _boundary_jump_ratio(fresh) > 2.0
 
@@ -221,14 +227,14 @@ def test_motor_tones_continue_in_phase_across_ticks():
     assert np.max(np.abs(x)) > 0  # the motor is audible at all
 
 
-@pytest.mark.parametrize("duration", (0.05, 0.0333, 0.2, 1e-3))
+@pytest.mark.parametrize("duration", (0.05, 0.0333, 0.2, 1e-3, 1e-6))
 def test_render_contract(duration):
     synth = PouringSynth(AudioConfig(), np.random.default_rng(0))
     tick = dataclasses.replace(make_tick("water", 5000.0, 5000.0, impact_speed=20.0), duration_s=duration)
     out = synth.render(tick)
     assert out.dtype == np.float32
     assert out.shape == (round(duration * FS),)
-    assert np.all(np.isfinite(out)) and np.max(np.abs(out)) <= 1.0
+    assert np.all(np.isfinite(out)) and np.all(np.abs(out) <= 1.0)
 
 
 @pytest.mark.parametrize(
