@@ -15,6 +15,9 @@ rim. Choices that keep it stable (docs/simulation.md, "My particle benchmark"):
 Counting is by position in the cup frame, so it is exact: every sphere is either inside the
 interior or not, and inside + out == N always. Each sphere that leaves is also checked for *how*
 it left: through the mouth (poured) or through a wall/bottom (leaked, which would be a bug).
+
+Spheres are a granular medium, not a liquid: even frictionless ones jam and pour ~15 deg later
+than a horizontal-surface liquid would (benchmarks/validate_flow_vs_particles.py measures it).
 """
 
 from __future__ import annotations
@@ -39,10 +42,12 @@ class ParticleConfig:
     fill_ml: float = 300.0  # bulk volume the spheres should occupy when settled
     packing_fraction: float = 0.6  # random packing, used only to choose n_particles
     friction: float = 0.0
+    polydispersity: float = 0.0  # radii uniform in radius_m * (1 +- this); 0.15-0.3 changed little
     density: float = 1000.0
     timestep: float = 0.002
     solver: str = "CG"
     iterations: int = 30
+    cone: str = "elliptic"  # CG with a pyramidal cone explodes once spheres have friction
     # Stiff contacts (time constant 2.5 timesteps): the default 0.02 s lets a 15-layer column
     # of spheres interpenetrate to a packing fraction of 0.93 instead of ~0.63.
     contact_timeconst_s: float = 0.005
@@ -64,6 +69,13 @@ def particle_count(fill_ml: float, radius_m: float, packing_fraction: float) -> 
     return max(1, round(fill_ml * packing_fraction / sphere_ml))
 
 
+def particle_radii(cfg: ParticleConfig) -> np.ndarray:
+    """Per-sphere radii, scaled so their mean volume is that of a `radius_m` sphere."""
+    rng = np.random.default_rng(cfg.seed + 1)
+    u = rng.uniform(1 - cfg.polydispersity, 1 + cfg.polydispersity, size=cfg.count)
+    return cfg.radius_m * u / np.cbrt(np.mean(u**3))
+
+
 def stave_apothem_m(source: SourceSpec) -> float:
     """Inner apothem of the 16-gon whose area equals the circle's, so volumes match the model."""
     return source.radius_m * np.sqrt(np.pi / (N_STAVES * np.tan(np.pi / N_STAVES)))
@@ -72,7 +84,7 @@ def stave_apothem_m(source: SourceSpec) -> float:
 def _initial_positions(source: SourceSpec, cfg: ParticleConfig) -> np.ndarray:
     """Jittered hexagonal layers inside the cup (+collar), in the cup frame (origin at the lip)."""
     rng = np.random.default_rng(cfg.seed)
-    r, a = cfg.radius_m, stave_apothem_m(source)
+    r, a = cfg.radius_m * (1 + cfg.polydispersity), stave_apothem_m(source)
     spacing = 2.1 * r
     reach = a - r - 0.1 * r
     grid = np.arange(-reach, reach + 1e-9, spacing)
@@ -105,7 +117,8 @@ def build_mjcf(source: SourceSpec, cfg: ParticleConfig) -> tuple[str, float]:
     r, w, h = cfg.radius_m, source.wall_m, source.height_m
     a = stave_apothem_m(source)
     pos = _initial_positions(source, cfg)
-    collar = max(float(pos[:, 2].max() + h) + 2 * r - h, 0.0) + 0.01
+    radii = particle_radii(cfg)
+    collar = max(float(pos[:, 2].max() + h) + 2 * radii.max() - h, 0.0) + 0.01
     if cfg.friction > 0:
         contact = f'condim="3" friction="{cfg.friction} 0.005 0.0001"'
     else:
@@ -122,14 +135,14 @@ def build_mjcf(source: SourceSpec, cfg: ParticleConfig) -> tuple[str, float]:
                       f'pos="{cx} {cy} {collar / 2}" euler="0 0 {ang}" rgba="1 1 1 0.2"/>')
     bodies = "\n".join(
         f'<body name="p{i}" pos="{x:.6f} {y:.6f} {z:.6f}" childclass="particle">'
-        f'<joint axis="1 0 0"/><joint axis="0 1 0"/><joint axis="0 0 1"/><geom/></body>'
+        f'<joint axis="1 0 0"/><joint axis="0 1 0"/><joint axis="0 0 1"/><geom size="{radii[i]:.6f}"/></body>'
         for i, (x, y, z) in enumerate(pos))
     # The cup body sits at the lip: world origin. Particles are world children, placed at t=0.
     xml = f"""
 <mujoco model="particle_pour">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{cfg.timestep}" integrator="implicitfast" solver="{cfg.solver}"
-          iterations="{cfg.iterations}" cone="pyramidal"/>
+          iterations="{cfg.iterations}" cone="{cfg.cone}"/>
   <size memory="64M"/>
   <default>
     <default class="cup"><geom type="box" {contact} density="2000" rgba="0.75 0.2 0.15 0.4"/>
@@ -192,6 +205,7 @@ class ParticlePour:
         self.exit = np.zeros(self.n, dtype=np.int8)  # 0 inside, 1 poured, 2 leaked
         self._near_mouth = np.zeros(self.n, dtype=bool)
         self.fill_height_m = float("nan")
+        self._target = 0.0  # current tilt target (rad)
 
     # --- geometry -----------------------------------------------------------------------------
     @property
@@ -214,9 +228,10 @@ class ParticlePour:
         radial = np.hypot(p[:, 0], p[:, 1])
         h = self.source.height_m
         inside = (radial <= self._r_out) & (p[:, 2] >= 0.0) & (p[:, 2] <= h)
-        # A sphere over the mouth or the rim top has crossed the mouth plane.
-        self._near_mouth |= (p[:, 2] > h) & (radial <= self._r_out + self.source.wall_m
-                                             + 2 * self.cfg.radius_m)
+        # Over the mouth or the rim top since it was last inside: it crossed the mouth plane.
+        over_mouth = (p[:, 2] > h) & (radial <= self._r_out + self.source.wall_m
+                                      + 2 * self.cfg.radius_m)
+        self._near_mouth = over_mouth | (self._near_mouth & ~inside)
         new = (self.exit == 0) & ~inside
         self.exit[new & self._near_mouth] = 1
         self.exit[new & ~self._near_mouth] = 2
@@ -266,24 +281,55 @@ class ParticlePour:
         return float(self.data.energy[1])
 
     def sweep(self, end_rad: float, duration_s: float, sample_s: float = 0.02,
-              start_rad: float = 0.0, hold_s: float = 0.0, progress=None) -> Sweep:
-        """Ramp the tilt target linearly start -> end over `duration_s`, then hold; sample counts."""
+              start_rad: float | None = None, hold_s: float = 0.0, progress=None) -> Sweep:
+        """Ramp the tilt target linearly (from the last target) to `end_rad`, then hold.
+
+        Samples every `sample_s`; times are simulation times, so sweeps concatenate.
+        """
+        start_rad = self._target if start_rad is None else start_rad
         steps_per_sample = max(1, int(round(sample_s / self.cfg.timestep)))
-        n_samples = int(round((duration_s + hold_s) / (steps_per_sample * self.cfg.timestep)))
+        n_samples = self.sweep_samples(duration_s, sample_s, hold_s)
         t0 = float(self.data.time)
         rows = []
         for _ in range(n_samples):
             t = float(self.data.time) - t0
             frac = min(t / duration_s, 1.0) if duration_s > 0 else 1.0
-            self._step(steps_per_sample, target=start_rad + frac * (end_rad - start_rad))
-            rows.append((float(self.data.time) - t0, self.tilt_rad, *self.counts()))
+            self._target = start_rad + frac * (end_rad - start_rad)
+            self._step(steps_per_sample, target=self._target)
+            rows.append((float(self.data.time), self.tilt_rad, *self.counts()))
             if progress is not None:
                 progress.update(1)
-        arr = np.asarray(rows)
-        return Sweep(arr[:, 0], arr[:, 1], arr[:, 2].astype(int), arr[:, 3].astype(int),
-                     arr[:, 4].astype(int), self.n)
+        self._target = end_rad
+        return _sweep_from_rows(rows, self.n)
 
     def sweep_samples(self, duration_s: float, sample_s: float = 0.02, hold_s: float = 0.0) -> int:
         """How many samples `sweep` will take (for progress bars)."""
         steps_per_sample = max(1, int(round(sample_s / self.cfg.timestep)))
         return int(round((duration_s + hold_s) / (steps_per_sample * self.cfg.timestep)))
+
+    def staircase(self, angles_rad, move_s: float = 0.1, hold_s: float = 0.6,
+                  sample_s: float = 0.02, progress=None) -> tuple[Sweep, np.ndarray]:
+        """Step the tilt through `angles_rad`, holding each so the outflow settles (quasi-static).
+
+        Returns every sample and the index of each step's last sample (its settled value). Stops
+        early once the cup is empty: later steps would only cost time.
+        """
+        parts, ends, n = [], [], 0
+        for ang in angles_rad:
+            part = self.sweep(float(ang), move_s, sample_s, hold_s=hold_s)
+            parts.append(part)
+            n += len(part.time_s)
+            ends.append(n - 1)
+            if progress is not None:
+                progress.update(1)
+            if part.inside[-1] == 0:
+                break
+        cat = [np.concatenate([getattr(p, f) for p in parts])
+               for f in ("time_s", "tilt_rad", "inside", "poured", "leaked")]
+        return Sweep(*cat, n_particles=self.n), np.asarray(ends)
+
+
+def _sweep_from_rows(rows: list, n: int) -> Sweep:
+    arr = np.asarray(rows, dtype=float).reshape(-1, 5)
+    return Sweep(arr[:, 0], arr[:, 1], arr[:, 2].astype(int), arr[:, 3].astype(int),
+                 arr[:, 4].astype(int), n)

@@ -52,7 +52,7 @@ class SourceSpec:
     height_m: float = 0.12
     wall_m: float = 0.004
     lip_width_m: float = 0.025  # effective weir width of the pouring lip / spout
-    rgba: tuple[float, float, float, float] = (0.75, 0.2, 0.15, 1.0)
+    rgba: tuple[float, float, float, float] = (0.75, 0.2, 0.15, 0.55)  # see-through: show the level
 
     def __post_init__(self) -> None:
         _require_positive(f"source[{self.name}]", radius_m=self.radius_m,
