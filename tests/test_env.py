@@ -52,7 +52,7 @@ def test_discrete_macro_actions_conserve_volume_and_truncate_at_ten_steps():
     env = PouringEnv(observe_pixels=False)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
-    for step in range(10):
+    for step in range(10):  # noqa: B007  (step is checked after the loop)
         _, _, term, trunc, info = env.step(int(rng.integers(len(MACRO_ACTIONS))))
         assert info["remaining_ml"] + info["in_target_ml"] + info["spilled_ml"] == pytest.approx(300.0)
         assert len(info["audio_chunk"]) == pytest.approx(env.config.macro_duration_s * env.sample_rate, abs=1) or term

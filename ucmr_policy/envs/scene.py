@@ -70,24 +70,28 @@ def look_at_xyaxes(pos: np.ndarray, target: np.ndarray) -> np.ndarray:
     return np.concatenate([right, up])
 
 
+def _stave_ring(n: int, radius: float, height: float, wall: float, z_center: float, attrs: str) -> str:
+    """An open cylinder as n box staves (MuJoCo has no hollow primitive)."""
+    half_width = radius * np.tan(np.pi / n) + wall / 2
+    staves = []
+    for i in range(n):
+        ang = 2 * np.pi * i / n
+        x, y = (radius + wall / 2) * np.cos(ang), (radius + wall / 2) * np.sin(ang)
+        staves.append(f'<geom type="box" size="{wall / 2:.4f} {half_width:.4f} {height / 2:.4f}" '
+                      f'pos="{x:.5f} {y:.5f} {z_center:.4f}" euler="0 0 {ang:.5f}" {attrs}/>')
+    return "".join(staves)
+
+
 def _container_xml(prefix: str, source: SourceSpec, pos: np.ndarray, quat: np.ndarray) -> str:
     """Source container: closed bottom, 12 wall staves, a lip site at the +x rim."""
     r, h, w = source.radius_m, source.height_m, source.wall_m
-    staves = []
-    n = 12
-    for i in range(n):
-        ang = 2 * np.pi * i / n
-        half_width = r * np.tan(np.pi / n) + w / 2
-        staves.append(
-            f'<geom name="{prefix}_wall{i}" type="box" size="{w / 2:.4f} {half_width:.4f} '
-            f'{h / 2:.4f}" pos="{(r + w / 2) * np.cos(ang):.5f} {(r + w / 2) * np.sin(ang):.5f} 0" '
-            f'euler="0 0 {ang:.5f}" material="{prefix}_mat" {PERFORMER_COLLISION} mass="0.02"/>')
+    staves = _stave_ring(12, r, h, w, 0.0, f'material="{prefix}_mat" {PERFORMER_COLLISION} mass="0.02"')
     return f"""
       <body name="{prefix}_container" pos="{_fmt(pos)}" quat="{_fmt(quat)}">
         <geom name="{prefix}_bottom" type="cylinder" size="{r + w:.4f} {w / 2:.4f}"
               pos="0 0 {-h / 2 - w / 2:.4f}" material="{prefix}_mat" {PERFORMER_COLLISION}
               mass="0.05"/>
-        {"".join(staves)}
+        {staves}
         <site name="{prefix}_center" pos="0 0 0" size="0.004" rgba="0 0 0 0"/>
         <site name="{prefix}_lip" pos="{r + w:.4f} 0 {h / 2:.4f}" size="0.004" rgba="0 0 0 0"/>
       </body>"""
@@ -191,22 +195,14 @@ def _human_xml(source: SourceSpec) -> str:
 def _cup_xml(cup: CupSpec) -> str:
     """Target cup: 16 textured staves and a bottom for the eye, one solid cylinder for contacts."""
     r, h, w = cup.radius_m, cup.height_m, cup.wall_m
-    n = 16
-    staves = []
-    for i in range(n):
-        ang = 2 * np.pi * i / n
-        half_width = r * np.tan(np.pi / n) + w / 2
-        staves.append(
-            f'<geom type="box" size="{w / 2:.4f} {half_width:.4f} {h / 2:.4f}" '
-            f'pos="{(r + w / 2) * np.cos(ang):.5f} {(r + w / 2) * np.sin(ang):.5f} {h / 2:.4f}" '
-            f'euler="0 0 {ang:.5f}" material="cup_mat" contype="0" conaffinity="0"/>')
+    staves = _stave_ring(16, r, h, w, h / 2, 'material="cup_mat" contype="0" conaffinity="0"')
     return f"""
   <body name="target_cup" pos="{_fmt(CUP_POS)}">
     <geom name="target_cup_collider" type="cylinder" size="{r + w:.4f} {h / 2:.4f}"
           pos="0 0 {h / 2:.4f}" rgba="0 0 0 0" group="{HIDDEN_GROUP}" {WORLD_COLLISION}/>
     <geom type="cylinder" size="{r + w:.4f} 0.002" pos="0 0 0.002" material="cup_mat"
           contype="0" conaffinity="0"/>
-    {"".join(staves)}
+    {staves}
   </body>"""
 
 
