@@ -83,9 +83,10 @@ def main() -> None:
             "label_share": {n: float(np.mean(labels == k)) for k, n in enumerate(LABEL_NAMES)},
         }
         report[f"{task}/{performer}/{outcome}"] = entry
+        shares = " / ".join(f"{entry['label_share'][n]:.0%}" for n in LABEL_NAMES)
         rows.append(f"| {task} | {performer} | {outcome} | {entry['success_rate']:.0%} | "
                     f"{entry['in_target_ml']:.1f} | {entry['spilled_ml']:.1f} | {entry['target_ml']:.0f} | "
-                    f"{entry['ticks']:.0f} | " + " / ".join(f"{entry['label_share'][n]:.0%}" for n in LABEL_NAMES) + " |")
+                    f"{entry['ticks']:.0f} | {shares} |")
         media = results[0]
         if media["audio"] is not None:
             frames = media["frames"]

@@ -155,9 +155,12 @@ def test_loudness_grows_with_flow_rate(material, label):
     levels = []
     for flow in (5.0, 20.0, 60.0):
         flow_in, flow_out = (flow, 0.0) if label == POUR_IN else (0.0, flow)
-        levels.append(rms_db(render_steady(make_tick(material, flow_in, flow_out))))
-    # Power ~ flow: about +6 dB per quadrupling, +4.8 dB per tripling.
-    assert levels[1] > levels[0] + 3 and levels[2] > levels[1] + 2.5, levels
+        # 3 s per flow: at 5 ml/s only ~1.5 bubbles land per tick, so short renders are noisy.
+        levels.append(rms_db(render_steady(make_tick(material, flow_in, flow_out), n_ticks=60)))
+    # Power ~ flow: +6.0 dB from 5 to 20 ml/s and +4.8 dB from 20 to 60 ml/s (measured over 12
+    # seeds: means 5.7-6.2 and 4.6-4.8, worst 4.3 and 3.9).
+    assert 3.0 < levels[1] - levels[0] < 9.0, levels
+    assert 2.5 < levels[2] - levels[1] < 7.5, levels
 
 
 @pytest.mark.parametrize("material", MATERIALS)
@@ -213,9 +216,13 @@ def test_no_clicks_at_tick_boundaries(material):
     ]
     joined = render(ticks)
     assert _boundary_jump_ratio(joined) < 2.0
-    # The check has teeth: ticks rendered by fresh synthesisers (state lost) click (2.9-3.9).
-    fresh = np.concatenate([render([tick], seed=i) for i, tick in enumerate(ticks)])
-    assert _boundary_jump_ratio(fresh) > 2.0
+    # The check has teeth: a synthesiser that loses its state every tick clicks (2.9-3.9).
+    synth = PouringSynth(AudioConfig(), np.random.default_rng(0))
+    forgetful = []
+    for i, tick in enumerate(ticks):
+        synth.reset(np.random.default_rng(i))
+        forgetful.append(synth.render(tick))
+    assert _boundary_jump_ratio(np.concatenate(forgetful)) > 2.0
 
 
 def test_motor_tones_continue_in_phase_across_ticks():

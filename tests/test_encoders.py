@@ -4,16 +4,13 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # until the project is pip-installed
-
-from ucmr_policy.encoders import (  # noqa: E402
+from ucmr_policy.encoders import (
     HUMAN,
     ROBOT,
     UCMR,
@@ -25,9 +22,9 @@ from ucmr_policy.encoders import (  # noqa: E402
     make_encoder,
     simsiam_loss,
 )
-from ucmr_policy.encoders.augment import AugmentConfig, augment_batch  # noqa: E402
-from ucmr_policy.encoders.synthetic import SyntheticConfig, make_synthetic_training_set  # noqa: E402
-from ucmr_policy.encoders.train import (  # noqa: E402
+from ucmr_policy.encoders.augment import AugmentConfig, augment_batch
+from ucmr_policy.encoders.synthetic import SyntheticConfig, make_synthetic_training_set
+from ucmr_policy.encoders.train import (
     DatasetConfig,
     EncoderTrainConfig,
     StageConfig,
@@ -36,6 +33,15 @@ from ucmr_policy.encoders.train import (  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 TINY_MODEL = UCMRConfig(backbone="resnet_small", image_size=32, proj_dim=64, pred_dim=16)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    """Tiny tensors run fastest on one thread, and a shared 2-core box slows multi-threaded OMP badly."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
 
 
 # ---------------------------------------------------------------- Task-Performer Mixup
@@ -53,17 +59,17 @@ def _task_and_aux(n=6, size=32):
         ch = 0 if performer[i] == HUMAN else 2
         task[i, ch, 24:30, 4:28] = 200
         r, c = SLOTS[labels[i]]
-        task[i, 1, r:r + 6, c:c + 6] = 250
+        task[i, 1, r : r + 6, c : c + 6] = 250
     aux = torch.zeros(8, 3, size, size, dtype=torch.uint8)
     aux_perf = torch.tensor([HUMAN] * 4 + [ROBOT] * 4)
     for j in range(4):
-        aux[j, 0, 8:14, 4 + 6 * j:10 + 6 * j] = 180
-        aux[4 + j, 2, 8:14, 4 + 6 * j:10 + 6 * j] = 180
+        aux[j, 0, 8:14, 4 + 6 * j : 10 + 6 * j] = 180
+        aux[4 + j, 2, 8:14, 4 + 6 * j : 10 + 6 * j] = 180
     return task, performer, labels, aux, aux_perf
 
 
 def _label_from_pixels(img):
-    return int(np.argmax([img[1, r:r + 6, c:c + 6].mean() for r, c in SLOTS]))
+    return int(np.argmax([img[1, r : r + 6, c : c + 6].mean() for r, c in SLOTS]))
 
 
 @pytest.mark.parametrize("mode", ["blend", "composite"])
@@ -144,8 +150,9 @@ def test_augment_shapes_flip_and_identity():
     assert torch.allclose(augment_batch(x, flip, 24), x.flip(-1), atol=1e-5)
     gray = augment_batch(x, dataclasses.replace(AugmentConfig.none(), grayscale_p=1.0), 24)
     assert torch.allclose(gray[:, 0], gray[:, 1]) and torch.allclose(gray[:, 1], gray[:, 2])
-    views = augment_batch(x[:1].expand(4, -1, -1, -1), AugmentConfig(crop_p=1.0), 16,
-                          torch.Generator().manual_seed(0))
+    views = augment_batch(
+        x[:1].expand(4, -1, -1, -1), AugmentConfig(crop_p=1.0), 16, torch.Generator().manual_seed(0)
+    )
     assert views.shape == (4, 3, 16, 16) and not torch.allclose(views[0], views[1])  # per-image params
 
 
@@ -205,8 +212,11 @@ def test_save_load_identical_outputs(tmp_path):
 
 # ---------------------------------------------------------------- data validation
 def _tiny_set(**overrides) -> EncoderTrainingSet:
-    ds = make_synthetic_training_set(SyntheticConfig(image_size=32, episodes_per_performer=6, frames_per_episode=10,
-                                                     aux_per_performer=20, seed=0))
+    ds = make_synthetic_training_set(
+        SyntheticConfig(
+            image_size=32, episodes_per_performer=6, frames_per_episode=10, aux_per_performer=20, seed=0
+        )
+    )
     return dataclasses.replace(ds, **overrides)
 
 
@@ -217,8 +227,10 @@ def test_bad_inputs_raise_one_clear_error(tmp_path):
         "no audio labels": dict(audio_label=None),
         "outside": dict(audio_label=np.full(len(ds), -1)),
         "only one audio class": dict(audio_label=np.zeros(len(ds), dtype=np.int64)),
-        "no auxiliary robot images": dict(aux_images=ds.aux_images[ds.aux_performer == HUMAN],
-                                          aux_performer=ds.aux_performer[ds.aux_performer == HUMAN]),
+        "no auxiliary robot images": dict(
+            aux_images=ds.aux_images[ds.aux_performer == HUMAN],
+            aux_performer=ds.aux_performer[ds.aux_performer == HUMAN],
+        ),
         "no auxiliary human images": dict(aux_images=ds.aux_images[:0], aux_performer=ds.aux_performer[:0]),
     }
     for message, change in cases.items():
@@ -242,11 +254,20 @@ def test_config_presets_parse_and_unknown_keys_fail(tmp_path):
     import draccus
 
     for scale in ("cpu", "paper"):
-        cfg = draccus.parse(EncoderTrainConfig, config_path=REPO / f"recipes/configs/encoder_{scale}.yaml", args=[])
+        cfg = draccus.parse(
+            EncoderTrainConfig, config_path=REPO / f"recipes/configs/encoder_{scale}.yaml", args=[]
+        )
         assert cfg.lr == 2e-4 and cfg.model.feature_dim == 512
-    paper = draccus.parse(EncoderTrainConfig, config_path=REPO / "recipes/configs/encoder_paper.yaml", args=[])
+    paper = draccus.parse(
+        EncoderTrainConfig, config_path=REPO / "recipes/configs/encoder_paper.yaml", args=[]
+    )
     assert (paper.model.backbone, paper.model.image_size) == ("resnet50", 244)
-    assert (paper.con.epochs, paper.con.batch_size, paper.crom.epochs, paper.crom.batch_size) == (100, 64, 400, 32)
+    assert (paper.con.epochs, paper.con.batch_size, paper.crom.epochs, paper.crom.batch_size) == (
+        100,
+        64,
+        400,
+        32,
+    )
     bad = tmp_path / "bad.yaml"
     bad.write_text("con:\n  epoch: 3\n")
     with pytest.raises(Exception, match="epoch"):
@@ -257,14 +278,24 @@ def test_config_presets_parse_and_unknown_keys_fail(tmp_path):
 
 # ---------------------------------------------------------------- training
 def _tiny_cfg(out: Path, con: int, crom: int, **kw) -> EncoderTrainConfig:
-    return EncoderTrainConfig(model=TINY_MODEL, dataset=DatasetConfig(holdout_fraction=0.25),
-                              con=StageConfig(con, 32), crom=StageConfig(crom, 16), output_dir=str(out),
-                              progress=False, cpu=True, **kw)
+    return EncoderTrainConfig(
+        model=TINY_MODEL,
+        dataset=DatasetConfig(holdout_fraction=0.25),
+        con=StageConfig(con, 32),
+        crom=StageConfig(crom, 16),
+        output_dir=str(out),
+        progress=False,
+        cpu=True,
+        **kw,
+    )
 
 
 def test_tiny_run_learns_proxy_task_above_chance(tmp_path):
-    ds = make_synthetic_training_set(SyntheticConfig(image_size=32, episodes_per_performer=10, frames_per_episode=12,
-                                                     aux_per_performer=30, seed=1))
+    ds = make_synthetic_training_set(
+        SyntheticConfig(
+            image_size=32, episodes_per_performer=10, frames_per_episode=12, aux_per_performer=30, seed=1
+        )
+    )
     cfg = dataclasses.replace(_tiny_cfg(tmp_path / "run", con=1, crom=6), lr=1e-3)
     result = train(cfg, ds)
     _, held = ds.split_by_episode(0.25, seed=0)
@@ -291,7 +322,9 @@ def test_resume_after_kill_continues_and_matches_uninterrupted(tmp_path):
     assert resumed.epochs_run == [("con", 2), ("crom", 1)]  # epoch 1 is not redone
     assert [(h["stage"], h["epoch"]) for h in resumed.history] == [("con", 1), ("con", 2), ("crom", 1)]
     straight = train(dataclasses.replace(cfg, output_dir=str(tmp_path / "b")), ds)
-    for (k, a), b in zip(resumed.model.state_dict().items(), straight.model.state_dict().values(), strict=True):
+    for (k, a), b in zip(
+        resumed.model.state_dict().items(), straight.model.state_dict().values(), strict=True
+    ):
         assert torch.equal(a, b), k
     again = train(cfg, ds)  # a finished run has nothing left to do
     assert again.epochs_run == []

@@ -9,10 +9,10 @@ model:
   proj_dim: 512
   pred_dim: 128
 con:
-  epochs: 20
+  epochs: 10                 # paper 100 (§4.1.1); the ConLoss converges in a few epochs at this size
   batch_size: 64             # §4.1.1
 crom:
-  epochs: 40
+  epochs: 20                 # paper 400 (§4.1.1)
   batch_size: 32             # §4.1.1
 lr: 0.0002                   # §4.1.1 Adam
 mixup:
@@ -23,5 +23,5 @@ dataset:
   holdout_fraction: 0.2
   synthetic_cfg:
     image_size: 64
-eval_every: 10
+eval_every: 5
 output_dir: outputs/encoder_cpu

@@ -15,8 +15,9 @@ audible and measurable, because each category comes from a different physical so
 
 Filter states, bubble tails, grain tails and oscillator phases carry over between ticks, so
 consecutive renders join without clicks; one `np.random.Generator` drives everything, so the
-same seed and tick sequence give bit-identical audio. Work per tick is a handful of numpy calls
-(no per-sample Python), which keeps a 50 ms tick at 48 kHz well under a millisecond.
+same seed and tick sequence give bit-identical audio. Work per tick is a few dozen numpy calls
+and no per-sample Python: on the 2-core dev VM a 50 ms tick at 48 kHz costs ~0.05-0.1 ms when
+idle or spilling and ~0.2-0.35 ms while filling (bubbles and the re-tuned resonator dominate).
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ MINNAERT_HZ_M = 3.29
 BUBBLE_DAMPING_LINEAR = 0.13
 BUBBLE_DAMPING_POWER = 0.0072
 
+CALIBRATION_RATE_HZ = 48_000  # the levels in AudioConfig were calibrated at this rate
 _UNIFORM_TO_UNIT_VARIANCE = math.sqrt(12.0)  # uniform on [-0.5, 0.5) has variance 1/12
 _SILENT = 1e-10  # a filter state below this (about -200 dBFS) is treated as rung out
 
@@ -73,8 +75,8 @@ class AudioConfig:
 
     # Water into the cup.
     water_impact_noise_level: float = 0.045  # broadband stream-impact noise at reference flow
-    bubble_level: float = 0.2  # peak amplitude of a bubble at reference speed
-    bubbles_per_ml: float = 15.0  # bubbles entrained per ml landing in the cup
+    bubble_level: float = 0.32  # peak amplitude of a bubble at reference speed
+    bubbles_per_ml: float = 6.0  # audible bubbles per ml landing in the cup (120/s at 20 ml/s)
     max_bubble_rate_hz: float = 1500.0  # entrainment saturates; also bounds the cost of a tick
     bubble_radius_range_m: tuple[float, float] = (0.6e-3, 3.5e-3)  # 5.5 kHz .. 0.94 kHz
     # Size density ~ r^-alpha: Deane & Stokes (2002) measured alpha ~ 10/3 above ~1 mm under
@@ -84,6 +86,8 @@ class AudioConfig:
     # above, k = 0 makes the bubble layer nearly white, so no bubble bump competes with the air
     # column for the spectral peak (and the resonated level stays flat over the fill).
     bubble_amplitude_exponent: float = 0.0
+    bubble_amplitude_spread: tuple[float, float] = (0.5, 1.0)  # random entrainment strength ...
+    bubble_amplitude_levels: int = 4  # ... drawn from this many pre-rendered levels
     bubble_chirp: float = 0.1  # xi in f(t) = f0 (1 + xi d t): a rising bubble's pitch creeps up
     bubble_bank_size: int = 48  # radii are drawn from a pre-rendered log-spaced bank
     bubble_tail_level: float = 1e-3  # bubbles are truncated once decayed to -60 dB
@@ -115,6 +119,7 @@ class AudioConfig:
             "sample_rate", "room_noise_corner_hz", "room_noise_loop_s", "motor_hum_hz",
             "reference_flow_ml_s", "reference_impact_speed_m_s", "min_impact_speed_m_s",
             "bubbles_per_ml", "max_bubble_rate_hz", "bubble_bank_size", "bubble_tail_level",
+            "bubble_amplitude_levels",
             "sand_grains_per_ml", "sand_hiss_highpass_hz", "resonator_updates_per_tick",
             "gain_ramp_s", "fill_compensation_hz", "max_resonance_fraction",
         )  # fmt: skip
@@ -133,13 +138,14 @@ class AudioConfig:
             raise ValueError("AudioConfig.water_resonance_q and sand_resonance_q need one Q per mode")
         if min(self.water_resonance_q + self.sand_resonance_q) <= 0.5:
             raise ValueError("AudioConfig resonance Q values must exceed 0.5 (a resonance)")
-        for name in ("bubble_radius_range_m", "grain_duration_range_s", "water_splash_band_hz"):
+        ranges = (
+            "bubble_radius_range_m", "bubble_amplitude_spread", "grain_duration_range_s",
+            "water_splash_band_hz",
+        )  # fmt: skip
+        for name in ranges:
             low, high = getattr(self, name)
             if not 0 < low <= high:
                 raise ValueError(f"AudioConfig.{name} must be (low, high) with 0 < low <= high")
-        nyquist = self.sample_rate / 2
-        if self.water_splash_band_hz[1] >= nyquist or self.sand_hiss_highpass_hz >= nyquist:
-            raise ValueError("AudioConfig table filter frequencies must lie below Nyquist")
         if self.max_resonance_fraction >= 1 or self.motor_hum_fraction > 1:
             raise ValueError("AudioConfig max_resonance_fraction < 1, motor_hum_fraction <= 1")
 
@@ -182,42 +188,51 @@ _TICK_NUMBERS = (
 _TICK_POSITIVE = frozenset({"duration_s", "cup_radius_m"})
 
 
-def _ramp(previous: float, target: float, n: int, ramp_n: int) -> float | np.ndarray:
-    """Gain envelope for one tick: `previous` slides to `target` over the first `ramp_n` samples.
+def _ramp(previous: float, target: float, n: int, shape: np.ndarray) -> float | np.ndarray:
+    """Gain envelope for one tick: `previous` slides to `target` along `shape` (0 -> 1).
 
     Returns a scalar when nothing changes, which keeps the common steady-state case cheap.
     """
     if previous == target:
         return target
     envelope = np.full(n, target)
-    m = min(ramp_n, n)
-    envelope[:m] = np.linspace(previous, target, m + 1)[1:]
+    m = min(shape.size, n)
+    envelope[:m] = previous + (target - previous) * shape[:m]
     return envelope
 
 
 class _BubbleBank:
     """Minnaert bubbles as damped, slightly rising sinusoids (van den Doel 2005).
 
-    The bank holds one pre-rendered waveform per radius; a tick adds its Poisson arrivals by
-    slicing (a loop over bubbles, not samples) and keeps the part that rings past the tick end.
+    The bank holds pre-rendered waveforms for every (radius, amplitude level); a tick adds its
+    Poisson arrivals by slicing (a loop over bubbles, not samples), scales them by the tick's
+    gain in one multiply, and keeps the part that rings past the tick end for the next tick.
     """
 
     def __init__(self, config: AudioConfig) -> None:
         fs = config.sample_rate
         r_min, r_max = config.bubble_radius_range_m
         radii = np.geomspace(r_min, r_max, config.bubble_bank_size)
-        f0 = np.minimum(MINNAERT_HZ_M / radii, config.max_resonance_fraction * fs / 2)
+        f0 = MINNAERT_HZ_M / radii
         damping = BUBBLE_DAMPING_LINEAR * f0 + BUBBLE_DAMPING_POWER * f0**1.5
-        self.lengths = np.ceil(-math.log(config.bubble_tail_level) / damping * fs).astype(int)
-        t = np.arange(self.lengths.max()) / fs
+        lengths = np.ceil(-math.log(config.bubble_tail_level) / damping * fs).astype(int)
+        t = np.arange(lengths.max()) / fs
         phase = 2 * np.pi * f0[:, None] * (t + 0.5 * config.bubble_chirp * damping[:, None] * t**2)
         amplitude = (radii / r_max) ** config.bubble_amplitude_exponent
-        # Bank entries are log-spaced, so density r^-alpha per unit r is r^(1 - alpha) per entry.
-        weights = radii ** (1.0 - config.bubble_size_exponent)
-        self._cumulative = np.cumsum(weights) / weights.sum()
         waveforms = amplitude[:, None] * np.exp(-damping[:, None] * t) * np.sin(phase)
-        self.waveforms = [w[:length] for w, length in zip(waveforms, self.lengths.tolist(), strict=True)]
-        self.max_length = int(self.lengths.max())
+        self._levels = np.linspace(*config.bubble_amplitude_spread, config.bubble_amplitude_levels)
+        self.waveforms = [
+            level * waveform[:length]
+            for waveform, length in zip(waveforms, lengths.tolist(), strict=True)
+            for level in self._levels
+        ]  # index = radius_index * n_levels + level_index
+        self.lengths = np.repeat(lengths, self._levels.size)
+        self.max_length = int(lengths.max())
+        # Bank radii are log-spaced, so density r^-alpha per unit r is r^(1 - alpha) per entry.
+        weights = radii ** (1.0 - config.bubble_size_exponent)
+        weights[f0 > config.max_resonance_fraction * fs / 2] = 0.0  # too high for this rate
+        self._audible = bool(weights.sum() > 0)
+        self._cumulative = np.cumsum(weights) / max(weights.sum(), 1e-300)
         self.reset()
 
     def reset(self) -> None:
@@ -229,21 +244,22 @@ class _BubbleBank:
 
     def render(self, rng: np.random.Generator, n: int, count: int, gain: float) -> np.ndarray | None:
         """`count` bubbles starting uniformly within the tick (Poisson arrivals given the count)."""
+        count = count if self._audible else 0
         if count == 0 and not self.ringing:
             return None
         buffer = np.zeros(n + self.max_length)
-        buffer[: self._tail.size] += self._tail
         end = self._tail.size
         if count:
             starts = rng.integers(0, n, count)
-            which = np.searchsorted(self._cumulative, rng.random(count))
-            amplitudes = gain * rng.uniform(0.5, 1.0, count)
-            for start, index, amplitude in zip(
-                starts.tolist(), which.tolist(), amplitudes.tolist(), strict=True
-            ):
-                waveform = self.waveforms[index]
-                buffer[start : start + waveform.size] += amplitude * waveform
-                end = max(end, start + waveform.size)
+            radius_index = np.searchsorted(self._cumulative, rng.random(count), side="right")
+            which = radius_index * self._levels.size + rng.integers(0, self._levels.size, count)
+            stops = starts + self.lengths[which]
+            end = max(end, int(stops.max()))
+            waveforms = self.waveforms
+            for start, stop, index in zip(starts.tolist(), stops.tolist(), which.tolist(), strict=True):
+                buffer[start:stop] += waveforms[index]
+            buffer *= gain
+        buffer[: self._tail.size] += self._tail
         self._tail = buffer[n:end]
         return buffer[:n]
 
@@ -297,7 +313,7 @@ class _AirColumnResonator:
     def __init__(self, config: AudioConfig) -> None:
         self._fs = config.sample_rate
         self._order = 2 * config.n_modes
-        self._max_hz = config.max_resonance_fraction * config.sample_rate / 2
+        self._max_hz = config.max_resonance_fraction * config.sample_rate / 2  # higher modes dropped
         self._blocks = config.resonator_updates_per_tick
         self.reset()
 
@@ -323,7 +339,9 @@ class _AirColumnResonator:
             position = (block + 0.5) / blocks
             denominator = [1.0]
             for inv_start, inv_end, mode_q in zip(inverse_start, inverse_end, q, strict=True):
-                freq = min(1.0 / ((1 - position) * inv_start + position * inv_end), self._max_hz)
+                freq = 1.0 / ((1 - position) * inv_start + position * inv_end)
+                if freq > self._max_hz:  # not representable at this sample rate: no pole
+                    continue
                 radius = math.exp(-math.pi * freq / (mode_q * fs))
                 b1 = -2.0 * radius * math.cos(2.0 * math.pi * freq / fs)
                 b2 = radius * radius
@@ -332,7 +350,8 @@ class _AirColumnResonator:
                     product[i + 1] += coefficient * b1
                     product[i + 2] += coefficient * b2
                 denominator = product
-            a = np.array(denominator)
+            a = np.zeros(order + 1)
+            a[: len(denominator)] = denominator  # fixed order, so the state keeps its meaning
             # Transposed-direct-form state that continues the past outputs under the new a:
             # zi[k] = -sum_j a[k + 1 + j] y[-1 - j].
             zi = -np.convolve(a[1:], self._recent)[order - 1 :]
@@ -380,14 +399,20 @@ class PouringSynth:
     def __init__(self, config: AudioConfig, rng: np.random.Generator) -> None:
         self.config = config
         fs = config.sample_rate
-        self._ramp_n = max(1, round(config.gain_ramp_s * fs))
+        ramp_n = max(1, round(config.gain_ramp_s * fs))
+        self._ramp_shape = np.arange(1, ramp_n + 1) / ramp_n
+        self._noise_scale = _UNIFORM_TO_UNIT_VARIANCE * math.sqrt(fs / CALIBRATION_RATE_HZ)
         self._room_loop = _room_noise_loop(config)
         self._bubbles = _BubbleBank(config)
         self._grains_in = _GrainTrain(config)
         self._grains_out = _GrainTrain(config)
         self._resonator = _AirColumnResonator(config)
-        self._splash = _FixedFilter(*scipy.signal.butter(2, config.water_splash_band_hz, "bandpass", fs=fs))
-        self._hiss = _FixedFilter(*scipy.signal.butter(2, config.sand_hiss_highpass_hz, "highpass", fs=fs))
+        # At low sample rates (the env allows 8 kHz) the table filters move below Nyquist.
+        splash_low, splash_high = config.water_splash_band_hz
+        splash_band = (min(splash_low, 0.45 * fs), min(splash_high, 0.9 * fs / 2))
+        hiss_cutoff = min(config.sand_hiss_highpass_hz, fs / 4)
+        self._splash = _FixedFilter(*scipy.signal.butter(2, splash_band, "bandpass", fs=fs))
+        self._hiss = _FixedFilter(*scipy.signal.butter(2, hiss_cutoff, "highpass", fs=fs))
         self._hum_step = 2 * np.pi * config.motor_hum_hz / fs
         self._hum_amplitude = math.sqrt(2 * config.motor_hum_fraction)  # unit-RMS tone mix
         self._whine_amplitude = math.sqrt(2 * (1 - config.motor_hum_fraction))
@@ -424,10 +449,14 @@ class PouringSynth:
     # -- sources -------------------------------------------------------------------------------
 
     def _white(self, n: int) -> np.ndarray:
-        """Unit-variance uniform noise: 3x cheaper than Gaussian, and Gaussian once filtered."""
+        """Uniform noise (3x cheaper than Gaussian, and Gaussian once filtered).
+
+        Unit variance at 48 kHz; at other rates the variance scales with the rate so the power
+        spectral density, and with it the level of every filtered noise, stays the same.
+        """
         x = self._rng.random(n)
         x -= 0.5
-        x *= _UNIFORM_TO_UNIT_VARIANCE
+        x *= self._noise_scale
         return x
 
     def _room_noise(self, n: int) -> np.ndarray:
@@ -446,7 +475,7 @@ class PouringSynth:
         """
         config = self.config
         n = out.size
-        speed = _ramp(self._joint_speed, joint_speed, n, self._ramp_n)
+        speed = _ramp(self._joint_speed, joint_speed, n, self._ramp_shape)
         self._joint_speed = joint_speed
         if joint_speed == 0 and np.max(speed) == 0:
             return
@@ -491,7 +520,7 @@ class PouringSynth:
         noise_gain = noise_gain * gain if water else 0.0
         if noise_gain > 0 or self._impact_noise_gain > 0:
             excitation = self._white(n)
-            excitation *= _ramp(self._impact_noise_gain, noise_gain, n, self._ramp_n)
+            excitation *= _ramp(self._impact_noise_gain, noise_gain, n, self._ramp_shape)
         self._impact_noise_gain = noise_gain
 
         bubble_rate = min(config.bubbles_per_ml * flow, config.max_bubble_rate_hz) if water else 0.0
@@ -525,7 +554,7 @@ class PouringSynth:
         splash_gain = splash_gain * gain if water else 0.0
         if splash_gain > 0 or self._splash_gain > 0:
             splash = self._white(n)
-            splash *= _ramp(self._splash_gain, splash_gain, n, self._ramp_n)
+            splash *= _ramp(self._splash_gain, splash_gain, n, self._ramp_shape)
             out += self._splash.process(splash)
         elif self._splash.ringing:
             out += self._splash.process(np.zeros(n))

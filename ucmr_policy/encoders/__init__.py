@@ -1,8 +1,8 @@
 """Image encoders: one interface (`ImageEncoder`, `make_encoder`) for UCMR and the baselines.
 
-    from ucmr_policy.encoders import make_encoder
-    enc = make_encoder("ucmr", path="outputs/encoder_cpu/encoder")   # or a Hub repo id
-    feats = enc(images_uint8_bchw)                                    # (B, 512)
+from ucmr_policy.encoders import make_encoder
+enc = make_encoder("ucmr", path="outputs/encoder_cpu/encoder")   # or a Hub repo id
+feats = enc(images_uint8_bchw)                                    # (B, 512)
 """
 
 from ucmr_policy.encoders.base import (

@@ -62,8 +62,9 @@ def random_affine(n: int, cfg: AugmentConfig, aspect: float, device, generator=N
     return theta
 
 
-def augment_batch(images: torch.Tensor, cfg: AugmentConfig, out_size: int,
-                  generator: torch.Generator | None = None) -> torch.Tensor:
+def augment_batch(
+    images: torch.Tensor, cfg: AugmentConfig, out_size: int, generator: torch.Generator | None = None
+) -> torch.Tensor:
     """float (B,3,H,W) in [0,1] -> one random view per image, (B,3,out_size,out_size) in [0,1]."""
     b, _, h, w = images.shape
     theta = random_affine(b, cfg, aspect=w / h, device=images.device, generator=generator)

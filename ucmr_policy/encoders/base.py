@@ -52,8 +52,13 @@ class ImageEncoder(nn.Module):
         x = images.to(self._mean.device)
         x = x.float() / 255.0 if x.dtype == torch.uint8 else x.float()
         if x.shape[-2:] != (self.image_size, self.image_size):
-            x = F.interpolate(x, size=(self.image_size, self.image_size), mode="bilinear", antialias=True,
-                              align_corners=False)
+            x = F.interpolate(
+                x,
+                size=(self.image_size, self.image_size),
+                mode="bilinear",
+                antialias=True,
+                align_corners=False,
+            )
         return (x - self._mean) / self._std
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:

@@ -43,9 +43,12 @@ class SimpleCNNEncoder(ImageEncoder):
         super().__init__()
         self.image_size, self.feature_dim = image_size, feature_dim
         self.convs = nn.Sequential(
-            nn.Conv2d(3, 32, 8, stride=4), nn.ReLU(),
-            nn.Conv2d(32, 64, 4, stride=2), nn.ReLU(),
-            nn.Conv2d(64, 64, 3, stride=1), nn.ReLU(),
+            nn.Conv2d(3, 32, 8, stride=4),
+            nn.ReLU(),
+            nn.Conv2d(32, 64, 4, stride=2),
+            nn.ReLU(),
+            nn.Conv2d(64, 64, 3, stride=1),
+            nn.ReLU(),
         )
         with torch.no_grad():
             n_flat = self.convs(torch.zeros(1, 3, image_size, image_size)).numel()

@@ -63,8 +63,10 @@ class CheckpointManager:
         tmp, old = self.root / "last.tmp", self.root / "last.old"
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir(parents=True)
-        save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()},
-                  str(tmp / "model.safetensors"))
+        save_file(
+            {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()},
+            str(tmp / "model.safetensors"),
+        )
         tensors, meta = optimizer_state_to_safetensors(optimizer.state_dict())
         save_file(tensors, str(tmp / "optimizer.safetensors"), metadata=meta)
         (tmp / "state.json").write_text(json.dumps(state, indent=2, default=str))

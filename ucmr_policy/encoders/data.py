@@ -49,7 +49,9 @@ class EncoderTrainingSet:
             problems.append("no training images")
         labels = self.audio_label
         if labels is None or len(labels) == 0:
-            problems.append("no audio labels: the proxy task needs one audio class per frame (noise/pour in/pour out)")
+            problems.append(
+                "no audio labels: the proxy task needs one audio class per frame (noise/pour in/pour out)"
+            )
         else:
             if len(labels) != n:
                 problems.append(f"audio_label has {len(labels)} entries for {n} images")
@@ -67,28 +69,43 @@ class EncoderTrainingSet:
         if bad_perf:
             problems.append(f"performer tags must be 0 (human) or 1 (robot), got {bad_perf}")
         if len(self.aux_images) != len(self.aux_performer):
-            problems.append(f"{len(self.aux_images)} aux images but {len(self.aux_performer)} aux performer tags")
-        if len(self.aux_images) and (self.aux_images.ndim != 4 or self.aux_images.shape[1:] != self.images.shape[1:]
-                                     or self.aux_images.dtype != np.uint8):
-            problems.append(f"aux images must be uint8 {self.images.shape[1:]}, got {self.aux_images.shape} "
-                            f"{self.aux_images.dtype}")
+            problems.append(
+                f"{len(self.aux_images)} aux images but {len(self.aux_performer)} aux performer tags"
+            )
+        if len(self.aux_images) and (
+            self.aux_images.ndim != 4
+            or self.aux_images.shape[1:] != self.images.shape[1:]
+            or self.aux_images.dtype != np.uint8
+        ):
+            problems.append(
+                f"aux images must be uint8 {self.images.shape[1:]}, got {self.aux_images.shape} "
+                f"{self.aux_images.dtype}"
+            )
         for p in sorted(set(np.unique(self.performer).tolist()) & set(PERFORMER_NAMES)):
             other = 1 - p
             if not np.any(self.aux_performer == other):
                 problems.append(
                     f"no auxiliary {PERFORMER_NAMES[other]} images: Task-Performer Mixup mixes every "
-                    f"{PERFORMER_NAMES[p]} frame with an empty-handed {PERFORMER_NAMES[other]} frame")
+                    f"{PERFORMER_NAMES[p]} frame with an empty-handed {PERFORMER_NAMES[other]} frame"
+                )
         if problems:
             raise ValueError("invalid encoder training set:\n  - " + "\n  - ".join(problems))
         return self
 
     def subset(self, mask: np.ndarray) -> EncoderTrainingSet:
         """Rows where `mask` is true; the aux pools are shared."""
-        return EncoderTrainingSet(self.images[mask], self.audio_label[mask], self.performer[mask],
-                                  self.episode_index[mask], self.aux_images, self.aux_performer)
+        return EncoderTrainingSet(
+            self.images[mask],
+            self.audio_label[mask],
+            self.performer[mask],
+            self.episode_index[mask],
+            self.aux_images,
+            self.aux_performer,
+        )
 
-    def split_by_episode(self, holdout_fraction: float = 0.2, seed: int = 0
-                         ) -> tuple[EncoderTrainingSet, EncoderTrainingSet]:
+    def split_by_episode(
+        self, holdout_fraction: float = 0.2, seed: int = 0
+    ) -> tuple[EncoderTrainingSet, EncoderTrainingSet]:
         """(train, held-out) with whole episodes held out, the same fraction per performer.
 
         Whole episodes, because neighbouring frames of one episode are near-duplicates; per performer,

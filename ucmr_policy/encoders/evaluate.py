@@ -19,21 +19,28 @@ def to_model_tensor(images_hwc: np.ndarray, size: int, chunk: int = 256) -> torc
         return t
     out = []
     for i in range(0, len(t), chunk):
-        x = F.interpolate(t[i:i + chunk].float(), size=(size, size), mode="bilinear", antialias=True,
-                          align_corners=False)
+        x = F.interpolate(
+            t[i : i + chunk].float(), size=(size, size), mode="bilinear", antialias=True, align_corners=False
+        )
         out.append(x.round().clamp(0, 255).to(torch.uint8))
     return torch.cat(out)
 
 
 @torch.no_grad()
-def encode_dataset(fn, images: torch.Tensor, performer: torch.Tensor, mixup: TaskPerformerMixup | None,
-                   device, batch_size: int = 256) -> torch.Tensor:
+def encode_dataset(
+    fn,
+    images: torch.Tensor,
+    performer: torch.Tensor,
+    mixup: TaskPerformerMixup | None,
+    device,
+    batch_size: int = 256,
+) -> torch.Tensor:
     """Apply `fn` (features or logits) to every image, mixed with a fixed draw if `mixup` is given."""
     gen = torch.Generator(device=device).manual_seed(EVAL_MIX_SEED)
     outs = []
     for i in range(0, len(images), batch_size):
-        x = images[i:i + batch_size].to(device)
-        x = mixup(x, performer[i:i + batch_size].to(device), generator=gen) if mixup is not None else x
+        x = images[i : i + batch_size].to(device)
+        x = mixup(x, performer[i : i + batch_size].to(device), generator=gen) if mixup is not None else x
         outs.append(fn(x).float().cpu())
     return torch.cat(outs)
 
@@ -47,7 +54,9 @@ def classifier_accuracy(model, images, performer, labels, mixup, device, batch_s
     return float((logits.argmax(1) == torch.as_tensor(labels)).float().mean())
 
 
-def extract_features(encoder: ImageEncoder, images, performer, mixup, device, batch_size: int = 256) -> np.ndarray:
+def extract_features(
+    encoder: ImageEncoder, images, performer, mixup, device, batch_size: int = 256
+) -> np.ndarray:
     was_training = encoder.training
     encoder.eval()
     feats = encode_dataset(encoder, images, performer, mixup, device, batch_size)
@@ -65,10 +74,28 @@ def fit_linear_probe(train_feats: np.ndarray, train_labels: np.ndarray, seed: in
     return probe.fit(train_feats, train_labels)
 
 
-def linear_probe_accuracy(encoder, train, held, train_mixup, held_mixup, size: int, device, seed: int = 0) -> float:
-    """Fit a probe on the train split's (mixed) features, score it on the held-out episodes."""
-    tr_img, he_img = to_model_tensor(train.images, size), to_model_tensor(held.images, size)
-    tr = extract_features(encoder, tr_img, torch.as_tensor(train.performer), train_mixup, device)
-    he = extract_features(encoder, he_img, torch.as_tensor(held.performer), held_mixup, device)
-    probe = fit_linear_probe(tr, train.audio_label, seed)
-    return float((probe.predict(he) == held.audio_label).mean())
+def linear_probe_accuracy(
+    encoder,
+    train_images,
+    train_perf,
+    train_labels,
+    held_images,
+    held_perf,
+    held_labels,
+    mixup,
+    device,
+    seed: int = 0,
+) -> dict:
+    """Fit a probe on frozen features of the mixed train frames; score it on held-out frames.
+
+    Returns accuracy on mixed held-out frames (the proxy task, as the classifier head is scored) and
+    on unmixed ones.
+    """
+    tr = extract_features(encoder, train_images, train_perf, mixup, device)
+    probe = fit_linear_probe(tr, np.asarray(train_labels), seed)
+    held_labels = np.asarray(held_labels)
+    out = {}
+    for key, mix in (("heldout_acc_mixed", mixup), ("heldout_acc_unmixed", None)):
+        he = extract_features(encoder, held_images, held_perf, mix, device)
+        out[key] = float((probe.predict(he) == held_labels).mean())
+    return out

@@ -63,13 +63,15 @@ class TaskPerformerMixup:
                 raise ValueError(f"performer tag {p} is not 0 (human) or 1 (robot)")
             other = 1 - p
             if len(self.pools[other]) == 0:
+                need, have = PERFORMER_NAMES[other], PERFORMER_NAMES[p]
                 raise ValueError(
-                    f"Task-Performer Mixup needs auxiliary {PERFORMER_NAMES[other]} images to mix with the "
-                    f"{PERFORMER_NAMES[p]} training images, but the {PERFORMER_NAMES[other]} aux pool is empty"
+                    f"Task-Performer Mixup needs auxiliary {need} images to mix with the {have} training "
+                    f"images, but the {need} aux pool is empty"
                 )
 
-    def __call__(self, images: torch.Tensor, performer: torch.Tensor,
-                 generator: torch.Generator | None = None) -> torch.Tensor:
+    def __call__(
+        self, images: torch.Tensor, performer: torch.Tensor, generator: torch.Generator | None = None
+    ) -> torch.Tensor:
         """uint8 (B,3,H,W) task images + (B,) performer tags -> mixed float images in [0, 1].
 
         The pools must be on the images' device (see `to`); `generator` makes the draw reproducible.

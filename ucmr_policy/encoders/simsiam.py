@@ -14,16 +14,23 @@ from torch import nn
 def projector(in_dim: int, dim: int) -> nn.Sequential:
     """Linear-BN-ReLU x2, Linear, BN(affine=False): the output BN is what keeps SimSiam from collapsing."""
     return nn.Sequential(
-        nn.Linear(in_dim, dim, bias=False), nn.BatchNorm1d(dim), nn.ReLU(inplace=True),
-        nn.Linear(dim, dim, bias=False), nn.BatchNorm1d(dim), nn.ReLU(inplace=True),
-        nn.Linear(dim, dim, bias=False), nn.BatchNorm1d(dim, affine=False),
+        nn.Linear(in_dim, dim, bias=False),
+        nn.BatchNorm1d(dim),
+        nn.ReLU(inplace=True),
+        nn.Linear(dim, dim, bias=False),
+        nn.BatchNorm1d(dim),
+        nn.ReLU(inplace=True),
+        nn.Linear(dim, dim, bias=False),
+        nn.BatchNorm1d(dim, affine=False),
     )
 
 
 def predictor(dim: int, pred_dim: int) -> nn.Sequential:
     """Bottleneck MLP dim -> pred_dim -> dim (the paper's F), no BN on the output."""
     return nn.Sequential(
-        nn.Linear(dim, pred_dim, bias=False), nn.BatchNorm1d(pred_dim), nn.ReLU(inplace=True),
+        nn.Linear(dim, pred_dim, bias=False),
+        nn.BatchNorm1d(pred_dim),
+        nn.ReLU(inplace=True),
         nn.Linear(pred_dim, dim),
     )
 
@@ -47,5 +54,7 @@ def simsiam_loss(p1: torch.Tensor, p2: torch.Tensor, z1: torch.Tensor, z2: torch
 
     The targets are detached here as well, so the stop-gradient holds whatever the caller passes.
     """
-    return -0.5 * (F.cosine_similarity(p1, z2.detach(), dim=1).mean()
-                   + F.cosine_similarity(p2, z1.detach(), dim=1).mean())
+    return -0.5 * (
+        F.cosine_similarity(p1, z2.detach(), dim=1).mean()
+        + F.cosine_similarity(p2, z1.detach(), dim=1).mean()
+    )

@@ -10,7 +10,9 @@ real task. Each frame shows a table, a cup, two irrelevant objects (a "camera" b
 Humans (skin-coloured striped arm from the top-left) and robots (grey two-link arm with dark joints
 from the top) look different, and robots succeed less often (random exploration), so without
 Task-Performer Mixup the performer is a shortcut feature, as in the paper.
-Aux images: the same kind of scene with an empty-handed performer waving, no kettle.
+Per episode the cup position and colour, the clutter, the lighting and the camera (a shift of up to
+`camera_jitter` of the frame) change, and every frame has sensor noise, so held-out episodes are
+new scenes. Aux images: the same kind of scene with an empty-handed performer waving, no kettle.
 """
 
 from __future__ import annotations
@@ -69,7 +71,9 @@ class _Painter:
         img[(np.abs(self.xx - cam_x) < 0.07 * s) & (np.abs(self.yy - 0.12 * s) < 0.05 * s)] = (30, 30, 35)
         img[(self.xx - mic_x) ** 2 + (self.yy - 0.6 * s) ** 2 < (0.04 * s) ** 2] = (20, 20, 20)
         cup = dict(x=cup_x, half_w=0.085 * s, top=table_y - 0.2 * s, table_y=table_y)
-        img[(np.abs(self.xx - cup_x) < cup["half_w"]) & (self.yy >= cup["top"]) & (self.yy < table_y)] = cup_colour
+        img[(np.abs(self.xx - cup_x) < cup["half_w"]) & (self.yy >= cup["top"]) & (self.yy < table_y)] = (
+            cup_colour
+        )
         return img, cup
 
     def arm(self, img, performer: int, hand) -> None:
@@ -91,8 +95,9 @@ class _Painter:
             for j in (base, elbow):
                 img[(self.xx - j[0]) ** 2 + (self.yy - j[1]) ** 2 < (0.05 * s) ** 2] = ROBOT_JOINT
             for side in (-1, 1):  # gripper fingers
-                img[(np.abs(self.xx - hx - side * 0.035 * s) < 0.012 * s) & (np.abs(self.yy - hy) < 0.04 * s)] = \
-                    ROBOT_JOINT
+                img[
+                    (np.abs(self.xx - hx - side * 0.035 * s) < 0.012 * s) & (np.abs(self.yy - hy) < 0.04 * s)
+                ] = ROBOT_JOINT
 
     def kettle_and_stream(self, img, hand, angle: float, cup: dict) -> int:
         s, (hx, hy) = self.s, hand
@@ -112,7 +117,7 @@ class _Painter:
         if dy or dx:
             pad = max(abs(dy), abs(dx))
             img = np.pad(img, ((pad, pad), (pad, pad), (0, 0)), mode="edge")
-            img = img[pad + dy:pad + dy + self.s, pad + dx:pad + dx + self.s]
+            img = img[pad + dy : pad + dy + self.s, pad + dx : pad + dx + self.s]
         img = img + self.rng.normal(0.0, noise, img.shape)
         return np.clip(img, 0, 255).astype(np.uint8)
 
@@ -134,7 +139,9 @@ def make_synthetic_training_set(cfg: SyntheticConfig | None = None) -> EncoderTr
         cup_x = rng.uniform(0.55, 0.8) * s
         cup_colour = CUP_COLOURS[rng.integers(len(CUP_COLOURS))]
         clutter = (rng.uniform(0.7, 0.9) * s, rng.uniform(0.08, 0.25) * s)
-        max_angle = math.radians(rng.uniform(10, 30) if rng.random() < cfg.no_pour_rate else rng.uniform(45, 65))
+        max_angle = math.radians(
+            rng.uniform(10, 30) if rng.random() < cfg.no_pour_rate else rng.uniform(45, 65)
+        )
         success = rng.random() < (cfg.human_success_rate if performer == HUMAN else cfg.robot_success_rate)
         hx = cup_x - length * math.cos(math.radians(50))  # spout over the cup while pouring
         if not success:
@@ -155,11 +162,15 @@ def make_synthetic_training_set(cfg: SyntheticConfig | None = None) -> EncoderTr
     aux, aux_perf = [], []
     for performer in (HUMAN, ROBOT):
         for _ in range(cfg.aux_per_performer):
-            img, _ = paint.scene(rng.uniform(0.55, 0.8) * s, CUP_COLOURS[rng.integers(len(CUP_COLOURS))],
-                                 (rng.uniform(0.7, 0.9) * s, rng.uniform(0.08, 0.25) * s))
+            img, _ = paint.scene(
+                rng.uniform(0.55, 0.8) * s,
+                CUP_COLOURS[rng.integers(len(CUP_COLOURS))],
+                (rng.uniform(0.7, 0.9) * s, rng.uniform(0.08, 0.25) * s),
+            )
             paint.arm(img, performer, (rng.uniform(0.1, 0.8) * s, rng.uniform(0.15, 0.5) * s))
             aux.append(paint.finish(img, cfg.pixel_noise, paint.camera_shift(cfg.camera_jitter)))
             aux_perf.append(performer)
     as64 = lambda x: np.asarray(x, dtype=np.int64)  # noqa: E731
-    return EncoderTrainingSet(np.stack(images), as64(labels), as64(performers), as64(episodes),
-                              np.stack(aux), as64(aux_perf))
+    return EncoderTrainingSet(
+        np.stack(images), as64(labels), as64(performers), as64(episodes), np.stack(aux), as64(aux_perf)
+    )

@@ -28,7 +28,7 @@ from tqdm.auto import tqdm
 from ucmr_policy.encoders.augment import AugmentConfig, augment_batch
 from ucmr_policy.encoders.checkpoint import CheckpointManager
 from ucmr_policy.encoders.data import EncoderTrainingSet
-from ucmr_policy.encoders.evaluate import classifier_accuracy, to_model_tensor
+from ucmr_policy.encoders.evaluate import classifier_accuracy, linear_probe_accuracy, to_model_tensor
 from ucmr_policy.encoders.mixup import MixupConfig, TaskPerformerMixup
 from ucmr_policy.encoders.simsiam import simsiam_loss
 from ucmr_policy.encoders.synthetic import SyntheticConfig, make_synthetic_training_set
@@ -63,7 +63,9 @@ class EncoderTrainConfig:
     crom: StageConfig = field(default_factory=lambda: StageConfig(epochs=400, batch_size=32))  # §4.1.1
     con_aug: AugmentConfig = field(default_factory=AugmentConfig)  # §3.3 view augmentations
     # CroM stage: mixup only plus flips (the paper names no augmentation for it)
-    crom_aug: AugmentConfig = field(default_factory=lambda: dataclasses.replace(AugmentConfig.none(), flip_p=0.5))
+    crom_aug: AugmentConfig = field(
+        default_factory=lambda: dataclasses.replace(AugmentConfig.none(), flip_p=0.5)
+    )
     lr: float = 2e-4  # §4.1.1: Adam, initial learning rate 0.0002
     weight_decay: float = 0.0
     seed: int = 0
@@ -72,6 +74,7 @@ class EncoderTrainConfig:
     eval_every: int = 0  # held-out eval every k epochs of the crom stage (0: only at the end)
     mixed_precision: str = "no"  # accelerate: "no" | "fp16" | "bf16"
     cpu: bool = False  # force CPU even if a GPU is visible
+    num_threads: int | None = None  # torch CPU threads (None: torch's default)
     progress: bool = True  # tqdm bars
 
 
@@ -81,6 +84,7 @@ class TrainResult:
     metrics: dict
     epochs_run: list[tuple[str, int]]  # (stage, epoch) pairs trained in this call, 1-based
     history: list[dict]
+    is_main_process: bool = True  # metrics and files come from the main process only
 
 
 def load_training_set(cfg: DatasetConfig) -> EncoderTrainingSet:
@@ -138,14 +142,20 @@ class Trainer:
         from accelerate.utils import set_seed
 
         self.cfg = cfg
+        if cfg.num_threads:
+            torch.set_num_threads(cfg.num_threads)
         data = (data if data is not None else load_training_set(cfg.dataset)).validate()
-        self.train_set, self.held_set = data.split_by_episode(cfg.dataset.holdout_fraction, cfg.dataset.split_seed)
+        self.train_set, self.held_set = data.split_by_episode(
+            cfg.dataset.holdout_fraction, cfg.dataset.split_seed
+        )
         self.acc = Accelerator(cpu=cfg.cpu, mixed_precision=cfg.mixed_precision)
         self.device = self.acc.device
         for stage in STAGES:
             bs = getattr(cfg, stage).batch_size
             if bs % self.acc.num_processes:
-                raise ValueError(f"{stage}.batch_size={bs} is not divisible by {self.acc.num_processes} processes")
+                raise ValueError(
+                    f"{stage}.batch_size={bs} is not divisible by {self.acc.num_processes} processes"
+                )
         set_seed(cfg.seed)
         self.model = UCMR(cfg.model)
         if self.acc.num_processes > 1 and self.device.type == "cuda":
@@ -169,15 +179,19 @@ class Trainer:
         if found is None:
             return None
         if not self.cfg.resume:
-            raise ValueError(f"{self.out} already has a checkpoint ({found}); pass --resume=true to continue it "
-                             "or choose another --output_dir")
+            raise ValueError(
+                f"{self.out} already has a checkpoint ({found}); pass --resume=true to continue it "
+                "or choose another --output_dir"
+            )
         state = self.ckpt.load_state(found)
         saved = state["config"]
         now = json.loads(json.dumps(dataclasses.asdict(self.cfg), default=str))
         for key in ("model", "dataset", "seed"):
             if saved.get(key) != now.get(key):
-                raise ValueError(f"checkpoint in {self.out} was trained with a different `{key}` config; "
-                                 "use another --output_dir or the original config")
+                raise ValueError(
+                    f"checkpoint in {self.out} was trained with a different `{key}` config; "
+                    "use another --output_dir or the original config"
+                )
         self.ckpt.load_model(found, self.model)
         self.history = state.get("history", [])
         return state["stage"], state["epoch"]
@@ -185,8 +199,12 @@ class Trainer:
     def _save(self, stage: str, epoch: int, optimizer) -> None:
         self.acc.wait_for_everyone()
         if self.acc.is_main_process:
-            state = {"stage": stage, "epoch": epoch, "config": dataclasses.asdict(self.cfg),
-                     "history": self.history}
+            state = {
+                "stage": stage,
+                "epoch": epoch,
+                "config": dataclasses.asdict(self.cfg),
+                "history": self.history,
+            }
             self.ckpt.save(self.model, optimizer, state)
         self.acc.wait_for_everyone()
 
@@ -195,32 +213,65 @@ class Trainer:
         """Held-out-episode accuracy of the classifier on mixed (the proxy task) and unmixed frames."""
         held = self.held_set
         perf = torch.as_tensor(held.performer)
-        mixed = classifier_accuracy(self.model, self.held_images, perf, held.audio_label, self.mixup, self.device)
+        mixed = classifier_accuracy(
+            self.model, self.held_images, perf, held.audio_label, self.mixup, self.device
+        )
         plain = classifier_accuracy(self.model, self.held_images, perf, held.audio_label, None, self.device)
         return {"heldout_acc_mixed": mixed, "heldout_acc_unmixed": plain, "n_heldout": len(held)}
 
+    def probe(self, encoder: torch.nn.Module | None = None) -> dict:
+        """Linear-probe accuracy of frozen features (Table I's Net1; any encoder, default this model)."""
+        encoder = self.model if encoder is None else encoder
+        return linear_probe_accuracy(
+            encoder,
+            self.images,
+            self.performer,
+            self.labels.numpy(),
+            self.held_images,
+            torch.as_tensor(self.held_set.performer),
+            self.held_set.audio_label,
+            self.mixup,
+            self.device,
+            seed=self.cfg.seed,
+        )
+
     # -- training ----------------------------------------------------------------------------------
+    def make_stage(self, stage: str):
+        """(step module, optimizer) of a stage, unused head frozen; the caller runs accelerator.prepare."""
+        params = set_stage(self.model, stage)
+        optimizer = torch.optim.Adam(params, lr=self.cfg.lr, weight_decay=self.cfg.weight_decay)
+        step_cls, aug = (_ConStep, self.cfg.con_aug) if stage == "con" else (_CroMStep, self.cfg.crom_aug)
+        return step_cls(self.model, aug), optimizer
+
+    def train_step(self, step_module, optimizer, idx: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
+        """One optimisation step on frames `idx`: gather, mixup, (augment), forward, backward, Adam."""
+        x = self.images[idx].to(self.device, non_blocking=True)
+        mixed = self.mixup(x, self.performer[idx].to(self.device), generator=gen)
+        loss = step_module(mixed, self.labels[idx].to(self.device), gen)
+        optimizer.zero_grad(set_to_none=True)
+        self.acc.backward(loss)
+        optimizer.step()
+        return loss.detach()
+
     def _run_epoch(self, step_module, optimizer, stage: str, epoch: int) -> float:
         cfg, acc = self.cfg, self.acc
         seed = _epoch_seed(cfg.seed, stage, epoch)
         order = torch.randperm(len(self.images), generator=torch.Generator().manual_seed(seed))
         per_rank = len(order) // acc.num_processes
-        order = order[acc.process_index * per_rank:(acc.process_index + 1) * per_rank]
+        order = order[acc.process_index * per_rank : (acc.process_index + 1) * per_rank]
         gen = torch.Generator(device=self.device).manual_seed(seed + 7919 * acc.process_index)
         bs = getattr(cfg, stage).batch_size // acc.num_processes
         n_batches = max(1, len(order) // bs)  # drop the ragged last batch (BN needs full batches)
         losses = []
-        bar = tqdm(range(n_batches), desc=f"{stage} {epoch}/{getattr(cfg, stage).epochs}", leave=False,
-                   disable=not (cfg.progress and acc.is_local_main_process))
+        bar = tqdm(
+            range(n_batches),
+            desc=f"{stage} {epoch}/{getattr(cfg, stage).epochs}",
+            leave=False,
+            disable=not (cfg.progress and acc.is_local_main_process),
+        )
         for b in bar:
-            idx = order[b * bs:(b + 1) * bs]
-            x = self.images[idx].to(self.device, non_blocking=True)
-            mixed = self.mixup(x, self.performer[idx].to(self.device), generator=gen)
-            loss = step_module(mixed, self.labels[idx].to(self.device), gen)
-            optimizer.zero_grad(set_to_none=True)
-            acc.backward(loss)
-            optimizer.step()
-            losses.append(loss.detach())
+            loss = self.train_step(step_module, optimizer, order[b * bs : (b + 1) * bs], gen)
+            losses.append(loss)
             if b % 10 == 0:
                 bar.set_postfix(loss=f"{loss.item():.4f}")
         return float(torch.stack(losses).mean())
@@ -239,19 +290,17 @@ class Trainer:
             start = done_epoch if stage == done_stage else 0
             if start >= n_epochs:
                 continue
-            params = set_stage(self.model, stage)
-            optimizer = torch.optim.Adam(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+            step_module, optimizer = self.make_stage(stage)
             if start > 0:
                 self.ckpt.load_optimizer(self.ckpt.find(), optimizer)
-            step_cls = _ConStep if stage == "con" else _CroMStep
-            step_module = step_cls(self.model, cfg.con_aug if stage == "con" else cfg.crom_aug)
             step_module, optimizer = self.acc.prepare(step_module, optimizer)
             self.model.train()
             for epoch in range(start + 1, n_epochs + 1):
                 t0 = time.perf_counter()
                 loss = self._run_epoch(step_module, optimizer, stage, epoch)
                 row = {"stage": stage, "epoch": epoch, "loss": loss, "seconds": time.perf_counter() - t0}
-                if stage == "crom" and cfg.eval_every and epoch % cfg.eval_every == 0 and epoch < n_epochs:
+                periodic = stage == "crom" and cfg.eval_every and epoch % cfg.eval_every == 0
+                if periodic and epoch < n_epochs and self.acc.is_main_process:
                     row.update(self.evaluate())
                 self.history.append(row)
                 if self.acc.is_main_process:
@@ -262,15 +311,19 @@ class Trainer:
                     on_epoch_end(stage, epoch)
             del step_module, optimizer
             self.acc.free_memory()  # drop the stage's DDP wrapper before the next stage re-wraps the model
-        metrics = self.evaluate() if cfg.crom.epochs > 0 else {}
+        # rank 0's weights are the ones saved (BN running stats are per process without SyncBN)
+        metrics = self.evaluate() if cfg.crom.epochs > 0 and self.acc.is_main_process else {}
         if self.acc.is_main_process:
             self.model.save_pretrained(self.out / "encoder")
             (self.out / "metrics.json").write_text(json.dumps(metrics, indent=2))
             (self.out / "history.json").write_text(json.dumps(self.history, indent=2))
-        return TrainResult(self.model, metrics, epochs_run, self.history)
+        return TrainResult(self.model, metrics, epochs_run, self.history, self.acc.is_main_process)
 
 
-def train(cfg: EncoderTrainConfig, data: EncoderTrainingSet | None = None,
-          on_epoch_end: Callable[[str, int], None] | None = None) -> TrainResult:
+def train(
+    cfg: EncoderTrainConfig,
+    data: EncoderTrainingSet | None = None,
+    on_epoch_end: Callable[[str, int], None] | None = None,
+) -> TrainResult:
     """Train (or continue training) a UCMR encoder; see the module docstring."""
     return Trainer(cfg, data).fit(on_epoch_end)

@@ -41,8 +41,11 @@ class UCMR(ImageEncoder, PyTorchModelHubMixin, library_name="ucmr_policy", tags=
         self._hub_mixin_config = config  # so save_pretrained writes config.json even for UCMR()
         trunk = build_trunk(config.backbone, config.pretrained_path)
         self.backbone, self._cam_name = trunk.net, trunk.cam_layer
-        self.head = nn.Identity() if trunk.pool_dim == config.feature_dim else nn.Linear(trunk.pool_dim,
-                                                                                         config.feature_dim)
+        self.head = (
+            nn.Identity()
+            if trunk.pool_dim == config.feature_dim
+            else nn.Linear(trunk.pool_dim, config.feature_dim)
+        )
         self.simsiam_head = SimSiamHead(config.feature_dim, config.proj_dim, config.pred_dim)
         self.classifier = nn.Linear(config.feature_dim, config.num_classes)
         self.feature_dim, self.image_size = config.feature_dim, config.image_size
@@ -62,8 +65,20 @@ class UCMR(ImageEncoder, PyTorchModelHubMixin, library_name="ucmr_policy", tags=
         return self.backbone.get_submodule(self._cam_name)
 
     @classmethod
-    def _from_pretrained(cls, *, model_id: str, revision, cache_dir, force_download, local_files_only, token,
-                         map_location: str = "cpu", strict: bool = True, config=None, **kwargs):
+    def _from_pretrained(
+        cls,
+        *,
+        model_id: str,
+        revision,
+        cache_dir,
+        force_download,
+        local_files_only,
+        token,
+        map_location: str = "cpu",
+        strict: bool = True,
+        config=None,
+        **kwargs,
+    ):
         # The weights come from the checkpoint, so never re-read the ImageNet file named at training time.
         if isinstance(config, dict):
             config = UCMRConfig(**{k: v for k, v in config.items() if k in UCMRConfig.__dataclass_fields__})
@@ -72,9 +87,15 @@ class UCMR(ImageEncoder, PyTorchModelHubMixin, library_name="ucmr_policy", tags=
         if os.path.isdir(model_id):
             model_file = os.path.join(model_id, constants.SAFETENSORS_SINGLE_FILE)
         else:
-            model_file = hf_hub_download(repo_id=model_id, filename=constants.SAFETENSORS_SINGLE_FILE,
-                                         revision=revision, cache_dir=cache_dir, force_download=force_download,
-                                         token=token, local_files_only=local_files_only)
+            model_file = hf_hub_download(
+                repo_id=model_id,
+                filename=constants.SAFETENSORS_SINGLE_FILE,
+                revision=revision,
+                cache_dir=cache_dir,
+                force_download=force_download,
+                token=token,
+                local_files_only=local_files_only,
+            )
         return cls._load_as_safetensor(model, model_file, map_location, strict)
 
 
