@@ -26,6 +26,7 @@ test: $(VENV)/.installed
 
 demo: $(VENV)/.installed
 	$(PY) recipes/demo.py --out $(DEMO_OUT)
+	$(PY) -m data_tools.demo --out $(DEMO_OUT)/data
 
 lint: $(VENV)/.installed
 	$(VENV)/bin/ruff check .

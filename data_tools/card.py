@@ -1,0 +1,162 @@
+"""Dataset card: what is in a ucmr dataset, how it was made, and how good its audio labels are.
+
+The same text goes into the local README.md (written at finalize) and to the Hub (as LeRobot's card
+template's `dataset_description`), so a dataset describes itself wherever it is.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from data_tools.schema import (
+    ACTION_KEY,
+    AUDIO_KEY,
+    FORMANTS_KEY,
+    GT_LABEL_KEY,
+    IMAGE_KEY,
+    LABEL_KEY,
+    MASK_KEY,
+    PERFORMER_KEY,
+    STATE_KEY,
+    read_dataset_meta,
+)
+
+DEFAULT_LICENSE = "apache-2.0"
+PAPER = "Robot imitation from multimodal observation with unsupervised cross-modal representation (UCMR)"
+
+_MEANING = {
+    IMAGE_KEY: "camera frame, 20 Hz (HWC uint8; AV1 video or PNG)",
+    AUDIO_KEY: "the 50 ms mono audio window that ends at the frame, float32 in [-1, 1]",
+    FORMANTS_KEY: "formant features of that window: f1-f4, b1-b4 (Hz), energy_db, centroid_hz",
+    LABEL_KEY: "audio class from the unsupervised labeler: 0 noise, 1 pour-in, 2 pour-out",
+    PERFORMER_KEY: "0 human, 1 robot",
+    STATE_KEY: "joint positions (UR5: 6 joints + gripper; human arm: 7 joints)",
+    MASK_KEY: "1 where `action` is a real robot action, 0 for humans (imitation from observation)",
+    ACTION_KEY: "end-effector velocity (dx, dy, dz, dtilt) as fractions of max speed; zeros for humans",
+    GT_LABEL_KEY: "EVALUATION ONLY: the simulator's ground-truth audio class (-1 for real recordings)",
+}
+
+
+def card_description(root: str | Path, license: str = DEFAULT_LICENSE) -> str:
+    """Markdown body of the card, from the dataset's own metadata files."""
+    root = Path(root)
+    meta = read_dataset_meta(root)
+    info = json.loads((root / "meta" / "info.json").read_text())
+    lines = [
+        f"Multimodal pouring demonstrations for reproducing *{PAPER}*: images and the 50 ms audio window "
+        "of every frame, formant features, and audio labels (noise / pour-in / pour-out) that come from "
+        "an unsupervised labeler, not from people.",
+        "",
+        "## How it was made",
+        "",
+    ]
+    source = meta.get("source")
+    if source == "simulator":
+        cfg = meta.get("collect_config", {})
+        lines += [
+            "Collected with `ucmr-collect` in the ucmr MuJoCo UR5 pouring simulator (procedural "
+            "pouring sound driven by the simulated flow).",
+            f"Task `{', '.join(cfg.get('tasks', []))}`, cup `{cfg.get('cup')}`, {cfg.get('demos')} "
+            f"demonstrations by a scripted `{cfg.get('demo_performer')}` "
+            f"(success fraction {cfg.get('success_fraction')}), "
+            f"{cfg.get('explore_episodes')} robot exploration episodes of {cfg.get('explore_steps')} frames, "
+            f"{cfg.get('aux_episodes')} empty-handed waving episodes of {cfg.get('aux_steps')} frames per "
+            f"performer; seed {cfg.get('seed')} (episode k of a kind always has the same seed).",
+        ]
+    elif source == "recordings":
+        lines += ["Converted with `ucmr-convert` from real recordings (performer: human, no actions):", ""]
+        lines += [f"- `{s}`" for s in meta.get("sources", [])]
+    elif source == "merge":
+        lines += ["Merged with `ucmr-merge` from:", ""] + [f"- `{s}`" for s in meta.get("sources", [])]
+    else:
+        lines += ["(no provenance recorded)"]
+    lines += [
+        "",
+        "## Contents",
+        "",
+        f"- {meta.get('episodes', info.get('total_episodes'))} episodes, "
+        f"{meta.get('frames', info.get('total_frames'))} frames at {info.get('fps')} Hz; "
+        f"audio {meta.get('sample_rate')} Hz mono; images {meta.get('image_size')} px "
+        f"({meta.get('image_storage')})",
+    ]
+    lines += [f"- {k}: {v}" for k, v in (meta.get("counts") or {}).items()]
+    lines += [f"- frames labelled {k}: {v}" for k, v in (meta.get("label_counts") or {}).items()]
+    lines += ["", "## Audio labels", ""]
+    lab = meta.get("labeler") or {}
+    acc = lab.get("accuracy_vs_simulator") or {}
+    lines.append(
+        "An unsupervised labeler (`ucmr_policy/audio/labeler.py`, saved in `meta/ucmr_labeler.json`) "
+        "clusters the formant features: quiet windows are noise; a loud cluster whose lowest resonance "
+        "climbs within an episode (the air column shortens as the cup fills) is pour-in; loud without "
+        "a climbing resonance is pour-out. "
+        + (
+            "It was fitted on this dataset."
+            if lab.get("fitted_here")
+            else f"It was fitted elsewhere: `{lab.get('source')}`."
+        )
+    )
+    if acc:
+        lines += [
+            "",
+            "Agreement with the simulator's ground truth (`gt_audio_label`):",
+            "",
+            "| frames | windows | accuracy | noise | pour-in | pour-out |",
+            "|---|---|---|---|---|---|",
+        ]
+        for part, table in acc.items():
+            rec = table["recall"]
+            cells = [f"{rec[n]:.3f}" if rec[n] is not None else "-" for n in ("noise", "pour_in", "pour_out")]
+            lines.append(f"| {part} | {table['n_windows']} | {table['accuracy']:.4f} | " + " | ".join(cells) + " |")
+        lines += ["", "(per-class columns are recalls)"]
+    lines += ["", "## Schema", "", "| key | dtype | shape | meaning |", "|---|---|---|---|"]
+    for key, ft in info["features"].items():
+        if key in _MEANING:
+            lines.append(f"| `{key}` | {ft['dtype']} | {tuple(ft['shape'])} | {_MEANING[key]} |")
+    lines += [
+        "",
+        "Per-episode metadata (kind demo/explore/aux, outcome, success, cup, material, target volume, "
+        "seed) is in `meta/ucmr_episodes.jsonl`; dataset-level metadata (sample rate, provenance, labeler "
+        "accuracy) in `meta/ucmr_dataset.json`. LeRobot 0.6.1 has no audio modality, so audio travels as a "
+        "float32 feature "
+        "with its sample rate in the feature's `info`. `gt_audio_label` is top level on purpose: LeRobot's "
+        "policy preprocessor drops it, so it can never leak into training.",
+        "",
+        "## Load",
+        "",
+        "```python",
+        "from lerobot.datasets import LeRobotDataset",
+        "ds = LeRobotDataset(repo_id)            # or LeRobotDataset('local/name', root=path)",
+        "from data_tools.schema import read_episode_records",
+        "episodes = read_episode_records(ds.root)",
+        "```",
+        "",
+        f"License: {license}.",
+    ]
+    return "\n".join(lines)
+
+
+def make_card(
+    root: str | Path,
+    repo_id: str | None = None,
+    license: str = DEFAULT_LICENSE,
+    tags: list[str] | None = None,
+):
+    """The full LeRobot dataset card (YAML header + template) with our description."""
+    from lerobot.datasets.io_utils import load_info
+    from lerobot.datasets.utils import create_lerobot_dataset_card
+
+    return create_lerobot_dataset_card(
+        tags=["ucmr", "audio", "multimodal", "pouring", *(tags or [])],
+        dataset_info=load_info(Path(root)),
+        license=license,
+        repo_id=repo_id,
+        dataset_description=card_description(root, license),
+        paper=PAPER,
+    )
+
+
+def write_local_card(root: str | Path, license: str = DEFAULT_LICENSE) -> Path:
+    path = Path(root) / "README.md"
+    path.write_text(str(make_card(root, read_dataset_meta(root).get("repo_id"), license)))
+    return path

@@ -1,0 +1,56 @@
+"""Config parsing shared by the console scripts: draccus dataclasses, `--config_path` YAML presets.
+
+draccus already rejects unknown keys; this wrapper turns its exceptions into one line that names the
+bad key (instead of a traceback), and keeps `SystemExit` for `--help`.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from data_tools.schema import DataToolsError
+
+
+class ConfigError(DataToolsError):
+    """A command line or preset that does not match the config dataclass."""
+
+
+def parse_config[T](config_class: type[T], argv: list[str] | None = None) -> T:
+    import draccus
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    try:
+        return draccus.parse(config_class, args=args, exit_on_error=False)
+    except SystemExit:
+        raise
+    except Exception as err:  # draccus raises several types (DecodingError, argparse errors, ...)
+        parts, cause = [], err
+        while cause is not None:  # draccus wraps our own __post_init__ errors: show the innermost too
+            parts.append(" ".join(line.strip() for line in str(cause).strip().splitlines()))
+            cause = cause.__cause__ or cause.__context__
+        raise ConfigError(f"{config_class.__name__}: " + " <- ".join(p for p in parts if p)) from err
+
+
+def known_errors() -> tuple[type[Exception], ...]:
+    """Errors that mean bad input, not a bug: shown as one line, not a traceback."""
+    from ucmr_policy.audio.labeler import LabelerError
+
+    return DataToolsError, LabelerError
+
+
+def run_cli(config_class: type, body, argv: list[str] | None = None) -> int:
+    """Console-script main: parse the config, run `body(cfg)`; bad input -> `error: ...`, exit code 2."""
+    import logging
+
+    from data_tools import quiet_third_party
+
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(message)s")
+    errors = known_errors()
+    try:
+        cfg = parse_config(config_class, argv)
+        quiet_third_party()
+        body(cfg)
+    except errors as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    return 0

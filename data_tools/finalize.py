@@ -1,0 +1,231 @@
+"""Finalize a dataset: fit the unsupervised labeler on its formants and write the audio labels.
+
+LeRobot wants every feature in every frame, but the labeler needs the whole dataset's windows before
+it can name anything. So frames are written with the placeholder label -1 and this step rewrites
+that one column in place: each data parquet file is rewritten to a temp file and renamed, its
+per-episode statistics in `meta/episodes/` and the dataset statistics in `meta/stats.json` are
+recomputed for the label. The fitted labeler is a pure function of the formants, so a rerun after an
+interruption writes exactly the same labels (finalize is idempotent).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import shutil
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from data_tools.schema import (
+    EPISODES_FILE,
+    FORMANTS_KEY,
+    GT_LABEL_KEY,
+    IMAGE_KEY,
+    LABEL_KEY,
+    LABELER_FILE,
+    PLACEHOLDER_LABEL,
+    SCHEMA_VERSION,
+    SchemaError,
+    check_features,
+    read_dataset_meta,
+    read_episode_records,
+    sample_rate_of,
+    write_dataset_meta,
+)
+from data_tools.store import crash_point
+from ucmr_policy.audio.labeler import AudioLabeler, LabelerConfig, accuracy_table
+from ucmr_policy.audio.labels import LABEL_NAMES
+
+logger = logging.getLogger(__name__)
+
+
+def data_files(root: Path) -> list[Path]:
+    return sorted((Path(root) / "data").glob("*/*.parquet"))
+
+
+def read_columns(root: str | Path, columns: list[str]) -> dict[str, np.ndarray]:
+    """Numeric columns of every frame, in `index` order, straight from parquet (no video decode)."""
+    files = data_files(Path(root))
+    if not files:
+        raise SchemaError(f"{root} has no data files (data/*/*.parquet): is it a LeRobot v3 dataset?")
+    cols = list(dict.fromkeys(["index", *columns]))
+    tables = [pq.read_table(f, columns=cols) for f in files]
+    table = pa.concat_tables(tables)
+    out = {}
+    for name in cols:
+        col = table.column(name).combine_chunks()
+        if pa.types.is_list(col.type) or pa.types.is_fixed_size_list(col.type):
+            width = len(col[0]) if len(col) else 0
+            out[name] = col.flatten().to_numpy(zero_copy_only=False).reshape(len(col), width)
+        else:
+            out[name] = col.to_numpy(zero_copy_only=False)
+    order = np.argsort(out["index"], kind="stable")
+    return {k: v[order] for k, v in out.items()}
+
+
+def _replace_file(path: Path, transform) -> None:
+    """Rewrite one parquet file row group by row group (schema and grouping kept), atomically."""
+    pf = pq.ParquetFile(path)
+    tmp = path.with_name(path.name + ".tmp")
+    writer = pq.ParquetWriter(tmp, pf.schema_arrow, compression="snappy")
+    try:
+        for i in range(pf.num_row_groups):
+            writer.write_table(transform(pf.read_row_group(i)))
+    finally:
+        writer.close()
+    os.replace(tmp, path)
+
+
+def write_labels(root: str | Path, labels_by_index: np.ndarray, label_feature: dict) -> None:
+    """Put labels (indexed by the global frame `index`) into the data, episode stats and stats.json."""
+    from lerobot.datasets.compute_stats import aggregate_stats, compute_episode_stats
+    from lerobot.datasets.io_utils import load_stats, write_stats
+
+    root = Path(root)
+    labels_by_index = np.asarray(labels_by_index, dtype=np.int64)
+
+    def relabel(table: pa.Table) -> pa.Table:
+        idx = table.column("index").to_numpy()
+        i = table.schema.get_field_index(LABEL_KEY)
+        return table.set_column(i, table.schema.field(i), pa.array(labels_by_index[idx], type=pa.int64()))
+
+    for path in data_files(root):
+        _replace_file(path, relabel)
+        crash_point("relabel_file")
+
+    episode_stats = []
+    prefix = f"stats/{LABEL_KEY}/"
+
+    def restat(table: pa.Table) -> pa.Table:
+        starts = table.column("dataset_from_index").to_numpy()
+        ends = table.column("dataset_to_index").to_numpy()
+        per_ep = [
+            compute_episode_stats({LABEL_KEY: labels_by_index[s:e]}, {LABEL_KEY: label_feature})[LABEL_KEY]
+            for s, e in zip(starts, ends, strict=True)
+        ]
+        episode_stats.extend({LABEL_KEY: s} for s in per_ep)
+        for name in table.schema.names:
+            if name.startswith(prefix):
+                stat = name[len(prefix) :]
+                i = table.schema.get_field_index(name)
+                values = [np.asarray(s[stat]).reshape(-1).tolist() for s in per_ep]
+                table = table.set_column(i, table.schema.field(i), pa.array(values, type=table.schema.field(i).type))
+        return table
+
+    for path in sorted((root / "meta" / "episodes").glob("*/*.parquet")):
+        _replace_file(path, restat)
+    stats = load_stats(root) or {}
+    stats[LABEL_KEY] = aggregate_stats(episode_stats)[LABEL_KEY]
+    write_stats(stats, root)
+
+
+def finalize_dataset(
+    root: str | Path,
+    repo_id: str | None = None,
+    *,
+    labeler_path: str | Path | None = None,
+    labeler_config: LabelerConfig | None = None,
+    extra_meta: dict | None = None,
+    write_card: bool = True,
+) -> dict:
+    """Fit (or load) the labeler, label every frame, record accuracy and metadata; returns a report."""
+    from lerobot.datasets import LeRobotDatasetMetadata
+
+    root = Path(root)
+    meta = LeRobotDatasetMetadata(repo_id or f"local/{root.name}", root=root)
+    check_features(meta.features)
+    sample_rate = sample_rate_of(meta.features)
+    cols = read_columns(root, ["episode_index", "frame_index", FORMANTS_KEY, GT_LABEL_KEY])
+    if len(cols["index"]) != meta.total_frames:
+        raise SchemaError(
+            f"{root}: data files hold {len(cols['index'])} frames, meta/info.json says {meta.total_frames}"
+        )
+    if labeler_path:
+        labeler = AudioLabeler.load(labeler_path)
+    else:
+        labeler = AudioLabeler.fit(
+            cols[FORMANTS_KEY], cols["episode_index"], cols["frame_index"], sample_rate, labeler_config
+        )
+    labels = labeler.predict(cols[FORMANTS_KEY], sample_rate=sample_rate)
+    labels_by_index = np.full(int(cols["index"].max()) + 1, PLACEHOLDER_LABEL, dtype=np.int64)
+    labels_by_index[cols["index"]] = labels
+    write_labels(root, labels_by_index, meta.features[LABEL_KEY])
+    labeler.save(root / LABELER_FILE)
+    images = root / "images"  # LeRobot's per-frame staging PNGs; empty once every episode is saved
+    if images.is_dir() and not any(p.is_file() for p in images.rglob("*")):
+        shutil.rmtree(images)
+
+    records = read_episode_records(root)
+    if len(records) != meta.total_episodes:
+        raise SchemaError(f"{root}: {EPISODES_FILE} has {len(records)} episodes, the dataset {meta.total_episodes}")
+    kind_of = np.array([r.kind for r in sorted(records, key=lambda r: r.episode_index)])
+    accuracy = _accuracy(labels, cols[GT_LABEL_KEY], kind_of[cols["episode_index"]])
+    previous = read_dataset_meta(root)
+    dataset_meta = {
+        **previous,
+        **(extra_meta or {}),
+        "schema_version": SCHEMA_VERSION,
+        "state": "finalized",
+        "repo_id": repo_id or previous.get("repo_id"),
+        "sample_rate": sample_rate,
+        "fps": meta.fps,
+        "image_size": int(meta.features[IMAGE_KEY]["shape"][0]),
+        "image_storage": meta.features[IMAGE_KEY]["dtype"],
+        "episodes": meta.total_episodes,
+        "frames": meta.total_frames,
+        "counts": _counts(records),
+        "label_counts": {LABEL_NAMES[i]: int(c) for i, c in enumerate(np.bincount(labels, minlength=3))},
+        "labeler": {
+            "file": LABELER_FILE,
+            "fitted_here": not labeler_path,
+            "source": str(labeler_path) if labeler_path else None,
+            "accuracy_vs_simulator": accuracy,
+        },
+    }
+    write_dataset_meta(root, dataset_meta)
+    if write_card:
+        from data_tools.card import write_local_card
+
+        write_local_card(root)
+    overall = accuracy.get("all", {}).get("accuracy") if accuracy else None
+    logger.info(
+        "finalized %s: %d episodes, %d frames, labeler accuracy %s",
+        root,
+        meta.total_episodes,
+        meta.total_frames,
+        "n/a" if overall is None else f"{overall:.3f}",
+    )
+    return {
+        "episodes": meta.total_episodes,
+        "frames": meta.total_frames,
+        "labeler_accuracy": overall,
+        "accuracy": accuracy,
+        "label_counts": dataset_meta["label_counts"],
+    }
+
+
+def _accuracy(labels: np.ndarray, gt: np.ndarray, kinds: np.ndarray) -> dict:
+    """Against the simulator's ground truth where it exists (gt >= 0); empty for real recordings."""
+    known = gt >= 0
+    if not known.any():
+        return {}
+    out = {"all": accuracy_table(labels[known], gt[known])}
+    for kind in sorted(set(kinds[known].tolist())):
+        sel = known & (kinds == kind)
+        out[kind] = accuracy_table(labels[sel], gt[sel])
+    return out
+
+
+def _counts(records) -> dict:
+    c = Counter()
+    for r in records:
+        c[f"{r.kind}/{r.performer}"] += 1
+        if r.kind == "demo" and r.outcome is not None:
+            c[f"demo/outcome={r.outcome}"] += 1
+            if r.success is not None:
+                c[f"demo/success={str(r.success).lower()}"] += 1
+    return dict(sorted(c.items()))

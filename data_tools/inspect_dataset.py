@@ -1,0 +1,263 @@
+"""`ucmr-inspect`: look at a dataset rather than read it.
+
+    python -m data_tools.inspect_dataset --root outputs/datasets/water
+    python -m data_tools.inspect_dataset --repo_id me/ucmr_water --episodes '[0,3]'
+
+Writes to --out (default `<root>_inspect/`, outside the dataset): `summary.json` and `summary.md`
+(per episode: kind, performer, outcome, length, label shares, labeler agreement with the simulator;
+per label: count and mean formant features), and one PNG per episode: a strip of frames over a
+spectrogram of the episode's sound, with bands showing the labeler's classes (and the simulator's
+ground truth when there is one) under it.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from data_tools.dataset import read_episode_columns, resolve_root, validate_dataset
+from data_tools.finalize import read_columns
+from data_tools.schema import (
+    AUDIO_KEY,
+    FORMANTS_KEY,
+    GT_LABEL_KEY,
+    IMAGE_KEY,
+    LABEL_KEY,
+    read_dataset_meta,
+    read_episode_records,
+)
+from ucmr_policy.audio.formants import FORMANT_FEATURE_NAMES
+from ucmr_policy.audio.labels import LABEL_NAMES
+
+logger = logging.getLogger(__name__)
+LABEL_COLORS = ("#9e9e9e", "#1e88e5", "#e53935")  # noise grey, pour-in blue, pour-out red
+
+
+@dataclass
+class InspectConfig:
+    root: str | None = None
+    repo_id: str | None = None
+    out: str | None = None
+    episodes: list[int] | None = None  # default: all (up to max_pngs PNGs)
+    max_pngs: int = 50
+    n_frames: int = 8  # frames in each PNG's strip
+    png: bool = True
+
+
+def summarize(root: str | Path) -> dict:
+    """Per-episode and per-label statistics from the parquet columns (no video decoding)."""
+    root = Path(root)
+    cols = read_columns(root, ["episode_index", LABEL_KEY, GT_LABEL_KEY, FORMANTS_KEY])
+    records = {r.episode_index: r for r in read_episode_records(root)}
+    episodes = []
+    for ep in np.unique(cols["episode_index"]):
+        sel = cols["episode_index"] == ep
+        lab, gt = cols[LABEL_KEY][sel], cols[GT_LABEL_KEY][sel]
+        r = records.get(int(ep))
+        known = gt >= 0
+        episodes.append(
+            {
+                "episode_index": int(ep),
+                "kind": r.kind if r else None,
+                "performer": r.performer if r else None,
+                "outcome": r.outcome if r else None,
+                "success": r.success if r else None,
+                "source": r.source if r else None,
+                "frames": int(sel.sum()),
+                "seconds": float(sel.sum() / 20),
+                "in_target_ml": r.in_target_ml if r else None,
+                "spilled_ml": r.spilled_ml if r else None,
+                "label_share": {LABEL_NAMES[c]: float(np.mean(lab == c)) for c in range(len(LABEL_NAMES))},
+                "labeler_agreement": float(np.mean(lab[known] == gt[known])) if known.any() else None,
+            }
+        )
+    labels = {}
+    for c, name in enumerate(LABEL_NAMES):
+        sel = cols[LABEL_KEY] == c
+        mean = cols[FORMANTS_KEY][sel].mean(axis=0) if sel.any() else np.full(len(FORMANT_FEATURE_NAMES), np.nan)
+        labels[name] = {
+            "frames": int(sel.sum()),
+            "mean_features": {
+                n: (None if np.isnan(v) else float(v)) for n, v in zip(FORMANT_FEATURE_NAMES, mean, strict=True)
+            },
+        }
+    meta = read_dataset_meta(root)
+    acc = ((meta.get("labeler") or {}).get("accuracy_vs_simulator") or {}).get("all", {}).get("accuracy")
+    return {
+        "root": str(root),
+        "episodes": episodes,
+        "labels": labels,
+        "frames": int(len(cols["index"])),
+        "labeler_accuracy": acc,
+    }
+
+
+def summary_markdown(summary: dict) -> str:
+    lines = [
+        f"# {summary['root']}",
+        "",
+        f"{len(summary['episodes'])} episodes, {summary['frames']} frames; "
+        f"labeler accuracy vs simulator: {summary['labeler_accuracy']}",
+        "",
+        "| ep | kind | performer | outcome | success | frames | noise | pour-in | pour-out | agreement |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for e in summary["episodes"]:
+        s = e["label_share"]
+        agree = "-" if e["labeler_agreement"] is None else f"{e['labeler_agreement']:.3f}"
+        lines.append(
+            f"| {e['episode_index']} | {e['kind']} | {e['performer']} | {e['outcome'] or '-'} | "
+            f"{'-' if e['success'] is None else e['success']} | {e['frames']} | {s['noise']:.2f} | "
+            f"{s['pour_in']:.2f} | {s['pour_out']:.2f} | {agree} |"
+        )
+    lines += [
+        "",
+        "| label | frames | f1 (Hz) | b1 (Hz) | energy (dB) | centroid (Hz) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, d in summary["labels"].items():
+        m = d["mean_features"]
+        cells = ["-" if m[k] is None else f"{m[k]:.0f}" for k in ("f1", "b1", "energy_db", "centroid_hz")]
+        lines.append(f"| {name} | {d['frames']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def episode_png(
+    root: str | Path,
+    episode_index: int,
+    path: str | Path,
+    *,
+    n_frames: int = 8,
+    dataset=None,
+    sample_rate: int | None = None,
+) -> Path:
+    """Frames strip + spectrogram with label bands for one episode."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import ListedColormap
+    from scipy.signal import spectrogram
+
+    root = Path(root)
+    cols = read_episode_columns(root, episode_index, [AUDIO_KEY, LABEL_KEY, GT_LABEL_KEY])
+    t = len(cols["frame_index"])
+    if t == 0:
+        raise ValueError(f"episode {episode_index} has no frames")
+    audio = cols[AUDIO_KEY].reshape(-1)  # consecutive 50 ms windows tile the episode's sound
+    sr = sample_rate or int(round(cols[AUDIO_KEY].shape[1] / 0.05))
+    picks = np.unique(np.linspace(0, t - 1, min(n_frames, t)).astype(int))
+    if dataset is None:
+        from data_tools.dataset import open_dataset
+
+        dataset = open_dataset(root=root)
+    start = int(dataset.meta.episodes[episode_index]["dataset_from_index"])
+    frames = [dataset[start + int(i)][IMAGE_KEY].permute(1, 2, 0).numpy() for i in picks]
+    has_gt = bool(np.any(cols[GT_LABEL_KEY] >= 0))
+    rows = 4 if has_gt else 3
+    fig = plt.figure(figsize=(12, 6.5 if has_gt else 6))
+    grid = fig.add_gridspec(rows, len(picks), height_ratios=[2.2, 3, 0.35, 0.35][:rows], hspace=0.35)
+    for j, (i, img) in enumerate(zip(picks, frames, strict=True)):
+        ax = fig.add_subplot(grid[0, j])
+        ax.imshow(np.clip(img, 0, 1))
+        ax.set_title(f"{i / 20:.1f} s", fontsize=8)
+        ax.axis("off")
+    ax = fig.add_subplot(grid[1, :])
+    f, tt, sxx = spectrogram(audio, fs=sr, nperseg=1024, noverlap=768)
+    keep = f <= min(16000, sr / 2)
+    ax.pcolormesh(
+        tt,
+        f[keep] / 1000,
+        10 * np.log10(sxx[keep] + 1e-12),
+        shading="auto",
+        cmap="magma",
+        vmin=-130,
+        vmax=-30,
+    )
+    ax.set_ylabel("kHz")
+    ax.set_xlim(0, t * 0.05)
+    ax.set_xticklabels([])
+    cmap = ListedColormap(LABEL_COLORS)
+    bands = [("labeler", cols[LABEL_KEY])] + ([("simulator", cols[GT_LABEL_KEY])] if has_gt else [])
+    for r, (name, lab) in enumerate(bands):
+        bx = fig.add_subplot(grid[2 + r, :])
+        # frame k's window covers [(k-1) * 50 ms, k * 50 ms): draw it there, under its sound
+        bx.imshow(
+            np.clip(lab, 0, 2)[None, :],
+            aspect="auto",
+            cmap=cmap,
+            vmin=0,
+            vmax=2,
+            extent=(-0.05, (t - 1) * 0.05, 0, 1),
+            interpolation="nearest",
+        )
+        bx.set_xlim(0, t * 0.05)
+        bx.set_yticks([])
+        bx.set_ylabel(name, rotation=0, ha="right", va="center", fontsize=8)
+        if r < len(bands) - 1:
+            bx.set_xticklabels([])
+    bx.set_xlabel("time (s)")
+    handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c in LABEL_COLORS]
+    fig.legend(handles, LABEL_NAMES, loc="lower right", ncol=3, fontsize=8, frameon=False)
+    records = {r.episode_index: r for r in read_episode_records(root)}
+    r = records.get(episode_index)
+    title = f"episode {episode_index}"
+    if r is not None:
+        title += (
+            f": {r.kind}, {r.performer}"
+            + (f", scripted outcome {r.outcome}" if r.outcome else "")
+            + (f", judged success={r.success}" if r.success is not None else "")
+            + (f", {r.source}" if r.source != "sim" else "")
+        )
+    fig.suptitle(title, fontsize=11)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def inspect(cfg: InspectConfig) -> dict:
+    root = resolve_root(cfg.root, cfg.repo_id)
+    validate_dataset(root, min_label_classes=1, require_finalized=False)
+    out = Path(cfg.out) if cfg.out else root.with_name(root.name + "_inspect")
+    out.mkdir(parents=True, exist_ok=True)
+    summary = summarize(root)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    (out / "summary.md").write_text(summary_markdown(summary))
+    pngs = []
+    if cfg.png:
+        from data_tools.dataset import open_dataset
+
+        dataset = open_dataset(root=root)
+        wanted = cfg.episodes if cfg.episodes is not None else [e["episode_index"] for e in summary["episodes"]]
+        from tqdm.auto import tqdm
+
+        for ep in tqdm(wanted[: cfg.max_pngs], desc="inspect", unit="png"):
+            pngs.append(
+                str(episode_png(root, ep, out / f"episode_{ep:05d}.png", n_frames=cfg.n_frames, dataset=dataset))
+            )
+    summary["out"] = str(out)
+    summary["pngs"] = pngs
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    from data_tools.cli import run_cli
+
+    def body(cfg: InspectConfig) -> None:
+        summary = inspect(cfg)
+        print(summary_markdown(summary))
+        keys = {"out": summary["out"], "pngs": len(summary["pngs"]), "episodes": len(summary["episodes"]),
+                "labeler_accuracy": summary["labeler_accuracy"]}  # fmt: skip
+        print(json.dumps(keys))
+
+    return run_cli(InspectConfig, body, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

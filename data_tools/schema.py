@@ -1,0 +1,354 @@
+"""The one feature set of every ucmr LeRobot dataset (docs/dataset_schema.md explains each key).
+
+Collected, converted and merged datasets all come from `make_features`, so any two of them with the
+same image size and sample rate can be merged by LeRobot's `aggregate_datasets`. LeRobot 0.6.1 has
+no audio modality, so each frame carries its 50 ms audio window as a plain float32 vector; the
+sample rate sits in that feature's `info` and in `meta/ucmr_dataset.json`.
+
+Everything a policy needs lives under `observation.*` or `action` (LeRobot's policy preprocessor
+drops other top-level keys); the simulator's ground-truth label is deliberately top level
+(`gt_audio_label`), so it reaches evaluation code but never a policy.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from ucmr_policy.audio.formants import FORMANT_FEATURE_NAMES
+from ucmr_policy.audio.labels import LABEL_NAMES
+
+SCHEMA_VERSION = 1
+FPS = 20  # paper §4.1.4: images at 20 Hz ...
+WINDOW_S = 0.05  # ... and a 50 ms audio window per image
+DEFAULT_SAMPLE_RATE = 48_000
+DEFAULT_IMAGE_SIZE = 96
+ROBOT_TYPE = "ucmr_pouring"  # aggregate_datasets requires equal robot_type: one for all our datasets
+
+IMAGE_KEY = "observation.image"
+AUDIO_KEY = "observation.audio"
+FORMANTS_KEY = "observation.formants"
+LABEL_KEY = "observation.audio_label"
+PERFORMER_KEY = "observation.performer"
+STATE_KEY = "observation.state"
+MASK_KEY = "observation.action_mask"
+ACTION_KEY = "action"
+GT_LABEL_KEY = "gt_audio_label"  # top level on purpose: evaluation only, never a policy input
+
+PLACEHOLDER_LABEL = -1  # label of a frame not yet seen by the labeler (never in a finalized dataset)
+NO_GROUND_TRUTH = -1  # gt_audio_label of real recordings
+PERFORMER_CODES = {"human": 0, "robot": 1}
+PERFORMER_NAMES = {v: k for k, v in PERFORMER_CODES.items()}
+KINDS = ("demo", "explore", "aux")  # human demonstration, robot random exploration, empty-handed waving
+ACTION_NAMES = ("dx", "dy", "dz", "dtilt")  # continuous end-effector velocity, fractions of max speed
+STATE_DIM = 7
+STATE_NAMES = tuple(f"joint_{i}" for i in range(STATE_DIM))  # UR5: 6 joints + gripper; human: 7 joints
+
+EPISODES_FILE = "meta/ucmr_episodes.jsonl"
+LABELER_FILE = "meta/ucmr_labeler.json"
+DATASET_FILE = "meta/ucmr_dataset.json"
+
+TASK_STRINGS = {
+    "explore": "explore at random while holding the container",
+    "aux": "wave the empty hand",
+}
+
+
+class DataToolsError(ValueError):
+    """Bad input to a data tool (not a bug): the CLIs print it as one line instead of a traceback."""
+
+
+class SchemaError(DataToolsError):
+    """A dataset or input that does not follow the ucmr schema; the message names every problem."""
+
+
+def window_samples(sample_rate: int) -> int:
+    """Samples in one 50 ms window (2400 at 48 kHz)."""
+    return int(round(WINDOW_S * sample_rate))
+
+
+def make_features(
+    image_size: int = DEFAULT_IMAGE_SIZE, sample_rate: int = DEFAULT_SAMPLE_RATE, video: bool = True
+) -> dict[str, dict]:
+    """LeRobot feature dict of the schema; `video=False` stores PNGs inside the parquet files."""
+    if not isinstance(image_size, int) or image_size < 16:
+        raise SchemaError(f"image_size must be an int >= 16, got {image_size!r}")
+    if not isinstance(sample_rate, int) or sample_rate < 8000:
+        raise SchemaError(f"sample_rate must be an int >= 8000 Hz, got {sample_rate!r}")
+    n = window_samples(sample_rate)
+    return {
+        IMAGE_KEY: {
+            "dtype": "video" if video else "image",
+            "shape": (image_size, image_size, 3),
+            "names": ["height", "width", "channels"],
+        },
+        AUDIO_KEY: {
+            "dtype": "float32",
+            "shape": (n,),
+            "names": None,
+            "info": {
+                "sample_rate": sample_rate,
+                "window_s": WINDOW_S,
+                "channels": 1,
+                "alignment": "the window ends at the frame timestamp",
+            },
+        },
+        FORMANTS_KEY: {
+            "dtype": "float32",
+            "shape": (len(FORMANT_FEATURE_NAMES),),
+            "names": list(FORMANT_FEATURE_NAMES),
+        },
+        LABEL_KEY: {
+            "dtype": "int64",
+            "shape": (1,),
+            "names": None,
+            "info": {"classes": list(LABEL_NAMES), "source": LABELER_FILE},
+        },
+        PERFORMER_KEY: {
+            "dtype": "int64",
+            "shape": (1,),
+            "names": None,
+            "info": {"classes": [PERFORMER_NAMES[i] for i in range(2)]},
+        },
+        STATE_KEY: {"dtype": "float32", "shape": (STATE_DIM,), "names": list(STATE_NAMES)},
+        MASK_KEY: {"dtype": "float32", "shape": (1,), "names": None},
+        ACTION_KEY: {"dtype": "float32", "shape": (len(ACTION_NAMES),), "names": list(ACTION_NAMES)},
+        GT_LABEL_KEY: {
+            "dtype": "int64",
+            "shape": (1,),
+            "names": None,
+            "info": {"classes": list(LABEL_NAMES), "evaluation_only": True, "unknown": NO_GROUND_TRUTH},
+        },
+    }
+
+
+def sample_rate_of(features: dict) -> int:
+    """The audio sample rate a dataset declares (validated against its window length)."""
+    audio = features.get(AUDIO_KEY)
+    if audio is None:
+        raise SchemaError(f"dataset has no '{AUDIO_KEY}' feature")
+    sr = (audio.get("info") or {}).get("sample_rate")
+    if not isinstance(sr, int):
+        raise SchemaError(f"'{AUDIO_KEY}' has no integer info.sample_rate (got {sr!r})")
+    return sr
+
+
+def check_features(features: dict, *, sample_rate: int | None = None, image_size: int | None = None) -> None:
+    """Raise one SchemaError naming every missing or wrong feature (and a wrong sample rate)."""
+    problems = []
+    missing = [k for k in make_features() if k not in features]
+    if missing:
+        problems.append(f"missing required feature(s) {missing}")
+    declared_sr = None
+    if AUDIO_KEY in features:
+        try:
+            declared_sr = sample_rate_of(features)
+        except SchemaError as err:
+            problems.append(str(err))
+    if declared_sr is not None:
+        n = tuple(features[AUDIO_KEY]["shape"])
+        if n != (window_samples(declared_sr),):
+            problems.append(
+                f"wrong sample rate: '{AUDIO_KEY}' holds {n} samples per window but info says "
+                f"{declared_sr} Hz (50 ms = {window_samples(declared_sr)} samples)"
+            )
+        if sample_rate is not None and declared_sr != sample_rate:
+            problems.append(f"wrong sample rate: dataset audio is {declared_sr} Hz, expected {sample_rate} Hz")
+    size = None
+    if IMAGE_KEY in features:
+        shape = tuple(features[IMAGE_KEY]["shape"])
+        size = shape[0]
+        if features[IMAGE_KEY]["dtype"] not in ("video", "image") or len(shape) != 3 or shape[2] != 3:
+            problems.append(f"'{IMAGE_KEY}' must be an HWC RGB video or image, got {features[IMAGE_KEY]}")
+    expected = make_features(image_size or size or DEFAULT_IMAGE_SIZE, declared_sr or DEFAULT_SAMPLE_RATE)
+    for key, spec in expected.items():
+        if key in (IMAGE_KEY, AUDIO_KEY) or key not in features:
+            continue
+        got = features[key]
+        if got["dtype"] != spec["dtype"] or tuple(got["shape"]) != tuple(spec["shape"]):
+            problems.append(
+                f"'{key}' must be {spec['dtype']} {tuple(spec['shape'])}, got {got['dtype']} {tuple(got['shape'])}"
+            )
+    if FORMANTS_KEY in features and list(features[FORMANTS_KEY].get("names") or []) != list(FORMANT_FEATURE_NAMES):
+        problems.append(
+            f"'{FORMANTS_KEY}' names {features[FORMANTS_KEY].get('names')} differ from {list(FORMANT_FEATURE_NAMES)}"
+        )
+    if image_size is not None and size is not None and size != image_size:
+        problems.append(f"image size is {size}, expected {image_size}")
+    if problems:
+        raise SchemaError("not a ucmr dataset:\n  - " + "\n  - ".join(problems))
+
+
+@dataclass
+class EpisodeRecord:
+    """One line of meta/ucmr_episodes.jsonl: what LeRobot's episode table cannot hold."""
+
+    episode_index: int
+    kind: str  # demo | explore | aux
+    performer: str  # human | robot
+    length: int
+    key: str = ""  # stable identity in the collection plan ("demo/0007"); resume skips saved keys
+    source: str = "sim"  # "sim" or the converted file name
+    task: str | None = None  # simulator task (water | quantitative | sand)
+    material: str | None = None
+    cup: str | None = None
+    outcome: str | None = None  # scripted outcome asked for: success | spill | overpour
+    success: bool | None = None  # what the simulator judged at the end (None: unknown)
+    target_ml: float | None = None
+    target_fraction: float | None = None
+    in_target_ml: float | None = None
+    spilled_ml: float | None = None
+    seed: int | None = None
+    extra: dict = field(default_factory=dict)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> EpisodeRecord:
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in names})
+
+
+def read_episode_records(root: str | Path) -> list[EpisodeRecord]:
+    path = Path(root) / EPISODES_FILE
+    if not path.exists():
+        return []
+    with open(path) as fh:
+        return [EpisodeRecord.from_dict(json.loads(line)) for line in fh if line.strip()]
+
+
+def write_episode_records(root: str | Path, records: list[EpisodeRecord]) -> None:
+    lines = "".join(json.dumps(asdict(r), sort_keys=True) + "\n" for r in records)
+    atomic_write_text(Path(root) / EPISODES_FILE, lines)
+
+
+def read_dataset_meta(root: str | Path) -> dict:
+    path = Path(root) / DATASET_FILE
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
+def write_dataset_meta(root: str | Path, meta: dict) -> None:
+    atomic_write_text(Path(root) / DATASET_FILE, json.dumps(meta, indent=2, sort_keys=True, default=_jsonable))
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write-then-rename, so a kill leaves either the old or the new file, never half of one."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w") as fh:
+        fh.write(text)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def _jsonable(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+@dataclass
+class EpisodeArrays:
+    """One finished episode in memory (T frames), exactly the per-frame features of the schema."""
+
+    image: np.ndarray  # (T, S, S, 3) uint8
+    audio: np.ndarray  # (T, n) float32
+    formants: np.ndarray  # (T, F) float32
+    state: np.ndarray  # (T, 7) float32
+    action: np.ndarray  # (T, 4) float32
+    action_mask: np.ndarray  # (T,) float32
+    performer: np.ndarray  # (T,) int64
+    gt_label: np.ndarray  # (T,) int64
+    task: str
+    label: np.ndarray | None = None  # (T,) int64; None -> placeholder until the labeler runs
+
+    def __len__(self) -> int:
+        return len(self.image)
+
+    def check(self, features: dict) -> None:
+        """Catch a wrong shape here, with the key named, rather than deep inside LeRobot."""
+        t = len(self.image)
+        if t == 0:
+            raise SchemaError("an episode needs at least one frame")
+        expect = {
+            "image": (t, *features[IMAGE_KEY]["shape"]),
+            "audio": (t, *features[AUDIO_KEY]["shape"]),
+            "formants": (t, len(FORMANT_FEATURE_NAMES)),
+            "state": (t, STATE_DIM),
+            "action": (t, len(ACTION_NAMES)),
+            "action_mask": (t,),
+            "performer": (t,),
+            "gt_label": (t,),
+        }
+        for name, shape in expect.items():
+            got = getattr(self, name).shape
+            if tuple(got) != tuple(shape):
+                raise SchemaError(f"episode array '{name}' has shape {tuple(got)}, expected {tuple(shape)}")
+        if self.image.dtype != np.uint8:
+            raise SchemaError(f"images must be uint8, got {self.image.dtype}")
+        if not np.all(np.isfinite(self.formants)):
+            raise SchemaError("formant features contain NaN or inf")
+
+    def frames(self):
+        """Per-frame dicts for `LeRobotDataset.add_frame`."""
+        labels = self.label if self.label is not None else np.full(len(self), PLACEHOLDER_LABEL)
+        for i in range(len(self)):
+            yield {
+                IMAGE_KEY: self.image[i],
+                AUDIO_KEY: self.audio[i].astype(np.float32, copy=False),
+                FORMANTS_KEY: self.formants[i].astype(np.float32, copy=False),
+                LABEL_KEY: np.array([labels[i]], dtype=np.int64),
+                PERFORMER_KEY: np.array([self.performer[i]], dtype=np.int64),
+                STATE_KEY: self.state[i].astype(np.float32, copy=False),
+                MASK_KEY: np.array([self.action_mask[i]], dtype=np.float32),
+                ACTION_KEY: self.action[i].astype(np.float32, copy=False),
+                GT_LABEL_KEY: np.array([self.gt_label[i]], dtype=np.int64),
+                "task": self.task,
+            }
+
+    def save_npz(self, path: Path, record: EpisodeRecord) -> None:
+        """Journal copy (no pickle); written to a temp name and renamed, so it is all or nothing."""
+        tmp = path.with_name(path.name + ".tmp")
+        arrays = {
+            k: getattr(self, k)
+            for k in ("image", "audio", "formants", "state", "action", "action_mask", "performer", "gt_label")
+        }
+        with open(tmp, "wb") as fh:
+            np.savez(
+                fh,
+                **arrays,
+                task=np.array(self.task),
+                record=np.array(json.dumps(asdict(record), default=_jsonable)),
+            )
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+
+    @classmethod
+    def load_npz(cls, path: Path) -> tuple[EpisodeArrays, EpisodeRecord]:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = cls(
+                **{
+                    k: z[k]
+                    for k in (
+                        "image",
+                        "audio",
+                        "formants",
+                        "state",
+                        "action",
+                        "action_mask",
+                        "performer",
+                        "gt_label",
+                    )
+                },
+                task=str(z["task"]),
+            )
+            record = EpisodeRecord.from_dict(json.loads(str(z["record"])))
+        return arrays, record

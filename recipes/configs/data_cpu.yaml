@@ -1,0 +1,19 @@
+# Simulated datasets at CPU scale: the three tasks of the paper, each its own LeRobot dataset under
+# outputs/datasets/cpu/<task>, in a few minutes on 2 CPU cores. Counts are scaled down; the schema,
+# the 20 Hz frames with 50 ms audio windows and the 50/50 success/failure split are the paper's.
+#   python -m data_tools.collect --config_path recipes/configs/data_cpu.yaml
+#   python -m data_tools.labeler_accuracy --config_path recipes/configs/data_cpu.yaml   # -> results/labeler_accuracy.json
+tasks: [water, quantitative, sand]
+root: outputs/datasets/cpu
+demos: 12                  # paper: water 100, quantitative 30, sand 100
+success_fraction: 0.5      # §4.1.4: half successful, half failed
+failure_outcomes: [spill, overpour]
+explore_episodes: 4        # robot random exploration holding the container
+explore_steps: 50
+aux_episodes: 2            # empty-handed waving, per performer (auxiliary mixup images)
+aux_steps: 50
+image_size: 64             # encoder_cpu.yaml trains on 64 x 64
+sample_rate: 48000
+video: true
+flush_every: 10
+seed: 0

@@ -1,0 +1,479 @@
+"""Data tools: schema round trip, crash-safe resume, labeler, converter, merge, Hub, inspect.
+
+Small on purpose (32 px frames, few short episodes) so the file runs in about a minute on 2 cores.
+No test touches the network (conftest sets HF_HUB_OFFLINE=1; the push test mocks the Hub client).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from data_tools import quiet_third_party
+from data_tools.collect import PAPER_DEMOS, CollectConfig, collect_task, demo_outcome, make_plan, run_episode
+from data_tools.schema import (
+    ACTION_KEY,
+    AUDIO_KEY,
+    FORMANTS_KEY,
+    GT_LABEL_KEY,
+    IMAGE_KEY,
+    LABEL_KEY,
+    LABELER_FILE,
+    MASK_KEY,
+    PERFORMER_KEY,
+    STATE_KEY,
+    SchemaError,
+    make_features,
+    read_dataset_meta,
+    read_episode_records,
+)
+
+REPO = Path(__file__).resolve().parents[1]
+SMALL = dict(image_size=32, explore_steps=12, aux_steps=8, progress=False)
+quiet_third_party()
+# LeRobot re-enables datasets' progress bars after loading; quiet_third_party() keeps them off.
+pytestmark = pytest.mark.filterwarnings("ignore:Cannot enable progress bars")
+
+
+def small_config(root: Path, **kw) -> CollectConfig:
+    return CollectConfig(root=str(root), **{**SMALL, **kw})
+
+
+@pytest.fixture(scope="module")
+def water(tmp_path_factory) -> Path:
+    """A finished water dataset (video): spill, success and overpour demos, exploration, both aux."""
+    root = tmp_path_factory.mktemp("collect")
+    report = collect_task(small_config(root, demos=3, explore_episodes=1, aux_episodes=1, flush_every=2), "water")
+    return Path(report["root"])
+
+
+def _env(task: str, pixels: bool = True, size: int = 32):
+    import ucmr_policy  # noqa: F401
+    from ucmr_policy.envs.pouring_env import PouringEnv
+
+    return PouringEnv(
+        task=task,
+        performer="human",
+        image_size=size,
+        action_mode="continuous",
+        max_episode_steps=300,
+        observe_pixels=pixels,
+    )
+
+
+# ---------------------------------------------------------------------------------------------- plan
+def test_plan_is_stable_and_follows_the_paper():
+    cfg = CollectConfig()
+    plan = make_plan(cfg, "water")
+    demos = [s for s in plan if s.kind == "demo"]
+    assert len(demos) == PAPER_DEMOS["water"] == 100
+    assert sum(s.outcome == "success" for s in demos) == 50  # §4.1.4: 50 successful, 50 failed
+    assert {s.outcome for s in demos[:4]} == {"success", "spill", "overpour"}  # interleaved, not blocked
+    assert sum(s.steps for s in plan if s.kind == "explore") == 1000  # §4.1.4: 1,000 exploration images
+    assert len(make_plan(cfg, "quantitative")) - len(make_plan(cfg, "water")) == 30 - 100
+    assert make_plan(cfg, "water") == plan  # same config, same keys and seeds
+    assert len({s.key for s in plan}) == len(plan) and len({s.seed for s in plan}) == len(plan)
+    assert [demo_outcome(k, 1.0, ["spill"]) for k in range(3)] == ["success"] * 3
+
+
+def test_presets_parse_and_unknown_keys_fail(tmp_path):
+    from data_tools.cli import ConfigError, parse_config
+
+    paper = parse_config(CollectConfig, ["--config_path", str(REPO / "recipes/configs/data_paper.yaml")])
+    assert paper.demos is None and paper.explore_episodes * paper.explore_steps == 1000
+    cpu = parse_config(CollectConfig, ["--config_path", str(REPO / "recipes/configs/data_cpu.yaml")])
+    assert cpu.tasks == ["water", "quantitative", "sand"]
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("demos: 2\nnot_a_key: 1\n")
+    with pytest.raises(ConfigError, match="not_a_key"):
+        parse_config(CollectConfig, ["--config_path", str(bad)])
+    with pytest.raises(ConfigError, match="unrecognized"):
+        parse_config(CollectConfig, ["--bogus", "1"])
+    with pytest.raises(ConfigError, match="tasks must be"):
+        parse_config(CollectConfig, ["--tasks", "[juice]"])
+
+
+# ---------------------------------------------------------------------------------------------- round trip
+def test_round_trip_every_feature_through_lerobot(water):
+    """What the collector simulated is what LeRobotDataset returns, feature by feature."""
+    from lerobot.datasets import LeRobotDataset
+
+    ds = LeRobotDataset("local/water", root=water)
+    records = read_episode_records(water)
+    assert ds.num_episodes == len(records) == 6
+    assert [r.kind for r in records] == ["demo"] * 3 + ["explore", "aux", "aux"]
+    assert {r.outcome for r in records if r.kind == "demo"} == {"success", "spill", "overpour"}
+    features = make_features(32, 48_000)
+    assert set(features) <= set(ds.features) and ds.features[AUDIO_KEY]["info"]["sample_rate"] == 48_000
+
+    cfg = small_config(water.parent, demos=3, explore_episodes=1, aux_episodes=1)
+    specs = {s.key: s for s in make_plan(cfg, "water")}
+    env = _env("water")
+    for rec in (records[1], records[3], records[4]):  # a demo, the robot exploration, human waving
+        arrays, _ = run_episode(env, specs[rec.key])  # re-simulate: same seed, same episode
+        start = int(ds.meta.episodes[rec.episode_index]["dataset_from_index"])
+        assert rec.length == len(arrays)
+        for j in (0, len(arrays) // 2, len(arrays) - 1):
+            item = ds[start + j]
+            assert item["episode_index"].item() == rec.episode_index and item["frame_index"].item() == j
+            np.testing.assert_array_equal(item[AUDIO_KEY].numpy(), arrays.audio[j])
+            np.testing.assert_array_equal(item[FORMANTS_KEY].numpy(), arrays.formants[j])
+            np.testing.assert_array_equal(item[STATE_KEY].numpy(), arrays.state[j])
+            np.testing.assert_array_equal(item[ACTION_KEY].numpy(), arrays.action[j])
+            assert item[MASK_KEY].item() == arrays.action_mask[j]
+            assert item[PERFORMER_KEY].item() == arrays.performer[j]
+            assert item[GT_LABEL_KEY].item() == arrays.gt_label[j]
+            assert item[LABEL_KEY].item() in (0, 1, 2)
+            assert item["task"] == arrays.task
+            img = item[IMAGE_KEY].numpy().transpose(1, 2, 0) * 255  # AV1 video: lossy but close
+            assert img.shape == (32, 32, 3) and np.abs(img - arrays.image[j]).mean() < 12
+        human = rec.performer == "human"
+        assert np.all(arrays.action_mask == (0.0 if human else 1.0))
+        assert (not np.any(arrays.action)) == human  # humans carry no actions, the robot does
+    assert np.all(np.isfinite(arrays.formants))
+
+
+def test_png_storage_is_exact_and_a_saved_labeler_can_be_applied(water, tmp_path):
+    from lerobot.datasets import LeRobotDataset
+
+    report = collect_task(
+        small_config(tmp_path, kinds=["aux"], aux_episodes=1, video=False, labeler_path=str(water / LABELER_FILE)),
+        "water",
+    )
+    ds = LeRobotDataset("local/aux", root=report["root"])
+    assert ds.features[IMAGE_KEY]["dtype"] == "image" and not (Path(report["root"]) / "videos").exists()
+    spec = make_plan(small_config(tmp_path, kinds=["aux"], aux_episodes=1), "water")[0]
+    arrays, _ = run_episode(_env("water"), spec)
+    img = np.round(ds[3][IMAGE_KEY].numpy().transpose(1, 2, 0) * 255).astype(np.uint8)
+    np.testing.assert_array_equal(img, arrays.image[3])
+    assert read_dataset_meta(report["root"])["labeler"]["fitted_here"] is False
+
+
+# ---------------------------------------------------------------------------------------------- resume
+RESUME_PLAN = dict(kinds=["explore", "aux"], explore_episodes=3, explore_steps=10, aux_episodes=1, aux_steps=6)
+RESUME_ARGS = "--kinds [explore,aux] --explore_episodes 3 --explore_steps 10 --aux_episodes 1 --aux_steps 6"
+
+
+def _unreadable_parquet(folder: Path) -> list[Path]:
+    import pyarrow.parquet as pq
+
+    bad = []
+    for path in sorted(folder.rglob("*.parquet")):
+        try:
+            pq.read_metadata(path)
+        except Exception:
+            bad.append(path)
+    return bad
+
+
+def test_resume_after_sigkill_loses_nothing_and_duplicates_nothing(water, tmp_path):
+    from lerobot.datasets import LeRobotDataset
+
+    from data_tools.finalize import read_columns
+
+    labeler = str(water / LABELER_FILE)
+    cmd = [sys.executable, "-m", "data_tools.collect", "--root", str(tmp_path / "run"), *RESUME_ARGS.split(),
+           "--image_size", "32", "--video", "false", "--flush_every", "2", "--progress", "false",
+           "--labeler_path", labeler]  # fmt: skip
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    # 1) SIGKILL inside a LeRobot write session, after save_episode but before finalize: LeRobot has
+    #    already bumped meta/info.json, the parquet has no footer.
+    first = subprocess.Popen(cmd, cwd=REPO, env={**env, "UCMR_KILL_AT": "flush_episode:3"},
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)  # fmt: skip
+    # Meanwhile, the reference: the same plan, never interrupted (in this process).
+    ref = collect_task(small_config(tmp_path / "ref", **RESUME_PLAN, video=False, labeler_path=labeler), "water")
+    _, err = first.communicate()
+    assert first.returncode == -9, err.decode()[-2000:]
+    info = json.loads((tmp_path / "run/water/meta/info.json").read_text())
+    assert info["total_episodes"] == 3  # claims an episode that was never committed ...
+    assert _unreadable_parquet(tmp_path / "run/water/data")  # ... whose data file has no footer
+    # 2) SIGKILL right after a commit, before the journal was cleaned (the duplicate trap); this run
+    #    writes from a background writer process, which takes the collector down with it.
+    r = subprocess.run([*cmd, "--background_write", "true"], cwd=REPO,
+                       env={**env, "UCMR_KILL_AT": "flush_committed:1"}, capture_output=True)  # fmt: skip
+    assert r.returncode == -9, r.stderr.decode()[-2000:]
+    # 3) run again to the end (in this process: the same code path as rerunning the command).
+    collect_task(small_config(tmp_path / "run", **RESUME_PLAN, video=False, labeler_path=labeler), "water")
+
+    got, want = tmp_path / "run/water", Path(ref["root"])
+    keys = [r.key for r in read_episode_records(got)]
+    assert keys == [r.key for r in read_episode_records(want)]
+    assert len(keys) == len(set(keys)) == 5
+    cols = [AUDIO_KEY, FORMANTS_KEY, STATE_KEY, ACTION_KEY, GT_LABEL_KEY, LABEL_KEY, "episode_index", "frame_index"]
+    a, b = read_columns(got, cols), read_columns(want, cols)
+    for c in cols:
+        np.testing.assert_array_equal(a[c], b[c])
+    assert len(LeRobotDataset("local/run", root=got)) == len(a["index"])
+    assert not (tmp_path / "run/water.journal").exists()  # finalized: the journal is gone
+    assert read_dataset_meta(got)["state"] == "finalized" and not _unreadable_parquet(got)
+
+
+# ---------------------------------------------------------------------------------------------- labeler
+def test_labeler_accuracy_on_simulated_water(water):
+    meta = read_dataset_meta(water)
+    acc = meta["labeler"]["accuracy_vs_simulator"]
+    assert acc["all"]["accuracy"] >= 0.95, acc["all"]
+    assert set(meta["label_counts"]) == {"noise", "pour_in", "pour_out"} and min(meta["label_counts"].values()) > 0
+
+
+@pytest.mark.parametrize("task", ["quantitative", "sand"])
+def test_labeler_accuracy_on_other_tasks(task):
+    """Fit on two demos' windows (no ground truth used), score against the simulator's labels."""
+    from ucmr_policy.audio.labeler import AudioLabeler, accuracy_table
+
+    env = _env(task, pixels=False, size=16)
+    plan = make_plan(CollectConfig(demos=2, kinds=["demo"], failure_outcomes=["spill"]), task)
+    eps = [run_episode(env, s)[0] for s in plan]
+    feats = np.concatenate([e.formants for e in eps])
+    episode = np.concatenate([np.full(len(e), i) for i, e in enumerate(eps)])
+    frame = np.concatenate([np.arange(len(e)) for e in eps])
+    gt = np.concatenate([e.gt_label for e in eps])
+    labeler = AudioLabeler.fit(feats, episode, frame, env.sample_rate)
+    assert accuracy_table(labeler.predict(feats), gt)["accuracy"] >= 0.95
+
+
+def test_labeler_refuses_single_class_and_wrong_sample_rate(water, tmp_path):
+    from data_tools.finalize import read_columns
+    from ucmr_policy.audio.labeler import AudioLabeler, LabelerError
+
+    cols = read_columns(water, [FORMANTS_KEY, "episode_index", "frame_index", LABEL_KEY])
+    quiet = cols[LABEL_KEY] == 0
+    with pytest.raises(LabelerError, match="single-class"):
+        AudioLabeler.fit(cols[FORMANTS_KEY][quiet], cols["episode_index"][quiet], cols["frame_index"][quiet], 48_000)
+    labeler = AudioLabeler.load(water / LABELER_FILE)  # plain JSON, no pickle
+    labeler.save(tmp_path / "l.json")
+    again = AudioLabeler.load(tmp_path / "l.json")
+    np.testing.assert_array_equal(again.predict(cols[FORMANTS_KEY]), cols[LABEL_KEY])
+    with pytest.raises(LabelerError, match="wrong sample rate"):
+        labeler.predict(cols[FORMANTS_KEY], sample_rate=16_000)
+
+
+# ---------------------------------------------------------------------------------------------- converter
+def _encode(path: Path, frames: np.ndarray, audio: np.ndarray | None, *, fps: int = 30, audio_rate: int = 44_100):
+    """A phone-like recording: H.264 video at 30 fps (+ AAC mono at 44.1 kHz), encoded with PyAV."""
+    import av
+    from scipy.signal import resample_poly
+
+    with av.open(str(path), "w") as c:
+        v = c.add_stream("libx264", rate=fps)
+        v.width = v.height = frames.shape[1]
+        v.pix_fmt = "yuv420p"
+        a = None
+        if audio is not None:
+            a = c.add_stream("aac", rate=audio_rate)
+            a.layout = "mono"
+        for j in range(int(len(frames) / 20 * fps)):  # sim frames are 20 Hz
+            for p in v.encode(av.VideoFrame.from_ndarray(frames[min(j * 20 // fps, len(frames) - 1)], format="rgb24")):
+                c.mux(p)
+        for p in v.encode():
+            c.mux(p)
+        if a is not None:
+            x = resample_poly(audio, 147, 160).astype(np.float32)  # 48 kHz -> 44.1 kHz
+            for i in range(0, len(x), 1024):
+                f = av.AudioFrame.from_ndarray(x[None, i : i + 1024], format="fltp", layout="mono")
+                f.rate = audio_rate
+                for p in a.encode(f):
+                    c.mux(p)
+            for p in a.encode():
+                c.mux(p)
+
+
+def _sim_recording(seed: int, outcome: str):
+    import ucmr_policy  # noqa: F401
+    from ucmr_policy.envs.demonstrator import ScriptedPourer
+
+    env = _env("water")
+    obs, info = env.reset(seed=seed)
+    demo = ScriptedPourer(env, np.random.default_rng(seed), outcome)
+    frames, chunks, labels = [obs["pixels"]], [], [info["audio_label"]]
+    while not demo.done:
+        obs, _, term, trunc, info = env.step(demo.act())
+        frames.append(obs["pixels"])
+        chunks.append(info["audio_chunk"])
+        labels.append(info["audio_label"])
+        if term or trunc:
+            break
+    return np.stack(frames), np.concatenate(chunks), np.array(labels)
+
+
+def test_convert_mp4_with_aac_and_wav(water, tmp_path):
+    from scipy.io import wavfile
+
+    from data_tools.convert import ConvertConfig, ConvertError, convert
+    from data_tools.finalize import read_columns
+
+    frames, audio, labels = _sim_recording(5, "spill")
+    _encode(tmp_path / "pour.mp4", frames, audio)
+    report = convert(
+        ConvertConfig(
+            inputs=[str(tmp_path / "pour.mp4")],
+            root=str(tmp_path / "real"),
+            image_size=32,
+            video=False,
+            labeler_path=str(water / LABELER_FILE),
+        )
+    )
+    cols = read_columns(report["root"], [LABEL_KEY, PERFORMER_KEY, MASK_KEY, GT_LABEL_KEY, AUDIO_KEY, "frame_index"])
+    n = len(cols["index"])
+    assert abs(n - len(frames)) <= 1  # 30 fps video -> 20 Hz frames
+    assert np.all(cols[PERFORMER_KEY] == 0) and np.all(cols[MASK_KEY] == 0) and np.all(cols[GT_LABEL_KEY] == -1)
+    assert cols[AUDIO_KEY].shape == (n, 2400) and not np.any(cols[AUDIO_KEY][0])  # 48 kHz, window ends at frame
+    agree = np.mean(cols[LABEL_KEY] == labels[:n])  # frame k <-> simulator frame k
+    assert agree >= 0.9, agree
+
+    # Video without sound + the microphone's WAV.
+    _encode(tmp_path / "mute.mp4", frames, None)
+    wavfile.write(tmp_path / "mic.wav", 48_000, (audio * 32767).astype(np.int16))
+    ok = convert(
+        ConvertConfig(
+            inputs=[str(tmp_path / "mute.mp4")],
+            audio=[str(tmp_path / "mic.wav")],
+            root=str(tmp_path / "real_wav"),
+            image_size=32,
+            video=False,
+            labeler_path=str(water / LABELER_FILE),
+        )
+    )
+    assert abs(ok["frames"] - len(frames)) <= 1
+
+    # Bad inputs: one clear error each, nothing left behind (the good input in the batch is not written).
+    wavfile.write(tmp_path / "short.wav", 48_000, (audio[: len(audio) // 2] * 32767).astype(np.int16))
+    (tmp_path / "junk.mp4").write_bytes(b"this is not a video" * 100)
+    (tmp_path / "empty.mp4").write_bytes(b"")
+    cases = [
+        (dict(inputs=[str(tmp_path / "pour.mp4"), str(tmp_path / "mute.mp4")]), "no audio track"),
+        (
+            dict(inputs=[str(tmp_path / "mute.mp4")], audio=[str(tmp_path / "short.wav")]),
+            "mismatched durations",
+        ),
+        (dict(inputs=[str(tmp_path / "junk.mp4")]), "unreadable"),
+        (dict(inputs=[str(tmp_path / "empty.mp4")], audio=[str(tmp_path / "mic.wav")]), "empty video"),
+    ]
+    for kwargs, message in cases:
+        out = tmp_path / "bad"
+        with pytest.raises(ConvertError, match=message):
+            convert(ConvertConfig(root=str(out), image_size=32, labeler_path=str(water / LABELER_FILE), **kwargs))
+        assert not out.exists() and not list(tmp_path.glob(".bad*"))
+
+
+# ---------------------------------------------------------------------------------------------- merge
+def test_merge_human_and_robot_datasets(water, tmp_path):
+    from lerobot.datasets import LeRobotDataset
+
+    from data_tools.dataset import validate_dataset
+    from data_tools.merge import MergeConfig, merge
+
+    human = collect_task(small_config(tmp_path / "h", demos=1, success_fraction=1.0, kinds=["demo"]), "water")["root"]
+    robot = collect_task(
+        small_config(tmp_path / "r", kinds=["explore"], explore_episodes=2, labeler_path=str(water / LABELER_FILE)),
+        "water",
+    )["root"]
+    report = merge(MergeConfig(roots=[human, robot], out=str(tmp_path / "both")))
+    ds = LeRobotDataset("local/both", root=report["root"])
+    records = read_episode_records(report["root"])
+    assert ds.num_episodes == len(records) == 3 and [r.episode_index for r in records] == [0, 1, 2]
+    assert [r.performer for r in records] == ["human", "robot", "robot"]
+    assert {ds[0][PERFORMER_KEY].item(), ds[len(ds) - 1][PERFORMER_KEY].item()} == {0, 1}
+    assert ds[len(ds) - 1][MASK_KEY].item() == 1.0 and ds[0][MASK_KEY].item() == 0.0
+    summary = validate_dataset(report["root"])
+    assert summary["frames"] == len(ds) and read_dataset_meta(report["root"])["source"] == "merge"
+    # A dataset with another sample rate cannot be merged: the error says so, and nothing is written.
+    import shutil
+
+    other = tmp_path / "other"
+    shutil.copytree(robot, other)
+    info = json.loads((other / "meta/info.json").read_text())
+    info["features"][AUDIO_KEY]["info"]["sample_rate"] = 16_000
+    (other / "meta/info.json").write_text(json.dumps(info))
+    with pytest.raises(SchemaError, match="wrong sample rate"):
+        merge(MergeConfig(roots=[human, str(other)], out=str(tmp_path / "x")))
+    assert not (tmp_path / "x").exists()
+
+
+# ---------------------------------------------------------------------------------------------- bad input
+def test_bad_datasets_give_one_clear_error(water, tmp_path):
+    import shutil
+
+    from lerobot.datasets import LeRobotDataset
+
+    from data_tools.dataset import validate_dataset
+    from data_tools.finalize import write_labels
+    from data_tools.schema import check_features
+
+    features = make_features(32, 48_000)
+    del features[FORMANTS_KEY]
+    with pytest.raises(SchemaError, match="missing required feature.*observation.formants"):
+        check_features(features)
+    wrong = make_features(32, 48_000)
+    wrong[AUDIO_KEY]["info"]["sample_rate"] = 16_000
+    with pytest.raises(SchemaError, match="wrong sample rate"):
+        check_features(wrong)
+    with pytest.raises(SchemaError, match="wrong sample rate"):
+        check_features(make_features(32, 16_000), sample_rate=48_000)
+    bare = LeRobotDataset.create("local/bare", 20, {STATE_KEY: make_features()[STATE_KEY]}, root=tmp_path / "bare")
+    bare.finalize()
+    with pytest.raises(SchemaError, match="missing required feature"):
+        validate_dataset(tmp_path / "bare")
+    copy = tmp_path / "single"
+    shutil.copytree(water, copy)
+    n = json.loads((copy / "meta/info.json").read_text())["total_frames"]
+    write_labels(copy, np.zeros(n, np.int64), make_features()[LABEL_KEY])
+    with pytest.raises(SchemaError, match="single-class label set"):
+        validate_dataset(copy)
+    write_labels(copy, np.full(n, -1, np.int64), make_features()[LABEL_KEY])
+    with pytest.raises(SchemaError, match="no audio label"):
+        validate_dataset(copy)
+
+
+# ---------------------------------------------------------------------------------------------- hub + inspect
+def test_hub_dry_run_and_mocked_push(water, monkeypatch):
+    import lerobot.datasets.lerobot_dataset as lds
+    from huggingface_hub import DatasetCard
+
+    from data_tools.hub import PushConfig, push
+
+    plan = push(PushConfig(root=str(water), repo_id="me/ucmr_water", private=True, dry_run=True))
+    paths = {f["path"] for f in plan["file_list"]}
+    assert {"meta/info.json", "meta/ucmr_episodes.jsonl", LABELER_FILE, "meta/ucmr_dataset.json"} <= paths
+    assert not any(p.startswith("images/") for p in paths) and plan["private"] is True
+    assert "Audio labels" in plan["card"] and "gt_audio_label" in plan["card"] and "license: apache-2.0" in plan["card"]
+
+    calls = []
+
+    class FakeApi:
+        def __getattr__(self, name):
+            return lambda *a, **k: calls.append((name, k))
+
+    monkeypatch.setattr(lds, "HfApi", FakeApi)
+    monkeypatch.setattr(DatasetCard, "push_to_hub", lambda self, **k: calls.append(("card", k)))
+    push(PushConfig(root=str(water), repo_id="me/ucmr_water", private=True))
+    names = [c[0] for c in calls]
+    assert names[:2] == ["create_repo", "upload_folder"] and "card" in names and "create_tag" in names
+    assert calls[0][1]["private"] is True and calls[1][1]["folder_path"] == water
+
+
+def test_inspect_writes_summary_and_pngs(water, tmp_path):
+    from data_tools.inspect_dataset import InspectConfig, inspect
+
+    summary = inspect(InspectConfig(root=str(water), out=str(tmp_path / "look"), episodes=[0, 4]))
+    assert len(summary["episodes"]) == 6 and summary["labeler_accuracy"] >= 0.95
+    assert [Path(p).name for p in summary["pngs"]] == ["episode_00000.png", "episode_00004.png"]
+    assert all(Path(p).stat().st_size > 10_000 for p in summary["pngs"])
+    assert (tmp_path / "look/summary.md").read_text().count("| demo |") == 3
+
+
+def test_encoder_training_set_from_datasets(water):
+    from data_tools.encoder_data import load_encoder_training_set
+
+    ts = load_encoder_training_set([water])
+    records = read_episode_records(water)
+    assert len(ts) == sum(r.length for r in records if r.kind != "aux")
+    assert len(ts.aux_images) == sum(r.length for r in records if r.kind == "aux")
+    assert set(ts.aux_performer.tolist()) == {0, 1} and set(ts.performer.tolist()) == {0, 1}
+    assert ts.images.dtype == np.uint8 and ts.images.shape[1:] == (32, 32, 3)
