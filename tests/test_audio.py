@@ -211,8 +211,7 @@ def test_no_clicks_at_tick_boundaries(material):
     # are heavy-tailed (bubbles), so many boundaries keep the mean ratio near 1 (0.8-1.3 measured).
     fills = np.linspace(0.05, 0.95, 121)
     ticks = [
-        make_tick(material, 20.0, 0.0, start, fill_end=end)
-        for start, end in zip(fills[:-1], fills[1:], strict=True)
+        make_tick(material, 20.0, 0.0, start, fill_end=end) for start, end in zip(fills[:-1], fills[1:], strict=True)
     ]
     joined = render(ticks)
     assert _boundary_jump_ratio(joined) < 2.0
@@ -275,9 +274,7 @@ def test_bad_config_raises_naming_the_field(field, value):
 # -- formants ------------------------------------------------------------------------------------
 
 
-def _noise_through_resonators(
-    seed: int, formants_hz=(700.0, 1800.0, 3000.0), bandwidths_hz=(80.0, 120.0, 160.0)
-):
+def _noise_through_resonators(seed: int, formants_hz=(700.0, 1800.0, 3000.0), bandwidths_hz=(80.0, 120.0, 160.0)):
     """White noise through parallel two-pole resonators (a 50 ms window after settling)."""
     excitation = np.random.default_rng(seed).standard_normal(3 * TICK_N)
     out = np.zeros_like(excitation)

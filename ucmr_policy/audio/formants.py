@@ -169,9 +169,7 @@ def _validate(
     if int(n_formants) != n_formants or n_formants < 1:
         raise ValueError(f"n_formants must be a positive integer, got {n_formants!r}")
     if not (np.isfinite(max_formant_hz) and 0 <= min_formant_hz < max_formant_hz):
-        raise ValueError(
-            f"need 0 <= min_formant_hz < max_formant_hz, got {min_formant_hz!r}, {max_formant_hz!r}"
-        )
+        raise ValueError(f"need 0 <= min_formant_hz < max_formant_hz, got {min_formant_hz!r}, {max_formant_hz!r}")
     if not max_bandwidth_hz > 0:
         raise ValueError(f"max_bandwidth_hz must be positive, got {max_bandwidth_hz!r}")
 
