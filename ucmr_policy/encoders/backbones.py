@@ -8,6 +8,7 @@ local file the caller names.
 from __future__ import annotations
 
 import logging
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,6 +18,19 @@ from torchvision.models import resnet18, resnet34, resnet50
 from torchvision.models.resnet import BasicBlock
 
 logger = logging.getLogger(__name__)
+_LOADING_CHECKPOINT = False  # set while from_pretrained builds a model whose weights come next
+
+
+@contextmanager
+def weights_from_checkpoint():
+    """Silence the random-init warning while a model is built only to receive checkpoint weights."""
+    global _LOADING_CHECKPOINT
+    before, _LOADING_CHECKPOINT = _LOADING_CHECKPOINT, True
+    try:
+        yield
+    finally:
+        _LOADING_CHECKPOINT = before
+
 
 _TORCHVISION = {"resnet18": (resnet18, 512), "resnet34": (resnet34, 512), "resnet50": (resnet50, 2048)}
 
@@ -101,7 +115,7 @@ def build_trunk(name: str, pretrained_path: str | None = None) -> Trunk:
         if missing:
             raise ValueError(f"{pretrained_path} does not fit {name}: missing {missing[:5]}...")
         logger.info("loaded %s weights from %s (unused keys: %d)", name, pretrained_path, len(unexpected))
-    else:
+    elif not _LOADING_CHECKPOINT:
         logger.warning("%s: no local ImageNet weights given, using random initialisation", name)
     stem = nn.Sequential(model.conv1, model.bn1, model.relu, model.maxpool)
     net = _ResNetTrunk(stem, [model.layer1, model.layer2, model.layer3, model.layer4])

@@ -49,9 +49,7 @@ class EncoderTrainingSet:
             problems.append("no training images")
         labels = self.audio_label
         if labels is None or len(labels) == 0:
-            problems.append(
-                "no audio labels: the proxy task needs one audio class per frame (noise/pour in/pour out)"
-            )
+            problems.append("no audio labels: the proxy task needs one audio class per frame (noise/pour in/pour out)")
         else:
             if len(labels) != n:
                 problems.append(f"audio_label has {len(labels)} entries for {n} images")
@@ -69,17 +67,14 @@ class EncoderTrainingSet:
         if bad_perf:
             problems.append(f"performer tags must be 0 (human) or 1 (robot), got {bad_perf}")
         if len(self.aux_images) != len(self.aux_performer):
-            problems.append(
-                f"{len(self.aux_images)} aux images but {len(self.aux_performer)} aux performer tags"
-            )
+            problems.append(f"{len(self.aux_images)} aux images but {len(self.aux_performer)} aux performer tags")
         if len(self.aux_images) and (
             self.aux_images.ndim != 4
             or self.aux_images.shape[1:] != self.images.shape[1:]
             or self.aux_images.dtype != np.uint8
         ):
             problems.append(
-                f"aux images must be uint8 {self.images.shape[1:]}, got {self.aux_images.shape} "
-                f"{self.aux_images.dtype}"
+                f"aux images must be uint8 {self.images.shape[1:]}, got {self.aux_images.shape} {self.aux_images.dtype}"
             )
         for p in sorted(set(np.unique(self.performer).tolist()) & set(PERFORMER_NAMES)):
             other = 1 - p

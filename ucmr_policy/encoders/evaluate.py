@@ -54,9 +54,7 @@ def classifier_accuracy(model, images, performer, labels, mixup, device, batch_s
     return float((logits.argmax(1) == torch.as_tensor(labels)).float().mean())
 
 
-def extract_features(
-    encoder: ImageEncoder, images, performer, mixup, device, batch_size: int = 256
-) -> np.ndarray:
+def extract_features(encoder: ImageEncoder, images, performer, mixup, device, batch_size: int = 256) -> np.ndarray:
     was_training = encoder.training
     encoder.eval()
     feats = encode_dataset(encoder, images, performer, mixup, device, batch_size)

@@ -55,6 +55,5 @@ def simsiam_loss(p1: torch.Tensor, p2: torch.Tensor, z1: torch.Tensor, z2: torch
     The targets are detached here as well, so the stop-gradient holds whatever the caller passes.
     """
     return -0.5 * (
-        F.cosine_similarity(p1, z2.detach(), dim=1).mean()
-        + F.cosine_similarity(p2, z1.detach(), dim=1).mean()
+        F.cosine_similarity(p1, z2.detach(), dim=1).mean() + F.cosine_similarity(p2, z1.detach(), dim=1).mean()
     )

@@ -71,9 +71,7 @@ class _Painter:
         img[(np.abs(self.xx - cam_x) < 0.07 * s) & (np.abs(self.yy - 0.12 * s) < 0.05 * s)] = (30, 30, 35)
         img[(self.xx - mic_x) ** 2 + (self.yy - 0.6 * s) ** 2 < (0.04 * s) ** 2] = (20, 20, 20)
         cup = dict(x=cup_x, half_w=0.085 * s, top=table_y - 0.2 * s, table_y=table_y)
-        img[(np.abs(self.xx - cup_x) < cup["half_w"]) & (self.yy >= cup["top"]) & (self.yy < table_y)] = (
-            cup_colour
-        )
+        img[(np.abs(self.xx - cup_x) < cup["half_w"]) & (self.yy >= cup["top"]) & (self.yy < table_y)] = cup_colour
         return img, cup
 
     def arm(self, img, performer: int, hand) -> None:
@@ -95,9 +93,9 @@ class _Painter:
             for j in (base, elbow):
                 img[(self.xx - j[0]) ** 2 + (self.yy - j[1]) ** 2 < (0.05 * s) ** 2] = ROBOT_JOINT
             for side in (-1, 1):  # gripper fingers
-                img[
-                    (np.abs(self.xx - hx - side * 0.035 * s) < 0.012 * s) & (np.abs(self.yy - hy) < 0.04 * s)
-                ] = ROBOT_JOINT
+                img[(np.abs(self.xx - hx - side * 0.035 * s) < 0.012 * s) & (np.abs(self.yy - hy) < 0.04 * s)] = (
+                    ROBOT_JOINT
+                )
 
     def kettle_and_stream(self, img, hand, angle: float, cup: dict) -> int:
         s, (hx, hy) = self.s, hand
@@ -139,9 +137,7 @@ def make_synthetic_training_set(cfg: SyntheticConfig | None = None) -> EncoderTr
         cup_x = rng.uniform(0.55, 0.8) * s
         cup_colour = CUP_COLOURS[rng.integers(len(CUP_COLOURS))]
         clutter = (rng.uniform(0.7, 0.9) * s, rng.uniform(0.08, 0.25) * s)
-        max_angle = math.radians(
-            rng.uniform(10, 30) if rng.random() < cfg.no_pour_rate else rng.uniform(45, 65)
-        )
+        max_angle = math.radians(rng.uniform(10, 30) if rng.random() < cfg.no_pour_rate else rng.uniform(45, 65))
         success = rng.random() < (cfg.human_success_rate if performer == HUMAN else cfg.robot_success_rate)
         hx = cup_x - length * math.cos(math.radians(50))  # spout over the cup while pouring
         if not success:

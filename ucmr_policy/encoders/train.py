@@ -63,9 +63,7 @@ class EncoderTrainConfig:
     crom: StageConfig = field(default_factory=lambda: StageConfig(epochs=400, batch_size=32))  # §4.1.1
     con_aug: AugmentConfig = field(default_factory=AugmentConfig)  # §3.3 view augmentations
     # CroM stage: mixup only plus flips (the paper names no augmentation for it)
-    crom_aug: AugmentConfig = field(
-        default_factory=lambda: dataclasses.replace(AugmentConfig.none(), flip_p=0.5)
-    )
+    crom_aug: AugmentConfig = field(default_factory=lambda: dataclasses.replace(AugmentConfig.none(), flip_p=0.5))
     lr: float = 2e-4  # §4.1.1: Adam, initial learning rate 0.0002
     weight_decay: float = 0.0
     seed: int = 0
@@ -145,17 +143,13 @@ class Trainer:
         if cfg.num_threads:
             torch.set_num_threads(cfg.num_threads)
         data = (data if data is not None else load_training_set(cfg.dataset)).validate()
-        self.train_set, self.held_set = data.split_by_episode(
-            cfg.dataset.holdout_fraction, cfg.dataset.split_seed
-        )
+        self.train_set, self.held_set = data.split_by_episode(cfg.dataset.holdout_fraction, cfg.dataset.split_seed)
         self.acc = Accelerator(cpu=cfg.cpu, mixed_precision=cfg.mixed_precision)
         self.device = self.acc.device
         for stage in STAGES:
             bs = getattr(cfg, stage).batch_size
             if bs % self.acc.num_processes:
-                raise ValueError(
-                    f"{stage}.batch_size={bs} is not divisible by {self.acc.num_processes} processes"
-                )
+                raise ValueError(f"{stage}.batch_size={bs} is not divisible by {self.acc.num_processes} processes")
         set_seed(cfg.seed)
         self.model = UCMR(cfg.model)
         if self.acc.num_processes > 1 and self.device.type == "cuda":
@@ -213,9 +207,7 @@ class Trainer:
         """Held-out-episode accuracy of the classifier on mixed (the proxy task) and unmixed frames."""
         held = self.held_set
         perf = torch.as_tensor(held.performer)
-        mixed = classifier_accuracy(
-            self.model, self.held_images, perf, held.audio_label, self.mixup, self.device
-        )
+        mixed = classifier_accuracy(self.model, self.held_images, perf, held.audio_label, self.mixup, self.device)
         plain = classifier_accuracy(self.model, self.held_images, perf, held.audio_label, None, self.device)
         return {"heldout_acc_mixed": mixed, "heldout_acc_unmixed": plain, "n_heldout": len(held)}
 

@@ -18,7 +18,7 @@ import torch
 from huggingface_hub import PyTorchModelHubMixin, constants, hf_hub_download
 from torch import nn
 
-from ucmr_policy.encoders.backbones import build_trunk
+from ucmr_policy.encoders.backbones import build_trunk, weights_from_checkpoint
 from ucmr_policy.encoders.base import ImageEncoder, register_encoder
 from ucmr_policy.encoders.simsiam import SimSiamHead
 
@@ -42,9 +42,7 @@ class UCMR(ImageEncoder, PyTorchModelHubMixin, library_name="ucmr_policy", tags=
         trunk = build_trunk(config.backbone, config.pretrained_path)
         self.backbone, self._cam_name = trunk.net, trunk.cam_layer
         self.head = (
-            nn.Identity()
-            if trunk.pool_dim == config.feature_dim
-            else nn.Linear(trunk.pool_dim, config.feature_dim)
+            nn.Identity() if trunk.pool_dim == config.feature_dim else nn.Linear(trunk.pool_dim, config.feature_dim)
         )
         self.simsiam_head = SimSiamHead(config.feature_dim, config.proj_dim, config.pred_dim)
         self.classifier = nn.Linear(config.feature_dim, config.num_classes)
@@ -83,7 +81,8 @@ class UCMR(ImageEncoder, PyTorchModelHubMixin, library_name="ucmr_policy", tags=
         if isinstance(config, dict):
             config = UCMRConfig(**{k: v for k, v in config.items() if k in UCMRConfig.__dataclass_fields__})
         config = dataclasses.replace(config or UCMRConfig(), pretrained_path=None)
-        model = cls(config)
+        with weights_from_checkpoint():
+            model = cls(config)
         if os.path.isdir(model_id):
             model_file = os.path.join(model_id, constants.SAFETENSORS_SINGLE_FILE)
         else:

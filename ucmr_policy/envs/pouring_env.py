@@ -123,6 +123,7 @@ class PouringEnv(gym.Env):
         self._geom_conaffinity = self.model.geom_conaffinity.copy()
         self._world_geoms = {mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, n)
                              for n in ("table", "target_cup_collider")}
+        self._performer_geom_sets = {p: set(self.handles[p].geom_ids.tolist()) for p in PERFORMERS}
         self.cup_center = CUP_POS.copy()
         self._renderer: mujoco.Renderer | None = None
         self._scene_option = mujoco.MjvOption()
@@ -213,7 +214,7 @@ class PouringEnv(gym.Env):
         self.data.qpos[self.h.extra_qpos_adr] = grip
         self.data.ctrl[self.h.extra_actuator_ids] = grip
         mujoco.mj_forward(self.model, self.data)
-        self._last_lip = self._lip_and_direction()[0]
+        self._last_lip, _, self._last_tilt = self._lip_and_direction()
         self.synth.reset(np.random.default_rng(self.np_random.integers(2**63)))
         self._render_frame()
         return self._observation(), self._info(np.zeros(0, np.float32))
@@ -317,7 +318,7 @@ class PouringEnv(gym.Env):
         return self._flow_and_sound()
 
     def _performer_touches_world(self) -> bool:
-        geoms = set(self.h.geom_ids.tolist())
+        geoms = self._performer_geom_sets[self.performer]
         for i in range(self.data.ncon):
             c = self.data.contact[i]
             g1, g2 = int(c.geom1), int(c.geom2)
@@ -342,6 +343,7 @@ class PouringEnv(gym.Env):
 
     def _flow_and_sound(self) -> np.ndarray:
         lip, direction, tilt = self._lip_and_direction()
+        self._last_tilt = tilt
         lip_velocity = (lip - self._last_lip) / TICK_S
         self._last_lip = lip
         out_ml, head = (0.0, 0.0)
@@ -427,7 +429,6 @@ class PouringEnv(gym.Env):
         flowing = self._stream_flow_ml_s >= 0.5
         success = (self.mode == "pour" and not self.collided and not flowing
                    and self.task.is_success(v.in_target, v.spilled, self.cup))
-        lip, _, tilt = self._lip_and_direction()
         return {
             "in_target_ml": float(v.in_target),
             "spilled_ml": float(v.spilled),
@@ -439,8 +440,8 @@ class PouringEnv(gym.Env):
             "audio_chunk": audio_chunk,
             "is_success": bool(success),
             "collision": bool(self.collided),
-            "tilt_deg": float(np.degrees(tilt)),
-            "lip_pos": lip,
+            "tilt_deg": float(np.degrees(self._last_tilt)),
+            "lip_pos": self._last_lip.copy(),
             "flow_ml_s": float(self._stream_flow_ml_s),
             "performer": self.performer,
             "mode": self.mode,
