@@ -121,7 +121,7 @@ class StreamPath:
 
 
 def stream_path(lip: np.ndarray, velocity: np.ndarray, cup_center: np.ndarray, cup: CupSpec,
-                liquid_level_m: float, table_z: float, n_points: int = 8) -> StreamPath:
+                liquid_level_m: float, table_z: float, n_points: int = 5) -> StreamPath:
     """Ballistic path p(t) = lip + v t - g t^2 / 2 z, and its fate at the target rim plane."""
     rim_z = cup_center[2] + cup.height_m
     vz = velocity[2]

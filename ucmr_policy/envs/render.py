@@ -60,15 +60,18 @@ def draw_material(scene: mujoco.MjvScene, view: MaterialView) -> None:
         h = min(fill_height_m(view.source_volume_ml, view.source_radius_m), view.source_height_m)
         axis = view.source_axis_mat[:, 2]
         bottom = view.source_center - axis * view.source_height_m / 2
+        # Slightly transparent so it is sorted with (and shows through) the see-through container.
+        rgba = np.array([*view.rgba[:3], min(view.rgba[3], 0.9)])
         _add_geom(scene, cyl, [view.source_radius_m * 0.95, h / 2, 0], bottom + axis * h / 2,
-                  view.source_axis_mat, view.rgba)
+                  view.source_axis_mat, rgba)
     if view.stream_points is not None:
         pts = view.stream_points
+        # Cylinder segments: capsules cost llvmpipe ~0.2 ms each at 96 px, cylinders a fraction.
         for a, b in zip(pts[:-1], pts[1:]):
-            geom = _add_geom(scene, mujoco.mjtGeom.mjGEOM_CAPSULE, [0, 0, 0], a, _IDENTITY,
+            geom = _add_geom(scene, mujoco.mjtGeom.mjGEOM_CYLINDER, [0, 0, 0], a, _IDENTITY,
                              view.rgba)
             if geom is not None:
-                mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, view.stream_radius_m, a, b)
+                mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_CYLINDER, view.stream_radius_m, a, b)
     if view.puddle_center is not None and view.puddle_radius_m > 1e-3:
         _add_geom(scene, cyl, [view.puddle_radius_m, 0.0015, 0], view.puddle_center + [0, 0, 0.0015],
                   _IDENTITY, view.rgba)

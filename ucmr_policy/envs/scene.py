@@ -85,7 +85,11 @@ def _stave_ring(n: int, radius: float, height: float, wall: float, z_center: flo
 def _container_xml(prefix: str, source: SourceSpec, pos: np.ndarray, quat: np.ndarray) -> str:
     """Source container: closed bottom, 12 wall staves, a lip site at the +x rim."""
     r, h, w = source.radius_m, source.height_m, source.wall_m
-    staves = _stave_ring(12, r, h, w, 0.0, f'material="{prefix}_mat" {PERFORMER_COLLISION} mass="0.02"')
+    # Staves collide but are not drawn; one see-through cylinder is drawn instead (13 transparent
+    # geoms cost llvmpipe ~1 ms a frame, one costs a tenth of that).
+    staves = _stave_ring(12, r, h, w, 0.0, f'group="{HIDDEN_GROUP}" rgba="0 0 0 0" {PERFORMER_COLLISION} mass="0.02"')
+    staves += (f'<geom type="cylinder" size="{r + w:.4f} {h / 2:.4f}" material="{prefix}_mat" '
+               'contype="0" conaffinity="0" mass="0"/>')
     return f"""
       <body name="{prefix}_container" pos="{_fmt(pos)}" quat="{_fmt(quat)}">
         <geom name="{prefix}_bottom" type="cylinder" size="{r + w:.4f} {w / 2:.4f}"

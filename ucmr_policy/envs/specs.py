@@ -85,7 +85,7 @@ class MaterialSpec:
     repose_angle_deg: float = 0.0  # 0 for liquids: the surface stays horizontal
     discharge_coefficient: float = 0.62  # weir C_d (liquids)
     granular_rate_ml_s: float = 0.0  # Beverloo-type constant rate (granular materials)
-    rgba: tuple[float, float, float, float] = (0.25, 0.5, 0.95, 0.85)
+    rgba: tuple[float, float, float, float] = (0.25, 0.5, 0.95, 1.0)  # opaque: cheaper to draw
 
     @property
     def granular(self) -> bool:
