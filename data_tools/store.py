@@ -57,6 +57,15 @@ _SESSION_DIRS = ("data", "videos", "meta/episodes")
 _STAGING_DIR = "images"  # LeRobot's per-frame PNG staging; only ever holds an unsaved episode
 
 
+
+def append_episode(ds, arrays: EpisodeArrays, record) -> None:
+    """Write one episode's frames into an open LeRobot dataset and number its record."""
+    record.episode_index = ds.meta.total_episodes
+    record.length = len(arrays)
+    for frame in arrays.frames():
+        ds.add_frame(frame)
+    ds.save_episode()
+
 def crash_point(name: str) -> None:
     """Test seam: `UCMR_KILL_AT=<name>[:<n>]` SIGKILLs this process the n-th time it passes `name`.
 
@@ -270,11 +279,7 @@ class EpisodeStore:
         records = read_episode_records(self.root)
         for path in paths:
             arrays, record = EpisodeArrays.load_npz(path)
-            record.episode_index = ds.meta.total_episodes
-            record.length = len(arrays)
-            for frame in arrays.frames():
-                ds.add_frame(frame)
-            ds.save_episode()
+            append_episode(ds, arrays, record)
             records.append(record)
             crash_point("flush_episode")
         ds.finalize()
@@ -349,11 +354,7 @@ def write_dataset(
     try:
         for arrays, record in episodes:
             arrays.check(features)
-            record.episode_index = ds.meta.total_episodes
-            record.length = len(arrays)
-            for frame in arrays.frames():
-                ds.add_frame(frame)
-            ds.save_episode()
+            append_episode(ds, arrays, record)
             records.append(record)
     finally:
         ds.finalize()

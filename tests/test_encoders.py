@@ -150,9 +150,7 @@ def test_augment_shapes_flip_and_identity():
     assert torch.allclose(augment_batch(x, flip, 24), x.flip(-1), atol=1e-5)
     gray = augment_batch(x, dataclasses.replace(AugmentConfig.none(), grayscale_p=1.0), 24)
     assert torch.allclose(gray[:, 0], gray[:, 1]) and torch.allclose(gray[:, 1], gray[:, 2])
-    views = augment_batch(
-        x[:1].expand(4, -1, -1, -1), AugmentConfig(crop_p=1.0), 16, torch.Generator().manual_seed(0)
-    )
+    views = augment_batch(x[:1].expand(4, -1, -1, -1), AugmentConfig(crop_p=1.0), 16, torch.Generator().manual_seed(0))
     assert views.shape == (4, 3, 16, 16) and not torch.allclose(views[0], views[1])  # per-image params
 
 
@@ -213,9 +211,7 @@ def test_save_load_identical_outputs(tmp_path):
 # ---------------------------------------------------------------- data validation
 def _tiny_set(**overrides) -> EncoderTrainingSet:
     ds = make_synthetic_training_set(
-        SyntheticConfig(
-            image_size=32, episodes_per_performer=6, frames_per_episode=10, aux_per_performer=20, seed=0
-        )
+        SyntheticConfig(image_size=32, episodes_per_performer=6, frames_per_episode=10, aux_per_performer=20, seed=0)
     )
     return dataclasses.replace(ds, **overrides)
 
@@ -254,13 +250,9 @@ def test_config_presets_parse_and_unknown_keys_fail(tmp_path):
     import draccus
 
     for scale in ("cpu", "paper"):
-        cfg = draccus.parse(
-            EncoderTrainConfig, config_path=REPO / f"recipes/configs/encoder_{scale}.yaml", args=[]
-        )
+        cfg = draccus.parse(EncoderTrainConfig, config_path=REPO / f"recipes/configs/encoder_{scale}.yaml", args=[])
         assert cfg.lr == 2e-4 and cfg.model.feature_dim == 512
-    paper = draccus.parse(
-        EncoderTrainConfig, config_path=REPO / "recipes/configs/encoder_paper.yaml", args=[]
-    )
+    paper = draccus.parse(EncoderTrainConfig, config_path=REPO / "recipes/configs/encoder_paper.yaml", args=[])
     assert (paper.model.backbone, paper.model.image_size) == ("resnet50", 244)
     assert (paper.con.epochs, paper.con.batch_size, paper.crom.epochs, paper.crom.batch_size) == (
         100,
@@ -292,9 +284,7 @@ def _tiny_cfg(out: Path, con: int, crom: int, **kw) -> EncoderTrainConfig:
 
 def test_tiny_run_learns_proxy_task_above_chance(tmp_path):
     ds = make_synthetic_training_set(
-        SyntheticConfig(
-            image_size=32, episodes_per_performer=10, frames_per_episode=12, aux_per_performer=30, seed=1
-        )
+        SyntheticConfig(image_size=32, episodes_per_performer=10, frames_per_episode=12, aux_per_performer=30, seed=1)
     )
     cfg = dataclasses.replace(_tiny_cfg(tmp_path / "run", con=1, crom=6), lr=1e-3)
     result = train(cfg, ds)
@@ -322,9 +312,7 @@ def test_resume_after_kill_continues_and_matches_uninterrupted(tmp_path):
     assert resumed.epochs_run == [("con", 2), ("crom", 1)]  # epoch 1 is not redone
     assert [(h["stage"], h["epoch"]) for h in resumed.history] == [("con", 1), ("con", 2), ("crom", 1)]
     straight = train(dataclasses.replace(cfg, output_dir=str(tmp_path / "b")), ds)
-    for (k, a), b in zip(
-        resumed.model.state_dict().items(), straight.model.state_dict().values(), strict=True
-    ):
+    for (k, a), b in zip(resumed.model.state_dict().items(), straight.model.state_dict().values(), strict=True):
         assert torch.equal(a, b), k
     again = train(cfg, ds)  # a finished run has nothing left to do
     assert again.epochs_run == []
