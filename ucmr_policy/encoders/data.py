@@ -26,15 +26,16 @@ class EncoderTrainingSet:
     aux_performer: np.ndarray  # (M,) int64, 0 = human, 1 = robot
 
     @classmethod
-    def from_lerobot(cls, *args, **kwargs) -> EncoderTrainingSet:
-        """Build from LeRobot v3 datasets (demos, robot exploration, aux waving).
+    def from_lerobot(cls, root: str | None = None, repo_id: str | None = None) -> EncoderTrainingSet:
+        """Build from a UCMR LeRobot v3 dataset (demos, robot exploration and both waving pools).
 
-        Provided by the data-tools module (schema owner); intentionally not implemented here.
+        The schema belongs to data_tools, so the reading lives there; this is the encoder's door to it.
         """
-        raise NotImplementedError(
-            "EncoderTrainingSet.from_lerobot is provided by data_tools (the dataset schema owner) and is not "
-            "available yet; use --dataset.synthetic=true for a smoke run"
-        )
+        if root is None and repo_id is None:
+            raise ValueError("dataset.root or dataset.repo_id is required (or dataset.synthetic=true)")
+        from data_tools.encoder_data import load_encoder_training_set
+
+        return load_encoder_training_set([root] if root else None, [repo_id] if repo_id else None)
 
     def __len__(self) -> int:
         return len(self.images)
