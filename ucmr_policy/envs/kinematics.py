@@ -35,7 +35,7 @@ class DampedLeastSquaresIK:
         self._quat_err = np.zeros(3)
 
     def solve(self, q_init: np.ndarray, target_pos: np.ndarray, target_mat: np.ndarray,
-              iterations: int = 12, tol: float = 1e-5) -> tuple[np.ndarray, float]:
+              iterations: int = 12, tol: float = 1e-4) -> tuple[np.ndarray, float]:
         """Returns joint positions and the remaining position error (m)."""
         m, d, h = self.model, self.data, self.h
         q = np.clip(np.asarray(q_init, dtype=float).copy(), h.joint_ranges[:, 0], h.joint_ranges[:, 1])
@@ -53,7 +53,7 @@ class DampedLeastSquaresIK:
             # subQuat gives the error in the site frame; the Jacobian is in the world frame.
             self._err[3:] = d.site_xmat[h.tcp_site].reshape(3, 3) @ self._quat_err
             pos_err = float(np.linalg.norm(self._err[:3]))
-            if pos_err < tol and np.linalg.norm(self._err[3:]) < 1e-4:
+            if pos_err < tol and np.linalg.norm(self._err[3:]) < 1e-3:  # 0.1 mm, 0.06 deg
                 break
             mujoco.mj_jacSite(m, d, self._jacp, self._jacr, h.tcp_site)
             jac = np.vstack([self._jacp[:, h.dof_adr], self._jacr[:, h.dof_adr]])

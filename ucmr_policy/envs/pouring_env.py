@@ -98,6 +98,7 @@ class PouringEnv(gym.Env):
         if not isinstance(sample_rate, (int, np.integer)) or not 8_000 <= sample_rate <= 192_000:
             raise ValueError(f"sample_rate must be an int in [8000, 192000], got {sample_rate!r}")
         self.config = config or PouringConfig()
+        self.workspace = Workspace()
         if self.config.macro_duration_s < TICK_S:
             raise ValueError(f"config.macro_duration_s must be >= {TICK_S}")
         if max_episode_steps is not None and max_episode_steps <= 0:
@@ -195,7 +196,7 @@ class PouringEnv(gym.Env):
             rim = self.cup_center + [0.0, 0.0, self.cup.height_m]
             jitter = self.np_random.uniform(-1, 1, 3) * self.config.start_jitter_m
             start = rim + np.asarray(self.config.start_offset) + jitter
-        ws = Workspace()
+        ws = self.workspace
         self.tool_pos = np.clip(start, ws.low, ws.high)
         self.tool_tilt = 0.0
 
@@ -304,7 +305,7 @@ class PouringEnv(gym.Env):
 
     def _tick(self, pos: np.ndarray, tilt: float) -> np.ndarray:
         """One 50 ms control tick; returns its audio samples."""
-        ws = Workspace()
+        ws = self.workspace
         self.tool_pos = np.clip(pos, ws.low, ws.high)
         self.tool_tilt = float(np.clip(tilt, ws.tilt_low, ws.tilt_high))
         q, _ = self.ik[self.performer].solve(self._q_cmd, self.tool_pos, tilt_rotation(self.tool_tilt),

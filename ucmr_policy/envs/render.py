@@ -60,10 +60,10 @@ def draw_material(scene: mujoco.MjvScene, view: MaterialView) -> None:
         h = min(fill_height_m(view.source_volume_ml, view.source_radius_m), view.source_height_m)
         axis = view.source_axis_mat[:, 2]
         bottom = view.source_center - axis * view.source_height_m / 2
-        # Slightly transparent so it is sorted with (and shows through) the see-through container.
-        rgba = np.array([*view.rgba[:3], min(view.rgba[3], 0.9)])
+        # Opaque (a transparent one costs ~0.4 ms a frame); it shows as a darker band through the
+        # see-through container.
         _add_geom(scene, cyl, [view.source_radius_m * 0.95, h / 2, 0], bottom + axis * h / 2,
-                  view.source_axis_mat, rgba)
+                  view.source_axis_mat, view.rgba)
     if view.stream_points is not None:
         pts = view.stream_points
         # Cylinder segments: capsules cost llvmpipe ~0.2 ms each at 96 px, cylinders a fraction.
