@@ -17,7 +17,6 @@ leaves no partial dataset behind.
 from __future__ import annotations
 
 import logging
-import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -33,6 +32,7 @@ from data_tools.schema import (
     EpisodeArrays,
     EpisodeRecord,
     SchemaError,
+    building_directory,
     make_features,
     window_samples,
 )
@@ -167,34 +167,25 @@ def convert(cfg: ConvertConfig) -> dict:
     if problems:
         raise ConvertError("cannot convert (nothing was written):\n  - " + "\n  - ".join(problems))
     features = make_features(cfg.image_size, cfg.sample_rate, video=cfg.video)
-    tmp = root.with_name(f".{root.name}.converting")
-    if tmp.exists():
-        shutil.rmtree(tmp)  # left by an earlier interrupted conversion
     try:
-        from data_tools.store import write_dataset
+        with building_directory(root, "converting") as tmp:
+            from data_tools.store import write_dataset
 
-        write_dataset(tmp, cfg.repo_id, features, episodes, use_videos=cfg.video, vcodec=cfg.vcodec)
-        meta = {
-            "source": "recordings",
-            "sources": [str(p) for p in cfg.inputs],
-            "audio_sources": [str(p) for p in cfg.audio] if cfg.audio else None,
-        }
-        report = finalize_dataset(
-            tmp,
-            repo_id=cfg.repo_id,
-            labeler_path=cfg.labeler_path,
-            labeler_config=cfg.labeler,
-            extra_meta=meta,
-        )
-        if root.exists():
-            shutil.rmtree(root)
-        root.parent.mkdir(parents=True, exist_ok=True)
-        tmp.rename(root)
-    except Exception as err:
-        shutil.rmtree(tmp, ignore_errors=True)
-        if isinstance(err, ValueError):
-            raise ConvertError(f"cannot convert (nothing was written): {err}") from err
-        raise
+            write_dataset(tmp, cfg.repo_id, features, episodes, use_videos=cfg.video, vcodec=cfg.vcodec)
+            meta = {
+                "source": "recordings",
+                "sources": [str(p) for p in cfg.inputs],
+                "audio_sources": [str(p) for p in cfg.audio] if cfg.audio else None,
+            }
+            report = finalize_dataset(
+                tmp,
+                repo_id=cfg.repo_id,
+                labeler_path=cfg.labeler_path,
+                labeler_config=cfg.labeler,
+                extra_meta=meta,
+            )
+    except ValueError as err:
+        raise ConvertError(f"cannot convert (nothing was written): {err}") from err
     report["root"] = str(root)
     return report
 

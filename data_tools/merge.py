@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -23,6 +22,7 @@ from data_tools.schema import (
     IMAGE_KEY,
     ROBOT_TYPE,
     SchemaError,
+    building_directory,
     check_features,
     read_episode_records,
     sample_rate_of,
@@ -83,10 +83,7 @@ def merge(cfg: MergeConfig) -> dict:
     for r in roots:
         validate_dataset(r, min_label_classes=1)  # a robot-only part may be all noise; the merge is refitted
     _check_mergeable(roots)
-    tmp = out.with_name(f".{out.name}.merging")
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    try:
+    with building_directory(out, "merging") as tmp:
         aggregate_datasets([f"local/{r.name}" for r in roots], cfg.repo_id, roots=roots, aggr_root=tmp)
         records, offset, sources = [], 0, []
         for r in roots:
@@ -110,13 +107,6 @@ def merge(cfg: MergeConfig) -> dict:
             labeler_config=cfg.labeler,
             extra_meta={"source": "merge", "sources": sources},
         )
-        if out.exists():
-            shutil.rmtree(out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp.rename(out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     report["root"] = str(out)
     return report
 

@@ -12,8 +12,10 @@ drops other top-level keys); the simulator's ground-truth label is deliberately 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import shutil
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
@@ -231,6 +233,27 @@ def read_dataset_meta(root: str | Path) -> dict:
 
 def write_dataset_meta(root: str | Path, meta: dict) -> None:
     atomic_write_text(Path(root) / DATASET_FILE, json.dumps(meta, indent=2, sort_keys=True, default=_jsonable))
+
+
+@contextlib.contextmanager
+def building_directory(target: Path, purpose: str):
+    """Yield a hidden sibling to build `target` in; publish it by rename only if the block succeeds.
+
+    A failure or kill mid-way leaves the old `target` (or none) and no partial dataset behind.
+    """
+    target = Path(target)
+    tmp = target.with_name(f".{target.name}.{purpose}")
+    if tmp.exists():
+        shutil.rmtree(tmp)  # left by an earlier interrupted run
+    try:
+        yield tmp
+        if target.exists():
+            shutil.rmtree(target)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        tmp.rename(target)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
 
 
 def atomic_write_text(path: Path, text: str) -> None:
