@@ -36,8 +36,7 @@ def rollout(env: PouringEnv, seed: int, outcome: str, keep_media: bool) -> dict:
             audio.append(info["audio_chunk"])
         if term or trunc:
             break
-    return {"info": info, "frames": frames, "audio": np.concatenate(audio) if audio else None,
-            "labels": labels}
+    return {"info": info, "frames": frames, "audio": np.concatenate(audio) if audio else None, "labels": labels}
 
 
 def spectrogram_strip(audio: np.ndarray, sample_rate: int, width: int, height: int) -> np.ndarray:
@@ -45,7 +44,7 @@ def spectrogram_strip(audio: np.ndarray, sample_rate: int, width: int, height: i
     n_fft, hop = 1024, max(len(audio) // width, 1)
     starts = np.arange(0, max(len(audio) - n_fft, 1), hop)[:width]
     window = np.hanning(n_fft)
-    spec = np.stack([np.abs(np.fft.rfft(audio[s:s + n_fft] * window, n_fft)) for s in starts], axis=1)
+    spec = np.stack([np.abs(np.fft.rfft(audio[s : s + n_fft] * window, n_fft)) for s in starts], axis=1)
     spec = spec[: int(8000 / (sample_rate / n_fft))][::-1]
     db = 20 * np.log10(spec + 1e-6)
     db = np.clip((db - (db.max() - 70)) / 70, 0, 1)
@@ -68,10 +67,11 @@ def main() -> None:
     sheet_rows = []
     jobs = [(t, p, o) for t in TASKS for p in PERFORMERS for o in ("success", "spill", "overpour")]
     for task, performer, outcome in tqdm(jobs, desc="rollouts"):
-        env = PouringEnv(task=task, performer=performer, action_mode="continuous",
-                         image_size=args.image_size)
-        results = [rollout(env, seed, outcome, keep_media=(seed == 0 and outcome == "success"))
-                   for seed in range(args.episodes)]
+        env = PouringEnv(task=task, performer=performer, action_mode="continuous", image_size=args.image_size)
+        results = [
+            rollout(env, seed, outcome, keep_media=(seed == 0 and outcome == "success"))
+            for seed in range(args.episodes)
+        ]
         infos = [r["info"] for r in results]
         labels = np.concatenate([r["labels"] for r in results])
         entry = {
@@ -84,9 +84,11 @@ def main() -> None:
         }
         report[f"{task}/{performer}/{outcome}"] = entry
         shares = " / ".join(f"{entry['label_share'][n]:.0%}" for n in LABEL_NAMES)
-        rows.append(f"| {task} | {performer} | {outcome} | {entry['success_rate']:.0%} | "
-                    f"{entry['in_target_ml']:.1f} | {entry['spilled_ml']:.1f} | {entry['target_ml']:.0f} | "
-                    f"{entry['ticks']:.0f} | {shares} |")
+        rows.append(
+            f"| {task} | {performer} | {outcome} | {entry['success_rate']:.0%} | "
+            f"{entry['in_target_ml']:.1f} | {entry['spilled_ml']:.1f} | {entry['target_ml']:.0f} | "
+            f"{entry['ticks']:.0f} | {shares} |"
+        )
         media = results[0]
         if media["audio"] is not None:
             frames = media["frames"]
@@ -103,13 +105,16 @@ def main() -> None:
 
     Image.fromarray(np.concatenate(sheet_rows, axis=0)).save(args.out / "contact_sheet.png")
     (args.out / "report.json").write_text(json.dumps(report, indent=2))
-    header = ("| task | performer | outcome | success | in cup (ml) | spilled (ml) | target (ml) | "
-              "ticks | noise / pour-in / pour-out |\n|---|---|---|---|---|---|---|---|---|\n")
+    header = (
+        "| task | performer | outcome | success | in cup (ml) | spilled (ml) | target (ml) | "
+        "ticks | noise / pour-in / pour-out |\n|---|---|---|---|---|---|---|---|---|\n"
+    )
     (args.out / "report.md").write_text(
         "# Scripted demonstrators in every task\n\n"
         f"{args.episodes} seeded episodes per row, 20 Hz ticks, labels are the simulator's ground truth.\n"
         "Rows: task, performer, intended outcome. Contact sheet: one successful episode per task and "
-        "performer (frames, then the spectrogram 0-8 kHz).\n\n" + header + "\n".join(rows) + "\n")
+        "performer (frames, then the spectrogram 0-8 kHz).\n\n" + header + "\n".join(rows) + "\n"
+    )
     print((args.out / "report.md").read_text())
     print(f"wrote {args.out}/report.md, report.json, contact_sheet.png, pour_*.wav")
 

@@ -6,6 +6,7 @@
 Each net gets the same epoch budget, as in §4.2 (Net1 200 Con, Net2 200 CroM, Net3 100 + 100).
 
     python recipes/table1.py --scale cpu --synthetic=true          # demo data, smoke run
+    python recipes/table1.py --config_path recipes/configs/table1_cpu.yaml   # the committed cpu table
     python recipes/table1.py --scale cpu --dataset_root DATA
     python recipes/table1.py --scale paper --dataset_root DATA --seeds "[0,1,2]"
 
@@ -37,7 +38,10 @@ except ImportError:  # running from a checkout that is not pip-installed
 
 import draccus  # noqa: E402
 import numpy as np  # noqa: E402
+from sklearn.metrics import confusion_matrix  # noqa: E402
 
+from ucmr_policy.audio.labels import LABEL_NAMES  # noqa: E402
+from ucmr_policy.encoders.mixup import PERFORMER_NAMES  # noqa: E402
 from ucmr_policy.encoders.train import EncoderTrainConfig, StageConfig, Trainer, load_training_set  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -105,7 +109,9 @@ def write_markdown(path: Path, res: dict) -> None:
         + (f", variant `{res['tag']}`" if res.get("tag") else "")
         + f", data `{res['data']}`",
         "",
-        f"Held-out episodes: {res['n_heldout']} frames; majority-class rate {100 * res['chance']:.2f}%. "
+        f"Held-out episodes: {res.get('n_heldout_episodes', '?')} ({res['n_heldout']} frames: "
+        + ", ".join(f"{k} {v}" for k, v in res.get("n_heldout_per_class", {}).items())
+        + f"); majority-class rate {100 * res['chance']:.2f}%. "
         f"Seeds {seeds} ({'mean ± std' if len(seeds) > 1 else 'one seed'}). Epochs per net: "
         + ", ".join(f"{k} {v['con']}+{v['crom']}" for k, v in res["epochs"].items())
         + " (Con+CroM).",
@@ -125,9 +131,30 @@ def write_markdown(path: Path, res: dict) -> None:
         )
     lines += [
         "",
+        "Where the errors are (mixed held-out frames, mean over seeds): recall per audio class and accuracy "
+        "per performer.",
+        "",
+        "| | " + " | ".join(f"{c} recall (%)" for c in LABEL_NAMES) + " | human (%) | robot (%) |",
+        "|---|" + "--:|" * (len(LABEL_NAMES) + 2),
+    ]
+    for row in res["rows"]:
+        conf = np.asarray(row["confusion_mixed"], dtype=float).sum(0)
+        recall = 100 * np.diag(conf) / np.maximum(conf.sum(1), 1)
+        perf = {k: 100 * np.mean([d[k] for d in row["acc_mixed_by_performer"] if k in d]) for k in ("human", "robot")}
+        lines.append(
+            f"| {row['net']} | "
+            + " | ".join(f"{r:.1f}" for r in recall)
+            + f" | {perf['human']:.1f} | {perf['robot']:.1f} |"
+        )
+    lines += [
+        "",
         "Net1 is scored by a logistic-regression probe on its frozen 512-d features; Net2/Net3 by their "
         'classification module. "Mixed" = held-out frames after Task-Performer Mixup with a fixed draw of '
         'aux partners (the proxy task as trained); "unmixed" = the raw held-out frames.',
+        "The paper does not say how Net1 was scored; its 16.27 % is below the majority-class rate, which "
+        "fits a classification module that ConLoss never trained. Net1's untrained module here scores "
+        + " / ".join(f"{100 * a:.2f}" for a in res["rows"][0]["acc_untrained_head"])
+        + " % (mixed, per seed); the probe measures what its features hold.",
         f"Ordering Net1 < Net2 < Net3 holds: {res['ordering_holds']}; Net3 ≥ 98%: {res['net3_ge_98']}.",
         "",
         f"Command: `{res['command']}`",
@@ -154,6 +181,9 @@ def main(argv: list[str] | None = None) -> dict:
             "cromloss": n != "Net1",
             "acc_mixed": [],
             "acc_unmixed": [],
+            "acc_untrained_head": [],
+            "confusion_mixed": [],  # per seed, rows = audio label, columns = prediction
+            "acc_mixed_by_performer": [],
             "seconds": [],
         }
         for n in PAPER
@@ -165,14 +195,32 @@ def main(argv: list[str] | None = None) -> dict:
             t0 = time.perf_counter()
             trainer = Trainer(net_cfg, data)
             result = trainer.fit()
-            metrics = trainer.probe() if name == "Net1" else result.metrics
+            preds = trainer.heldout_predictions(probe=name == "Net1")
+            held = trainer.held_set
+            metrics = {f"heldout_acc_{k}": float((v == held.audio_label).mean()) for k, v in preds.items()}
+            if name == "Net1":  # its classification module never trained: how the paper's 16.27 % can arise
+                rows[name]["acc_untrained_head"].append(trainer.evaluate()["heldout_acc_mixed"])
+            rows[name]["confusion_mixed"].append(
+                confusion_matrix(held.audio_label, preds["mixed"], labels=range(len(LABEL_NAMES))).tolist()
+            )
+            rows[name]["acc_mixed_by_performer"].append(
+                {
+                    PERFORMER_NAMES[p]: float((preds["mixed"] == held.audio_label)[held.performer == p].mean())
+                    for p in np.unique(held.performer)
+                }
+            )
             seconds = sum(h["seconds"] for h in result.history)  # training time, also across resumes
             logging.info("seed %d %s: %s (%.0f s this call)", seed, name, metrics, time.perf_counter() - t0)
             rows[name]["acc_mixed"].append(metrics["heldout_acc_mixed"])
             rows[name]["acc_unmixed"].append(metrics["heldout_acc_unmixed"])
             rows[name]["seconds"].append(seconds)
-            held = trainer.held_set.audio_label
-            held_info = {"n_heldout": int(len(held)), "chance": float(np.bincount(held).max() / len(held))}
+            counts = np.bincount(held.audio_label, minlength=len(LABEL_NAMES))
+            held_info = {
+                "n_heldout": int(len(held)),
+                "n_heldout_per_class": dict(zip(LABEL_NAMES, counts.tolist(), strict=True)),
+                "n_heldout_episodes": int(len(np.unique(held.episode_index))),
+                "chance": float(counts.max() / len(held)),
+            }
     for row in rows.values():
         row["acc_mixed_mean"], row["acc_mixed_std"] = _mean_std(row["acc_mixed"])
         row["acc_unmixed_mean"], row["acc_unmixed_std"] = _mean_std(row["acc_unmixed"])

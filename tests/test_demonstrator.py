@@ -34,8 +34,9 @@ def test_scripted_demonstrator_succeeds(task, cup):
 
 @pytest.mark.parametrize("target_fraction", [0.1, 1.0])
 def test_quantitative_demonstrator_hits_every_paper_target(target_fraction):
-    env = PouringEnv(task="quantitative", target_fraction=target_fraction, action_mode="continuous",
-                     observe_pixels=False)
+    env = PouringEnv(
+        task="quantitative", target_fraction=target_fraction, action_mode="continuous", observe_pixels=False
+    )
     results = [run_demo(env, seed, "success") for seed in range(6)]
     assert all(r["is_success"] for r in results), [r["in_target_ml"] for r in results]
 

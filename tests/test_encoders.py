@@ -28,6 +28,8 @@ from ucmr_policy.encoders.train import (
     DatasetConfig,
     EncoderTrainConfig,
     StageConfig,
+    Trainer,
+    stage_lr,
     train,
 )
 
@@ -244,6 +246,28 @@ def test_split_by_episode_holds_out_whole_episodes():
     assert set(tr.episode_index).isdisjoint(he.episode_index)
     assert len(tr) + len(he) == len(ds)
     assert set(he.performer.tolist()) == {HUMAN, ROBOT} == set(tr.performer.tolist())
+
+
+def test_split_holds_out_a_class_that_only_some_episodes_have():
+    """Pour out happens only in failed demos; the held-out split must still contain it."""
+    ds = _tiny_set()
+    labels = np.where(ds.audio_label == 2, 1, ds.audio_label)  # no pour out anywhere ...
+    rare_episode = np.unique(ds.episode_index[ds.performer == HUMAN])[-1]
+    labels[(ds.episode_index == rare_episode) & (labels == 1)] = 2  # ... except in one of two human eps
+    second = np.unique(ds.episode_index[ds.performer == HUMAN])[0]
+    labels[(ds.episode_index == second) & (labels == 1)] = 2
+    ds = dataclasses.replace(ds, audio_label=labels)
+    for seed in range(8):
+        _, held = ds.split_by_episode(0.2, seed=seed)
+        assert 2 in held.audio_label[held.performer == HUMAN], seed
+
+
+def test_cosine_lr_schedule_and_unknown_schedule(tmp_path):
+    rates = [stage_lr(2e-4, "cosine", e, 10) for e in range(1, 11)]
+    assert rates[0] == pytest.approx(2e-4) and all(a > b > 0 for a, b in zip(rates, rates[1:]))
+    assert stage_lr(2e-4, "constant", 7, 10) == 2e-4
+    with pytest.raises(ValueError, match="lr_schedule"):
+        Trainer(dataclasses.replace(_tiny_cfg(tmp_path / "x", 1, 1), lr_schedule="step"), _tiny_set())
 
 
 def test_config_presets_parse_and_unknown_keys_fail(tmp_path):

@@ -11,8 +11,9 @@ from ucmr_policy.envs.pouring_env import MACRO_ACTIONS, PouringEnv
 from ucmr_policy.envs.specs import CupSpec, SourceSpec
 
 
-@pytest.mark.parametrize("env_id", ["ucmr_policy/PourWater-v0", "ucmr_policy/PourQuantitative-v0",
-                                    "ucmr_policy/PourSand-v0"])
+@pytest.mark.parametrize(
+    "env_id", ["ucmr_policy/PourWater-v0", "ucmr_policy/PourQuantitative-v0", "ucmr_policy/PourSand-v0"]
+)
 def test_registered_ids_pass_gymnasium_check_env(env_id):
     env = gym.make(env_id, image_size=32)
     check_env(env.unwrapped, skip_render_check=False)
@@ -150,11 +151,14 @@ def test_driving_into_the_table_is_a_collision_and_a_failure():
     assert term and info["collision"] and not info["is_success"]
 
 
-@pytest.mark.parametrize("bad, field", [
-    (np.array([np.nan, 0, 0, 0]), "finite"),
-    (np.array([2.0, 0, 0, 0]), "range"),
-    (np.zeros(3), "shape"),
-])
+@pytest.mark.parametrize(
+    "bad, field",
+    [
+        (np.array([np.nan, 0, 0, 0]), "finite"),
+        (np.array([2.0, 0, 0, 0]), "range"),
+        (np.zeros(3), "shape"),
+    ],
+)
 def test_bad_continuous_actions_raise_one_clear_error(bad, field):
     env = PouringEnv(action_mode="continuous", observe_pixels=False)
     env.reset(seed=0)
@@ -172,15 +176,18 @@ def test_bad_discrete_actions_raise(bad):
         env.step(bad)
 
 
-@pytest.mark.parametrize("kwargs, field", [
-    ({"cup": "mug"}, "cup"),
-    ({"task": "pour_milk"}, "task"),
-    ({"performer": "dog"}, "performer"),
-    ({"action_mode": "joystick"}, "action_mode"),
-    ({"image_size": 0}, "image_size"),
-    ({"sample_rate": -5}, "sample_rate"),
-    ({"task": "quantitative", "target_fraction": 1.5}, "target_fraction"),
-])
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"cup": "mug"}, "cup"),
+        ({"task": "pour_milk"}, "task"),
+        ({"performer": "dog"}, "performer"),
+        ({"action_mode": "joystick"}, "action_mode"),
+        ({"image_size": 0}, "image_size"),
+        ({"sample_rate": -5}, "sample_rate"),
+        ({"task": "quantitative", "target_fraction": 1.5}, "target_fraction"),
+    ],
+)
 def test_bad_constructor_arguments_name_the_field(kwargs, field):
     with pytest.raises(ValueError, match=field):
         PouringEnv(**kwargs)
@@ -192,6 +199,7 @@ def test_non_positive_sizes_and_volumes_are_rejected():
     with pytest.raises(ValueError, match="height_m"):
         SourceSpec(height_m=-0.1)
     from ucmr_policy.envs.specs import TaskSpec
+
     with pytest.raises(ValueError, match="initial_ml"):
         TaskSpec("x", "water", initial_ml=0.0)
 

@@ -5,10 +5,10 @@
 #   python -m data_tools.labeler_accuracy --config_path recipes/configs/data_cpu.yaml   # -> results/labeler_accuracy.json
 tasks: [water, quantitative, sand]
 root: outputs/datasets/cpu
-demos: 12                  # paper: water 100, quantitative 30, sand 100
+demos: 20                  # paper: water 100, quantitative 30, sand 100
 success_fraction: 0.5      # §4.1.4: half successful, half failed
 failure_outcomes: [spill, overpour]
-explore_episodes: 4        # robot random exploration holding the container
+explore_episodes: 8        # robot random exploration holding the container
 explore_steps: 50
 aux_episodes: 2            # empty-handed waving, per performer (auxiliary mixup images)
 aux_steps: 50

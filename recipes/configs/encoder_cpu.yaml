@@ -15,6 +15,7 @@ crom:
   epochs: 20                 # paper 400 (§4.1.1)
   batch_size: 32             # §4.1.1
 lr: 0.0002                   # §4.1.1 Adam
+lr_schedule: cosine         # per stage, to 0; the paper gives only the initial rate
 mixup:
   mode: blend
   task_weight_min: 0.5

@@ -105,7 +105,9 @@ class EncoderTrainingSet:
         """(train, held-out) with whole episodes held out, the same fraction per performer.
 
         Whole episodes, because neighbouring frames of one episode are near-duplicates; per performer,
-        so both splits contain human and robot frames. Aux pools are unlabeled and shared by both.
+        so both splits contain human and robot frames; stratified by audio class, so a class that only
+        some episodes have (pour out: the failed demos) is held out too when the count allows. Aux
+        pools are unlabeled and shared by both.
         """
         if not 0.0 < holdout_fraction < 1.0:
             raise ValueError(f"holdout_fraction must be in (0, 1), got {holdout_fraction}")
@@ -116,6 +118,20 @@ class EncoderTrainingSet:
             if len(eps) < 2:
                 raise ValueError(f"need >= 2 {PERFORMER_NAMES.get(int(p), p)} episodes to hold one out")
             k = min(max(1, round(holdout_fraction * len(eps))), len(eps) - 1)
-            held.extend(rng.choice(eps, size=k, replace=False).tolist())
+            held.extend(self._stratified_episodes(rng.permutation(eps), k))
         mask = np.isin(self.episode_index, held)
         return self.subset(~mask), self.subset(mask)
+
+    def _stratified_episodes(self, shuffled_eps: np.ndarray, k: int) -> list[int]:
+        """k episodes; each next one adds the rarest audio classes not yet held out (ties: shuffled order)."""
+        classes = {int(e): set(np.unique(self.audio_label[self.episode_index == e]).tolist()) for e in shuffled_eps}
+        n_with = {c: sum(c in cs for cs in classes.values()) for c in set().union(*classes.values())}
+        chosen: list[int] = []
+        covered: set[int] = set()
+        remaining = list(classes)
+        while len(chosen) < k:
+            best = max(remaining, key=lambda e: sum(1.0 / n_with[c] for c in classes[e] - covered))
+            chosen.append(best)
+            covered |= classes[best]
+            remaining.remove(best)
+        return chosen

@@ -45,13 +45,13 @@ def encode_dataset(
     return torch.cat(outs)
 
 
-def classifier_accuracy(model, images, performer, labels, mixup, device, batch_size: int = 256) -> float:
-    """Accuracy of the UCMR classification module on (mixed, if `mixup`) images."""
+def classifier_predictions(model, images, performer, mixup, device, batch_size: int = 256) -> np.ndarray:
+    """Classes the UCMR classification module predicts for (mixed, if `mixup`) images."""
     was_training = model.training
     model.eval()
     logits = encode_dataset(model.logits, images, performer, mixup, device, batch_size)
     model.train(was_training)
-    return float((logits.argmax(1) == torch.as_tensor(labels)).float().mean())
+    return logits.argmax(1).numpy()
 
 
 def extract_features(encoder: ImageEncoder, images, performer, mixup, device, batch_size: int = 256) -> np.ndarray:
@@ -68,32 +68,25 @@ def fit_linear_probe(train_feats: np.ndarray, train_labels: np.ndarray, seed: in
     from sklearn.pipeline import make_pipeline
     from sklearn.preprocessing import StandardScaler
 
-    probe = make_pipeline(StandardScaler(), LogisticRegression(max_iter=3000, C=1.0, random_state=seed))
+    probe = make_pipeline(StandardScaler(), LogisticRegression(max_iter=3000, random_state=seed))
     return probe.fit(train_feats, train_labels)
 
 
-def linear_probe_accuracy(
+def linear_probe_predictions(
     encoder,
     train_images,
     train_perf,
     train_labels,
     held_images,
     held_perf,
-    held_labels,
     mixup,
     device,
     seed: int = 0,
-) -> dict:
-    """Fit a probe on frozen features of the mixed train frames; score it on held-out frames.
-
-    Returns accuracy on mixed held-out frames (the proxy task, as the classifier head is scored) and
-    on unmixed ones.
-    """
+) -> dict[str, np.ndarray]:
+    """Fit a probe on frozen features of the mixed train frames; predict mixed and unmixed held-out frames."""
     tr = extract_features(encoder, train_images, train_perf, mixup, device)
     probe = fit_linear_probe(tr, np.asarray(train_labels), seed)
-    held_labels = np.asarray(held_labels)
-    out = {}
-    for key, mix in (("heldout_acc_mixed", mixup), ("heldout_acc_unmixed", None)):
-        he = extract_features(encoder, held_images, held_perf, mix, device)
-        out[key] = float((probe.predict(he) == held_labels).mean())
-    return out
+    return {
+        key: probe.predict(extract_features(encoder, held_images, held_perf, mix, device))
+        for key, mix in (("mixed", mixup), ("unmixed", None))
+    }

@@ -15,11 +15,13 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -28,7 +30,11 @@ from tqdm.auto import tqdm
 from ucmr_policy.encoders.augment import AugmentConfig, augment_batch
 from ucmr_policy.encoders.checkpoint import CheckpointManager
 from ucmr_policy.encoders.data import EncoderTrainingSet
-from ucmr_policy.encoders.evaluate import classifier_accuracy, linear_probe_accuracy, to_model_tensor
+from ucmr_policy.encoders.evaluate import (
+    classifier_predictions,
+    linear_probe_predictions,
+    to_model_tensor,
+)
 from ucmr_policy.encoders.mixup import MixupConfig, TaskPerformerMixup
 from ucmr_policy.encoders.simsiam import simsiam_loss
 from ucmr_policy.encoders.synthetic import SyntheticConfig, make_synthetic_training_set
@@ -65,6 +71,9 @@ class EncoderTrainConfig:
     # CroM stage: mixup only plus flips (the paper names no augmentation for it)
     crom_aug: AugmentConfig = field(default_factory=lambda: dataclasses.replace(AugmentConfig.none(), flip_p=0.5))
     lr: float = 2e-4  # §4.1.1: Adam, initial learning rate 0.0002
+    # "initial": the paper decays it but does not say how; we use a per-stage cosine to 0, set each
+    # epoch from the epoch number (so a resumed run gets the same rates). "constant" keeps lr.
+    lr_schedule: str = "cosine"
     weight_decay: float = 0.0
     seed: int = 0
     output_dir: str = "outputs/encoder"
@@ -128,6 +137,18 @@ class _CroMStep(nn.Module):
         return F.cross_entropy(self.model.logits(x), labels)
 
 
+LR_SCHEDULES = ("cosine", "constant")
+
+
+def stage_lr(base_lr: float, schedule: str, epoch: int, n_epochs: int) -> float:
+    """Learning rate of 1-based `epoch` of a stage of `n_epochs` epochs."""
+    if schedule == "constant":
+        return base_lr
+    if schedule == "cosine":
+        return 0.5 * base_lr * (1.0 + math.cos(math.pi * (epoch - 1) / n_epochs))
+    raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {schedule!r}")
+
+
 def _epoch_seed(seed: int, stage: str, epoch: int) -> int:
     return (seed * 1_000_003 + STAGES.index(stage) * 10_007 + epoch) % (2**63)
 
@@ -140,6 +161,8 @@ class Trainer:
         from accelerate.utils import set_seed
 
         self.cfg = cfg
+        if cfg.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {cfg.lr_schedule!r}")
         if cfg.num_threads:
             torch.set_num_threads(cfg.num_threads)
         data = (data if data is not None else load_training_set(cfg.dataset)).validate()
@@ -180,7 +203,7 @@ class Trainer:
         state = self.ckpt.load_state(found)
         saved = state["config"]
         now = json.loads(json.dumps(dataclasses.asdict(self.cfg), default=str))
-        for key in ("model", "dataset", "seed"):
+        for key in ("model", "dataset", "seed", "lr", "lr_schedule"):
             if saved.get(key) != now.get(key):
                 raise ValueError(
                     f"checkpoint in {self.out} was trained with a different `{key}` config; "
@@ -203,29 +226,26 @@ class Trainer:
         self.acc.wait_for_everyone()
 
     # -- evaluation --------------------------------------------------------------------------------
-    def evaluate(self) -> dict:
-        """Held-out-episode accuracy of the classifier on mixed (the proxy task) and unmixed frames."""
-        held = self.held_set
-        perf = torch.as_tensor(held.performer)
-        mixed = classifier_accuracy(self.model, self.held_images, perf, held.audio_label, self.mixup, self.device)
-        plain = classifier_accuracy(self.model, self.held_images, perf, held.audio_label, None, self.device)
-        return {"heldout_acc_mixed": mixed, "heldout_acc_unmixed": plain, "n_heldout": len(held)}
+    def heldout_predictions(self, probe: bool = False) -> dict[str, np.ndarray]:
+        """Predicted classes of the held-out frames, "mixed" (the proxy task as trained, a fixed draw
+        of aux partners) and "unmixed" (the raw frames): by the classification module, or (`probe`)
+        by a linear probe fitted on the frozen features of the mixed training frames (Table I's Net1)."""
+        perf = torch.as_tensor(self.held_set.performer)
+        if probe:
+            return linear_probe_predictions(
+                self.model, self.images, self.performer, self.labels.numpy(), self.held_images, perf,
+                self.mixup, self.device, seed=self.cfg.seed,
+            )  # fmt: skip
+        return {
+            key: classifier_predictions(self.model, self.held_images, perf, mix, self.device)
+            for key, mix in (("mixed", self.mixup), ("unmixed", None))
+        }
 
-    def probe(self, encoder: torch.nn.Module | None = None) -> dict:
-        """Linear-probe accuracy of frozen features (Table I's Net1; any encoder, default this model)."""
-        encoder = self.model if encoder is None else encoder
-        return linear_probe_accuracy(
-            encoder,
-            self.images,
-            self.performer,
-            self.labels.numpy(),
-            self.held_images,
-            torch.as_tensor(self.held_set.performer),
-            self.held_set.audio_label,
-            self.mixup,
-            self.device,
-            seed=self.cfg.seed,
-        )
+    def evaluate(self, probe: bool = False) -> dict:
+        """Held-out-episode accuracy on mixed and unmixed frames (see `heldout_predictions`)."""
+        labels = self.held_set.audio_label
+        preds = self.heldout_predictions(probe)
+        return {f"heldout_acc_{k}": float((v == labels).mean()) for k, v in preds.items()} | {"n_heldout": len(labels)}
 
     # -- training ----------------------------------------------------------------------------------
     def make_stage(self, stage: str):
@@ -289,8 +309,11 @@ class Trainer:
             self.model.train()
             for epoch in range(start + 1, n_epochs + 1):
                 t0 = time.perf_counter()
+                lr = stage_lr(cfg.lr, cfg.lr_schedule, epoch, n_epochs)
+                for group in optimizer.param_groups:
+                    group["lr"] = lr
                 loss = self._run_epoch(step_module, optimizer, stage, epoch)
-                row = {"stage": stage, "epoch": epoch, "loss": loss, "seconds": time.perf_counter() - t0}
+                row = {"stage": stage, "epoch": epoch, "lr": lr, "loss": loss, "seconds": time.perf_counter() - t0}
                 periodic = stage == "crom" and cfg.eval_every and epoch % cfg.eval_every == 0
                 if periodic and epoch < n_epochs and self.acc.is_main_process:
                     row.update(self.evaluate())
