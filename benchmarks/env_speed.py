@@ -35,8 +35,7 @@ def best_of(repeats: int, fn) -> float:
 
 
 def time_env(observe_pixels: bool, ticks: int, image_size: int) -> float:
-    env = PouringEnv(task="water", action_mode="continuous", image_size=image_size,
-                     observe_pixels=observe_pixels)
+    env = PouringEnv(task="water", action_mode="continuous", image_size=image_size, observe_pixels=observe_pixels)
     env.reset(seed=0)
     explorer = RandomExplorer(env, np.random.default_rng(0))
     actions = [explorer.act() for _ in range(ticks)]

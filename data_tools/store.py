@@ -57,7 +57,6 @@ _SESSION_DIRS = ("data", "videos", "meta/episodes")
 _STAGING_DIR = "images"  # LeRobot's per-frame PNG staging; only ever holds an unsaved episode
 
 
-
 def append_episode(ds, arrays: EpisodeArrays, record) -> None:
     """Write one episode's frames into an open LeRobot dataset and number its record."""
     record.episode_index = ds.meta.total_episodes
@@ -65,6 +64,7 @@ def append_episode(ds, arrays: EpisodeArrays, record) -> None:
     for frame in arrays.frames():
         ds.add_frame(frame)
     ds.save_episode()
+
 
 def crash_point(name: str) -> None:
     """Test seam: `UCMR_KILL_AT=<name>[:<n>]` SIGKILLs this process the n-th time it passes `name`.

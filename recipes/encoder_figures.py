@@ -2,7 +2,8 @@ r"""Encoder figures of the paper, as PNGs, from one command:
 
   gradcam.png  Grad-CAM heatmaps over held-out frames for UCMR, a ResNet50 and a simple CNN (Figs. 1, 4)
   tsne.png     t-SNE of held-out representations, colour = audio class, x = human, o = robot (Fig. 5)
-  figures.json linear-probe accuracy of each encoder's frozen features on the same held-out frames
+  figures.json linear-probe accuracy of each encoder's frozen features on the same held-out frames, for
+               the audio class and for the performer (balanced; 50 % = the features do not tell who performs)
 
     python recipes/encoder_figures.py --encoder_path outputs/encoder_cpu/encoder --dataset.synthetic=true
     python recipes/encoder_figures.py --encoder_path outputs/encoder_cpu/encoder --dataset.root DATA \
@@ -20,6 +21,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import shlex
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -133,9 +135,11 @@ def tsne_figure(embeddings: dict[str, np.ndarray], labels, performers, size: int
 
 
 def main(argv: list[str] | None = None) -> dict:
+    argv = sys.argv[1:] if argv is None else argv
     cfg = draccus.parse(FiguresConfig, args=argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
     from sklearn.manifold import TSNE
+    from sklearn.metrics import balanced_accuracy_score
 
     rng = np.random.default_rng(cfg.seed)
     torch.manual_seed(cfg.seed)
@@ -163,8 +167,15 @@ def main(argv: list[str] | None = None) -> dict:
         logging.info("encoding with %s", name)
         enc.eval()
         he_feat = extract_features(enc, he_img, he_perf, None, device, batch_size=64)
-        probe = fit_linear_probe(extract_features(enc, tr_img, tr_perf, None, device, batch_size=64), tr_lab)
-        summary[name] = {"probe_heldout_acc_unmixed": float((probe.predict(he_feat) == he_lab).mean())}
+        tr_feat = extract_features(enc, tr_img, tr_perf, None, device, batch_size=64)
+        probe = fit_linear_probe(tr_feat, tr_lab)
+        who = fit_linear_probe(tr_feat, tr_perf.numpy())  # how much of "who performs" the features keep
+        summary[name] = {
+            "probe_heldout_acc_unmixed": float((probe.predict(he_feat) == he_lab).mean()),
+            "performer_probe_heldout_balanced_acc": float(
+                balanced_accuracy_score(he_perf.numpy(), who.predict(he_feat))
+            ),
+        }
         head = head if head is not None else probe_as_linear(probe)
         cams[name] = grad_cam(enc, head, images_from_hwc(held.images[frames]))
         perplexity = float(min(30, max(5, len(he_feat) // 4)))
@@ -180,6 +191,7 @@ def main(argv: list[str] | None = None) -> dict:
         "n_heldout_shown": len(shown),
         "encoders": summary,
         "files": [str(out / "gradcam.png"), str(out / "tsne.png")],
+        "command": "python recipes/encoder_figures.py " + shlex.join(argv),
     }
     (out / "figures.json").write_text(json.dumps(summary, indent=2))
     print(json.dumps(summary))

@@ -15,5 +15,4 @@ def register_envs() -> None:
     """Register the three tasks once; the env truncates itself (max 10 macro steps by default)."""
     for env_id, task in ENV_IDS.items():
         if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point="ucmr_policy.envs.pouring_env:PouringEnv",
-                         kwargs={"task": task})
+            gym.register(id=env_id, entry_point="ucmr_policy.envs.pouring_env:PouringEnv", kwargs={"task": task})

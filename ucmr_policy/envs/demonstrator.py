@@ -57,8 +57,7 @@ class PourStyle:
 class ScriptedPourer:
     """A privileged pouring controller; call `act()` once per env step until `done`."""
 
-    def __init__(self, env: PouringEnv, rng: np.random.Generator, outcome: str = "success",
-                 action_noise: float = 0.03):
+    def __init__(self, env: PouringEnv, rng: np.random.Generator, outcome: str = "success", action_noise: float = 0.03):
         if outcome not in OUTCOMES:
             raise ValueError(f"outcome must be one of {OUTCOMES}, got {outcome!r}")
         if env.action_mode != "continuous":
@@ -68,8 +67,11 @@ class ScriptedPourer:
         aim = rng.uniform(-0.25, 0.25, 2) * cup.radius_m
         if outcome == "spill":  # miss the cup: short of it, or beside it
             miss = cup.radius_m + cup.wall_m + rng.uniform(0.025, 0.05)
-            aim = np.array([-miss, 0.0]) if rng.random() < 0.5 else np.array(
-                [-0.3 * cup.radius_m, miss * rng.choice([-1.0, 1.0])])
+            aim = (
+                np.array([-miss, 0.0])
+                if rng.random() < 0.5
+                else np.array([-0.3 * cup.radius_m, miss * rng.choice([-1.0, 1.0])])
+            )
         self.style = PourStyle(
             flow_ml_s=rng.uniform(20.0, 35.0),
             lip_clearance_m=rng.uniform(0.015, 0.03),
@@ -175,8 +177,9 @@ class ScriptedPourer:
     def _clear_of_cup_z(self, tilt: float) -> float:
         """Lowest container-centre height at which the tilted container clears the cup rim."""
         src = self.env.source
-        half_extent = (src.height_m / 2) * abs(np.cos(tilt)) + (
-            src.radius_m + src.wall_m + GRIPPER_PROTRUSION_M) * abs(np.sin(tilt))
+        half_extent = (src.height_m / 2) * abs(np.cos(tilt)) + (src.radius_m + src.wall_m + GRIPPER_PROTRUSION_M) * abs(
+            np.sin(tilt)
+        )
         return float(self.env.cup_center[2] + self.env.cup.height_m + TABLE_CLEARANCE_M + half_extent)
 
     def _flow_start_tilt(self) -> float:

@@ -72,8 +72,9 @@ def effective_tilt(material: MaterialSpec, tilt_rad: float) -> float:
     return max(tilt_rad - np.radians(material.repose_angle_deg), 0.0)
 
 
-def outflow_ml(source: SourceSpec, material: MaterialSpec, volume_ml: float, tilt_rad: float,
-               dt: float) -> tuple[float, float]:
+def outflow_ml(
+    source: SourceSpec, material: MaterialSpec, volume_ml: float, tilt_rad: float, dt: float
+) -> tuple[float, float]:
     """Volume that leaves during `dt` at a fixed tilt, and the head above the lip at the start.
 
     Weir: dE/dt = -k (E/A)^1.5  =>  E(t) = (E0^-0.5 + k A^-1.5 t / 2)^-2 (exact).
@@ -120,8 +121,15 @@ class StreamPath:
     impact_speed_m_s: float
 
 
-def stream_path(lip: np.ndarray, velocity: np.ndarray, cup_center: np.ndarray, cup: CupSpec,
-                liquid_level_m: float, table_z: float, n_points: int = 5) -> StreamPath:
+def stream_path(
+    lip: np.ndarray,
+    velocity: np.ndarray,
+    cup_center: np.ndarray,
+    cup: CupSpec,
+    liquid_level_m: float,
+    table_z: float,
+    n_points: int = 5,
+) -> StreamPath:
     """Ballistic path p(t) = lip + v t - g t^2 / 2 z, and its fate at the target rim plane."""
     rim_z = cup_center[2] + cup.height_m
     vz = velocity[2]

@@ -21,8 +21,14 @@ def tilt_rotation(tilt_rad: float) -> np.ndarray:
 class DampedLeastSquaresIK:
     """Solves joint targets that put a performer's tool site at a position and orientation."""
 
-    def __init__(self, model: mujoco.MjModel, handles: PerformerHandles, rest_qpos: np.ndarray,
-                 damping: float = 1e-3, nullspace_gain: float = 0.05):
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        handles: PerformerHandles,
+        rest_qpos: np.ndarray,
+        damping: float = 1e-3,
+        nullspace_gain: float = 0.05,
+    ):
         self.model = model
         self.data = mujoco.MjData(model)  # scratch: IK never touches the simulated state
         self.h = handles
@@ -34,8 +40,14 @@ class DampedLeastSquaresIK:
         self._err = np.zeros(6)
         self._quat_err = np.zeros(3)
 
-    def solve(self, q_init: np.ndarray, target_pos: np.ndarray, target_mat: np.ndarray,
-              iterations: int = 12, tol: float = 1e-4) -> tuple[np.ndarray, float]:
+    def solve(
+        self,
+        q_init: np.ndarray,
+        target_pos: np.ndarray,
+        target_mat: np.ndarray,
+        iterations: int = 12,
+        tol: float = 1e-4,
+    ) -> tuple[np.ndarray, float]:
         """Returns joint positions and the remaining position error (m)."""
         m, d, h = self.model, self.data, self.h
         q = np.clip(np.asarray(q_init, dtype=float).copy(), h.joint_ranges[:, 0], h.joint_ranges[:, 1])

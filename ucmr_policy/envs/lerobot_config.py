@@ -29,19 +29,23 @@ class UCMRPourEnvConfig(EnvConfig):
     action_mode: str = "discrete_onehot"
     episode_length: int | None = None
     features: dict[str, PolicyFeature] = field(default_factory=dict)
-    features_map: dict[str, str] = field(default_factory=lambda: {
-        "action": "action",
-        "pixels": "observation.image",
-        "agent_pos": "observation.state",
-        "audio": "observation.audio",
-    })
+    features_map: dict[str, str] = field(
+        default_factory=lambda: {
+            "action": "action",
+            "pixels": "observation.image",
+            "agent_pos": "observation.state",
+            "audio": "observation.audio",
+        }
+    )
 
     def __post_init__(self) -> None:
         if self.task not in TASK_IDS:
             raise ValueError(f"env.task must be one of {TASK_IDS}, got {self.task!r}")
         if self.action_mode not in ("discrete_onehot", "continuous"):
-            raise ValueError("env.action_mode must be discrete_onehot or continuous "
-                             f"(LeRobot needs a Box action), got {self.action_mode!r}")
+            raise ValueError(
+                "env.action_mode must be discrete_onehot or continuous "
+                f"(LeRobot needs a Box action), got {self.action_mode!r}"
+            )
         if self.action_mode == "continuous":
             self.fps = int(round(1 / TICK_S))
         window = int(round(TICK_S * self.sample_rate))

@@ -129,14 +129,18 @@ def build_mjcf(source: SourceSpec, cfg: ParticleConfig) -> tuple[str, float]:
     for i in range(N_STAVES):
         ang = 2 * np.pi * i / N_STAVES
         cx, cy = -a + (a + w / 2) * np.cos(ang), (a + w / 2) * np.sin(ang)
-        staves.append(f'<geom name="wall{i}" size="{w / 2} {half_width} {h / 2}" '
-                      f'pos="{cx} {cy} {-h / 2}" euler="0 0 {ang}"/>')
-        staves.append(f'<geom name="collar{i}" size="{w / 2} {half_width} {collar / 2}" '
-                      f'pos="{cx} {cy} {collar / 2}" euler="0 0 {ang}" rgba="1 1 1 0.2"/>')
+        staves.append(
+            f'<geom name="wall{i}" size="{w / 2} {half_width} {h / 2}" pos="{cx} {cy} {-h / 2}" euler="0 0 {ang}"/>'
+        )
+        staves.append(
+            f'<geom name="collar{i}" size="{w / 2} {half_width} {collar / 2}" '
+            f'pos="{cx} {cy} {collar / 2}" euler="0 0 {ang}" rgba="1 1 1 0.2"/>'
+        )
     bodies = "\n".join(
         f'<body name="p{i}" pos="{x:.6f} {y:.6f} {z:.6f}" childclass="particle">'
         f'<joint axis="1 0 0"/><joint axis="0 1 0"/><joint axis="0 0 1"/><geom size="{radii[i]:.6f}"/></body>'
-        for i, (x, y, z) in enumerate(pos))
+        for i, (x, y, z) in enumerate(pos)
+    )
     # The cup body sits at the lip: world origin. Particles are world children, placed at t=0.
     xml = f"""
 <mujoco model="particle_pour">
@@ -198,8 +202,7 @@ class ParticlePour:
         self._home = m.body_pos[ids].copy()
         self._qadr = np.array([m.jnt_qposadr[m.body_jntadr[b]] for b in ids])
         self._tilt_adr = m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "tilt")]
-        self._collar = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"collar{i}")
-                        for i in range(N_STAVES)]
+        self._collar = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"collar{i}") for i in range(N_STAVES)]
         self._a = stave_apothem_m(self.source)
         self._r_out = self._a / np.cos(np.pi / N_STAVES)  # circumradius of the 16-gon
         self.exit = np.zeros(self.n, dtype=np.int8)  # 0 inside, 1 poured, 2 leaked
@@ -229,8 +232,7 @@ class ParticlePour:
         h = self.source.height_m
         inside = (radial <= self._r_out) & (p[:, 2] >= 0.0) & (p[:, 2] <= h)
         # Over the mouth or the rim top since it was last inside: it crossed the mouth plane.
-        over_mouth = (p[:, 2] > h) & (radial <= self._r_out + self.source.wall_m
-                                      + 2 * self.cfg.radius_m)
+        over_mouth = (p[:, 2] > h) & (radial <= self._r_out + self.source.wall_m + 2 * self.cfg.radius_m)
         self._near_mouth = over_mouth | (self._near_mouth & ~inside)
         new = (self.exit == 0) & ~inside
         self.exit[new & self._near_mouth] = 1
@@ -238,8 +240,7 @@ class ParticlePour:
 
     def counts(self) -> tuple[int, int, int]:
         """(inside, poured over the rim, leaked through a wall); they always sum to N."""
-        return (int((self.exit == 0).sum()), int((self.exit == 1).sum()),
-                int((self.exit == 2).sum()))
+        return (int((self.exit == 0).sum()), int((self.exit == 1).sum()), int((self.exit == 2).sum()))
 
     # --- running ------------------------------------------------------------------------------
     def _step(self, n_steps: int, target: float | None = None, track: bool = True) -> None:
@@ -280,8 +281,15 @@ class ParticlePour:
         mujoco.mj_energyVel(self.model, self.data)
         return float(self.data.energy[1])
 
-    def sweep(self, end_rad: float, duration_s: float, sample_s: float = 0.02,
-              start_rad: float | None = None, hold_s: float = 0.0, progress=None) -> Sweep:
+    def sweep(
+        self,
+        end_rad: float,
+        duration_s: float,
+        sample_s: float = 0.02,
+        start_rad: float | None = None,
+        hold_s: float = 0.0,
+        progress=None,
+    ) -> Sweep:
         """Ramp the tilt target linearly (from the last target) to `end_rad`, then hold.
 
         Samples every `sample_s`; times are simulation times, so sweeps concatenate.
@@ -307,8 +315,9 @@ class ParticlePour:
         steps_per_sample = max(1, int(round(sample_s / self.cfg.timestep)))
         return int(round((duration_s + hold_s) / (steps_per_sample * self.cfg.timestep)))
 
-    def staircase(self, angles_rad, move_s: float = 0.1, hold_s: float = 0.6,
-                  sample_s: float = 0.02, progress=None) -> tuple[Sweep, np.ndarray]:
+    def staircase(
+        self, angles_rad, move_s: float = 0.1, hold_s: float = 0.6, sample_s: float = 0.02, progress=None
+    ) -> tuple[Sweep, np.ndarray]:
         """Step the tilt through `angles_rad`, holding each so the outflow settles (quasi-static).
 
         Returns every sample and the index of each step's last sample (its settled value). Stops
@@ -324,12 +333,12 @@ class ParticlePour:
                 progress.update(1)
             if part.inside[-1] == 0:
                 break
-        cat = [np.concatenate([getattr(p, f) for p in parts])
-               for f in ("time_s", "tilt_rad", "inside", "poured", "leaked")]
+        cat = [
+            np.concatenate([getattr(p, f) for p in parts]) for f in ("time_s", "tilt_rad", "inside", "poured", "leaked")
+        ]
         return Sweep(*cat, n_particles=self.n), np.asarray(ends)
 
 
 def _sweep_from_rows(rows: list, n: int) -> Sweep:
     arr = np.asarray(rows, dtype=float).reshape(-1, 5)
-    return Sweep(arr[:, 0], arr[:, 1], arr[:, 2].astype(int), arr[:, 3].astype(int),
-                 arr[:, 4].astype(int), n)
+    return Sweep(arr[:, 0], arr[:, 1], arr[:, 2].astype(int), arr[:, 3].astype(int), arr[:, 4].astype(int), n)

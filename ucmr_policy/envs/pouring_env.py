@@ -77,12 +77,21 @@ class PouringEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
 
-    def __init__(self, task: str = "water", performer: str = "robot",
-                 cup: str | CupSpec = "white_200ml", image_size: int = 96,
-                 action_mode: str = "discrete", render_mode: str | None = "rgb_array",
-                 sample_rate: int = 48_000, max_episode_steps: int | None = None,
-                 target_fraction: float | None = None, source: SourceSpec | None = None,
-                 config: PouringConfig | None = None, observe_pixels: bool = True):
+    def __init__(
+        self,
+        task: str = "water",
+        performer: str = "robot",
+        cup: str | CupSpec = "white_200ml",
+        image_size: int = 96,
+        action_mode: str = "discrete",
+        render_mode: str | None = "rgb_array",
+        sample_rate: int = 48_000,
+        max_episode_steps: int | None = None,
+        target_fraction: float | None = None,
+        source: SourceSpec | None = None,
+        config: PouringConfig | None = None,
+        observe_pixels: bool = True,
+    ):
         self.task = resolve_task(task, target_fraction)
         self.material = MATERIALS[self.task.material]
         self.cup = resolve_cup(cup)
@@ -122,8 +131,9 @@ class PouringEnv(gym.Env):
         self._geom_group = self.model.geom_group.copy()
         self._geom_contype = self.model.geom_contype.copy()
         self._geom_conaffinity = self.model.geom_conaffinity.copy()
-        self._world_geoms = {mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, n)
-                             for n in ("table", "target_cup_collider")}
+        self._world_geoms = {
+            mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in ("table", "target_cup_collider")
+        }
         self._performer_geom_sets = {p: set(self.handles[p].geom_ids.tolist()) for p in PERFORMERS}
         self.cup_center = CUP_POS.copy()
         self._renderer: mujoco.Renderer | None = None
@@ -131,11 +141,13 @@ class PouringEnv(gym.Env):
         self._scene_option.geomgroup[HIDDEN_GROUP] = 0
         self.synth = PouringSynth(AudioConfig(sample_rate=self.sample_rate), np.random.default_rng(0))
 
-        self.observation_space = spaces.Dict({
-            "pixels": spaces.Box(0, 255, (image_size, image_size, 3), np.uint8),
-            "audio": spaces.Box(-1.0, 1.0, (self.window_samples,), np.float32),
-            "agent_pos": spaces.Box(-2 * np.pi, 2 * np.pi, (JOINT_OBS_DIM,), np.float32),
-        })
+        self.observation_space = spaces.Dict(
+            {
+                "pixels": spaces.Box(0, 255, (image_size, image_size, 3), np.uint8),
+                "audio": spaces.Box(-1.0, 1.0, (self.window_samples,), np.float32),
+                "agent_pos": spaces.Box(-2 * np.pi, 2 * np.pi, (JOINT_OBS_DIM,), np.float32),
+            }
+        )
         if action_mode == "discrete":
             self.action_space = spaces.Discrete(len(MACRO_ACTIONS))
         elif action_mode == "discrete_onehot":  # LeRobot passes (B, action_dim) float arrays
@@ -172,8 +184,9 @@ class PouringEnv(gym.Env):
         options = dict(options or {})
         unknown = set(options) - {"performer", "mode", "target_fraction", "start_pos"}
         if unknown:
-            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; expected performer, "
-                             "mode, target_fraction, start_pos")
+            raise ValueError(
+                f"unknown reset option(s) {sorted(unknown)}; expected performer, mode, target_fraction, start_pos"
+            )
         self._reset_state()
         if "target_fraction" in options:
             self.task = resolve_task(self.task.name, options["target_fraction"])
@@ -204,8 +217,9 @@ class PouringEnv(gym.Env):
         for p in PERFORMERS:  # park the other performer at its rest posture
             self.data.qpos[self.handles[p].qpos_adr] = REST_QPOS[p]
             self.data.ctrl[self.handles[p].actuator_ids] = REST_QPOS[p]
-        q, err = self.ik[self.performer].solve(REST_QPOS[self.performer], self.tool_pos,
-                                               tilt_rotation(0.0), iterations=200)
+        q, err = self.ik[self.performer].solve(
+            REST_QPOS[self.performer], self.tool_pos, tilt_rotation(0.0), iterations=200
+        )
         if err > 1e-3:
             raise ValueError(f"start_pos {self.tool_pos.tolist()} is out of the {self.performer}'s reach")
         self._q_cmd = q
@@ -227,8 +241,11 @@ class PouringEnv(gym.Env):
         m.geom_contype[:] = self._geom_contype
         m.geom_conaffinity[:] = self._geom_conaffinity
         for p in PERFORMERS:
-            hidden = self.handles[p].geom_ids if p != self.performer else (
-                self.handles[p].container_geom_ids if self.mode == "wave" else [])
+            hidden = (
+                self.handles[p].geom_ids
+                if p != self.performer
+                else (self.handles[p].container_geom_ids if self.mode == "wave" else [])
+            )
             hidden = np.asarray(hidden, dtype=int)
             m.geom_group[hidden] = HIDDEN_GROUP
             m.geom_contype[hidden] = 0
@@ -308,8 +325,9 @@ class PouringEnv(gym.Env):
         ws = self.workspace
         self.tool_pos = np.clip(pos, ws.low, ws.high)
         self.tool_tilt = float(np.clip(tilt, ws.tilt_low, ws.tilt_high))
-        q, _ = self.ik[self.performer].solve(self._q_cmd, self.tool_pos, tilt_rotation(self.tool_tilt),
-                                             iterations=self.config.ik_iterations)
+        q, _ = self.ik[self.performer].solve(
+            self._q_cmd, self.tool_pos, tilt_rotation(self.tool_tilt), iterations=self.config.ik_iterations
+        )
         self._q_cmd = q
         self.data.ctrl[self.h.actuator_ids] = q
         mujoco.mj_step(self.model, self.data, nstep=self.config.physics_substeps)
@@ -362,19 +380,28 @@ class PouringEnv(gym.Env):
             flow_in, flow_out = kept / TICK_S, spilled / TICK_S
             impact = self._stream.impact_speed_m_s
             if spilled > 0:
-                landing = self._stream.points[-1] if not self._stream.lands_in_cup else (
-                    self.cup_center + [self.cup.radius_m + 0.02, 0, 0])
+                landing = (
+                    self._stream.points[-1]
+                    if not self._stream.lands_in_cup
+                    else (self.cup_center + [self.cup.radius_m + 0.02, 0, 0])
+                )
                 self._puddle_sum += spilled * landing
         self._stream_flow_ml_s = out_ml / TICK_S
         air_after = air_column_m(self.volumes.in_target, self.cup.radius_m, self.cup.height_m)
         joint_speed = float(np.linalg.norm(self.data.qvel[self.h.dof_adr]))
-        tick = TickAcoustics(duration_s=TICK_S, material=self.material.name,
-                             flow_in_ml_s=flow_in, flow_out_ml_s=flow_out,
-                             impact_speed_m_s=impact, air_column_start_m=air_before,
-                             air_column_end_m=air_after, cup_radius_m=self.cup.radius_m,
-                             joint_speed_rad_s=joint_speed)
+        tick = TickAcoustics(
+            duration_s=TICK_S,
+            material=self.material.name,
+            flow_in_ml_s=flow_in,
+            flow_out_ml_s=flow_out,
+            impact_speed_m_s=impact,
+            air_column_start_m=air_before,
+            air_column_end_m=air_after,
+            cup_radius_m=self.cup.radius_m,
+            joint_speed_rad_s=joint_speed,
+        )
         samples = self.synth.render(tick)
-        self._last_window = samples[-self.window_samples:].astype(np.float32)
+        self._last_window = samples[-self.window_samples :].astype(np.float32)
         self._last_label = label_from_flows(flow_in, flow_out)
         return samples
 
@@ -428,8 +455,12 @@ class PouringEnv(gym.Env):
     def _info(self, audio_chunk: np.ndarray) -> dict:
         v = self.volumes
         flowing = self._stream_flow_ml_s >= 0.5
-        success = (self.mode == "pour" and not self.collided and not flowing
-                   and self.task.is_success(v.in_target, v.spilled, self.cup))
+        success = (
+            self.mode == "pour"
+            and not self.collided
+            and not flowing
+            and self.task.is_success(v.in_target, v.spilled, self.cup)
+        )
         return {
             "in_target_ml": float(v.in_target),
             "spilled_ml": float(v.spilled),

@@ -38,9 +38,14 @@ def _add_geom(scene: mujoco.MjvScene, geom_type: int, size, pos, mat, rgba) -> m
     if scene.ngeom >= scene.maxgeom:
         return None
     geom = scene.geoms[scene.ngeom]
-    mujoco.mjv_initGeom(geom, geom_type, np.asarray(size, dtype=float),
-                        np.asarray(pos, dtype=float), np.asarray(mat, dtype=float).ravel(),
-                        np.asarray(rgba, dtype=np.float32))
+    mujoco.mjv_initGeom(
+        geom,
+        geom_type,
+        np.asarray(size, dtype=float),
+        np.asarray(pos, dtype=float),
+        np.asarray(mat, dtype=float).ravel(),
+        np.asarray(rgba, dtype=np.float32),
+    )
     geom.category = mujoco.mjtCatBit.mjCAT_DECOR
     scene.ngeom += 1
     return geom
@@ -53,8 +58,14 @@ def draw_material(scene: mujoco.MjvScene, view: MaterialView) -> None:
     cyl = mujoco.mjtGeom.mjGEOM_CYLINDER
     if view.cup_level_m > 5e-4:
         half = view.cup_level_m / 2
-        _add_geom(scene, cyl, [view.cup_radius_m * 0.97, half, 0],
-                  view.cup_center + [0, 0, half + 0.002], _IDENTITY, view.rgba)
+        _add_geom(
+            scene,
+            cyl,
+            [view.cup_radius_m * 0.97, half, 0],
+            view.cup_center + [0, 0, half + 0.002],
+            _IDENTITY,
+            view.rgba,
+        )
     if view.source_volume_ml > 0.5:
         # Drawn along the axis at the upright fill height: a cue for "how much is left".
         h = min(fill_height_m(view.source_volume_ml, view.source_radius_m), view.source_height_m)
@@ -62,16 +73,17 @@ def draw_material(scene: mujoco.MjvScene, view: MaterialView) -> None:
         bottom = view.source_center - axis * view.source_height_m / 2
         # Opaque (a transparent one costs ~0.4 ms a frame); it shows as a darker band through the
         # see-through container.
-        _add_geom(scene, cyl, [view.source_radius_m * 0.95, h / 2, 0], bottom + axis * h / 2,
-                  view.source_axis_mat, view.rgba)
+        _add_geom(
+            scene, cyl, [view.source_radius_m * 0.95, h / 2, 0], bottom + axis * h / 2, view.source_axis_mat, view.rgba
+        )
     if view.stream_points is not None:
         pts = view.stream_points
         # Cylinder segments: capsules cost llvmpipe ~0.2 ms each at 96 px, cylinders a fraction.
         for a, b in zip(pts[:-1], pts[1:]):
-            geom = _add_geom(scene, mujoco.mjtGeom.mjGEOM_CYLINDER, [0, 0, 0], a, _IDENTITY,
-                             view.rgba)
+            geom = _add_geom(scene, mujoco.mjtGeom.mjGEOM_CYLINDER, [0, 0, 0], a, _IDENTITY, view.rgba)
             if geom is not None:
                 mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_CYLINDER, view.stream_radius_m, a, b)
     if view.puddle_center is not None and view.puddle_radius_m > 1e-3:
-        _add_geom(scene, cyl, [view.puddle_radius_m, 0.0015, 0], view.puddle_center + [0, 0, 0.0015],
-                  _IDENTITY, view.rgba)
+        _add_geom(
+            scene, cyl, [view.puddle_radius_m, 0.0015, 0], view.puddle_center + [0, 0, 0.0015], _IDENTITY, view.rgba
+        )

@@ -21,8 +21,7 @@ UR5_ALPHA = (np.pi / 2, 0.0, 0.0, np.pi / 2, -np.pi / 2, 0.0)
 UR5_MASSES = (3.7, 8.393, 2.275, 1.219, 1.219, 0.1879)  # kg, per link (UR5 URDF)
 UR5_JOINTS = ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")
 UR5_LIMIT = 2 * np.pi  # every UR5 joint turns +-360 deg; the elbow is kept within +-pi
-HUMAN_JOINTS = ("sh_flex", "sh_abd", "sh_rot", "elbow_flex", "pronation", "wrist_flex",
-                "wrist_dev")
+HUMAN_JOINTS = ("sh_flex", "sh_abd", "sh_rot", "elbow_flex", "pronation", "wrist_flex", "wrist_dev")
 HUMAN_UPPER_ARM_M, HUMAN_FOREARM_M, HUMAN_HAND_M = 0.29, 0.26, 0.08  # adult proportions
 
 TABLE_Z = 0.0  # table top; everything stands on it
@@ -77,8 +76,10 @@ def _stave_ring(n: int, radius: float, height: float, wall: float, z_center: flo
     for i in range(n):
         ang = 2 * np.pi * i / n
         x, y = (radius + wall / 2) * np.cos(ang), (radius + wall / 2) * np.sin(ang)
-        staves.append(f'<geom type="box" size="{wall / 2:.4f} {half_width:.4f} {height / 2:.4f}" '
-                      f'pos="{x:.5f} {y:.5f} {z_center:.4f}" euler="0 0 {ang:.5f}" {attrs}/>')
+        staves.append(
+            f'<geom type="box" size="{wall / 2:.4f} {half_width:.4f} {height / 2:.4f}" '
+            f'pos="{x:.5f} {y:.5f} {z_center:.4f}" euler="0 0 {ang:.5f}" {attrs}/>'
+        )
     return "".join(staves)
 
 
@@ -88,8 +89,10 @@ def _container_xml(prefix: str, source: SourceSpec, pos: np.ndarray, quat: np.nd
     # Staves collide but are not drawn; one see-through cylinder is drawn instead (13 transparent
     # geoms cost llvmpipe ~1 ms a frame, one costs a tenth of that).
     staves = _stave_ring(12, r, h, w, 0.0, f'group="{HIDDEN_GROUP}" rgba="0 0 0 0" {PERFORMER_COLLISION} mass="0.02"')
-    staves += (f'<geom type="cylinder" size="{r + w:.4f} {h / 2:.4f}" material="{prefix}_mat" '
-               'contype="0" conaffinity="0" mass="0"/>')
+    staves += (
+        f'<geom type="cylinder" size="{r + w:.4f} {h / 2:.4f}" material="{prefix}_mat" '
+        'contype="0" conaffinity="0" mass="0"/>'
+    )
     return f"""
       <body name="{prefix}_container" pos="{_fmt(pos)}" quat="{_fmt(quat)}">
         <geom name="{prefix}_bottom" type="cylinder" size="{r + w:.4f} {w / 2:.4f}"
@@ -110,13 +113,18 @@ def _ur5_xml(source: SourceSpec) -> str:
         limit = np.pi if UR5_JOINTS[i] == "elbow" else UR5_LIMIT
         # The shoulder column stands on the table: it cannot hit it, so it does not collide.
         collision = PERFORMER_COLLISION if i > 0 else 'contype="0" conaffinity="0"'
-        seg = (f'<geom type="capsule" fromto="0 0 0 {_fmt(child)}" size="{radii[i]:.3f}" '
-               f'material="ur_grey" {collision} mass="0"/>'
-               if np.linalg.norm(child) > 1e-6 else "")
-        joint_cap = (f'<geom type="cylinder" size="{radii[i] * 1.05:.3f} {radii[i] * 1.1:.3f}" '
-                     f'material="ur_blue" {collision} mass="0"/>')
+        seg = (
+            f'<geom type="capsule" fromto="0 0 0 {_fmt(child)}" size="{radii[i]:.3f}" '
+            f'material="ur_grey" {collision} mass="0"/>'
+            if np.linalg.norm(child) > 1e-6
+            else ""
+        )
+        joint_cap = (
+            f'<geom type="cylinder" size="{radii[i] * 1.05:.3f} {radii[i] * 1.1:.3f}" '
+            f'material="ur_blue" {collision} mass="0"/>'
+        )
         bodies_open.append(f"""
-    <body name="ur5_link{i + 1}" {'pos="0 0 0"' if i == 0 else ''} gravcomp="1">
+    <body name="ur5_link{i + 1}" {'pos="0 0 0"' if i == 0 else ""} gravcomp="1">
       <joint name="{UR5_JOINTS[i]}" axis="0 0 1" range="{-limit:.5f} {limit:.5f}"
              armature="0.1" damping="2"/>
       <inertial pos="{_fmt(child / 2)}" mass="{UR5_MASSES[i]}"
@@ -216,9 +224,11 @@ def _cup_texture_xml(cup: CupSpec) -> str:
         return f'<material name="cup_mat" rgba="{_fmt(cup.rgba)}" specular="0.2"/>'
     builtin = "checker" if cup.texture == "checker" else "gradient"
     mark = "" if cup.texture == "checker" else 'mark="edge" markrgb="1 1 1"'
-    return (f'<texture name="cup_tex" type="2d" builtin="{builtin}" rgb1="{rgb1}" '
-            f'rgb2="{_fmt(cup.texture_rgb2)}" width="64" height="64" {mark}/>'
-            f'<material name="cup_mat" texture="cup_tex" texrepeat="1 4" specular="0.2"/>')
+    return (
+        f'<texture name="cup_tex" type="2d" builtin="{builtin}" rgb1="{rgb1}" '
+        f'rgb2="{_fmt(cup.texture_rgb2)}" width="64" height="64" {mark}/>'
+        f'<material name="cup_mat" texture="cup_tex" texrepeat="1 4" specular="0.2"/>'
+    )
 
 
 def build_scene_xml(cup: CupSpec, source: SourceSpec, image_size: int) -> str:
@@ -259,15 +269,25 @@ def build_scene_xml(cup: CupSpec, source: SourceSpec, image_size: int) -> str:
     {_human_xml(source)}
   </worldbody>
   <actuator>
-    {"".join(f'<position name="act_{n}" joint="{n}" kp="{kp}" kv="{kv}" ctrlrange="{-lim:.5f} {lim:.5f}"/>'
-             for n, kp, kv, lim in zip(UR5_JOINTS, (2000, 2000, 1500, 500, 500, 500),
-                                        (200, 200, 150, 50, 50, 50),
-                                        (UR5_LIMIT, UR5_LIMIT, np.pi, UR5_LIMIT, UR5_LIMIT, UR5_LIMIT)))}
+    {
+        "".join(
+            f'<position name="act_{n}" joint="{n}" kp="{kp}" kv="{kv}" ctrlrange="{-lim:.5f} {lim:.5f}"/>'
+            for n, kp, kv, lim in zip(
+                UR5_JOINTS,
+                (2000, 2000, 1500, 500, 500, 500),
+                (200, 200, 150, 50, 50, 50),
+                (UR5_LIMIT, UR5_LIMIT, np.pi, UR5_LIMIT, UR5_LIMIT, UR5_LIMIT),
+            )
+        )
+    }
     <position name="act_finger_l" joint="finger_l" kp="200" kv="10" ctrlrange="0 0.03"/>
     <position name="act_finger_r" joint="finger_r" kp="200" kv="10" ctrlrange="0 0.03"/>
-    {"".join(f'<position name="act_{n}" joint="{n}" kp="{kp}" kv="{kv}"/>'
-             for n, kp, kv in zip(HUMAN_JOINTS, (400, 400, 300, 300, 100, 80, 80),
-                                   (40, 40, 30, 30, 10, 8, 8)))}
+    {
+        "".join(
+            f'<position name="act_{n}" joint="{n}" kp="{kp}" kv="{kv}"/>'
+            for n, kp, kv in zip(HUMAN_JOINTS, (400, 400, 300, 300, 100, 80, 80), (40, 40, 30, 30, 10, 8, 8))
+        )
+    }
   </actuator>
 </mujoco>"""
 

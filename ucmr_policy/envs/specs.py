@@ -32,11 +32,9 @@ class CupSpec:
     texture_rgb2: tuple[float, float, float] = (0.5, 0.5, 0.5)
 
     def __post_init__(self) -> None:
-        _require_positive(f"cup[{self.name}]", radius_m=self.radius_m, height_m=self.height_m,
-                          wall_m=self.wall_m)
+        _require_positive(f"cup[{self.name}]", radius_m=self.radius_m, height_m=self.height_m, wall_m=self.wall_m)
         if self.texture not in ("flat", "checker", "stripes"):
-            raise ValueError(f"cup[{self.name}].texture must be flat|checker|stripes, "
-                             f"got {self.texture!r}")
+            raise ValueError(f"cup[{self.name}].texture must be flat|checker|stripes, got {self.texture!r}")
 
     @property
     def capacity_ml(self) -> float:
@@ -55,9 +53,13 @@ class SourceSpec:
     rgba: tuple[float, float, float, float] = (0.75, 0.2, 0.15, 0.55)  # see-through: show the level
 
     def __post_init__(self) -> None:
-        _require_positive(f"source[{self.name}]", radius_m=self.radius_m,
-                          height_m=self.height_m, wall_m=self.wall_m,
-                          lip_width_m=self.lip_width_m)
+        _require_positive(
+            f"source[{self.name}]",
+            radius_m=self.radius_m,
+            height_m=self.height_m,
+            wall_m=self.wall_m,
+            lip_width_m=self.lip_width_m,
+        )
 
     @property
     def capacity_ml(self) -> float:
@@ -67,12 +69,15 @@ class SourceSpec:
 # The paper's target cup holds 200 ml (§4.4) with a 3.5 cm radius; the other two are for the
 # generalization experiment (train on one cup, test on two others, Table II).
 CUPS: dict[str, CupSpec] = {
-    "white_200ml": CupSpec("white_200ml", 0.035, 200e-6 / (np.pi * 0.035**2),
-                           rgba=(0.92, 0.92, 0.94, 1.0), texture="flat"),
-    "blue_tall": CupSpec("blue_tall", 0.030, 0.075, rgba=(0.2, 0.35, 0.85, 1.0),
-                         texture="stripes", texture_rgb2=(0.9, 0.9, 0.95)),
-    "green_wide": CupSpec("green_wide", 0.042, 0.042, rgba=(0.2, 0.7, 0.3, 1.0),
-                          texture="checker", texture_rgb2=(0.1, 0.35, 0.15)),
+    "white_200ml": CupSpec(
+        "white_200ml", 0.035, 200e-6 / (np.pi * 0.035**2), rgba=(0.92, 0.92, 0.94, 1.0), texture="flat"
+    ),
+    "blue_tall": CupSpec(
+        "blue_tall", 0.030, 0.075, rgba=(0.2, 0.35, 0.85, 1.0), texture="stripes", texture_rgb2=(0.9, 0.9, 0.95)
+    ),
+    "green_wide": CupSpec(
+        "green_wide", 0.042, 0.042, rgba=(0.2, 0.7, 0.3, 1.0), texture="checker", texture_rgb2=(0.1, 0.35, 0.15)
+    ),
 }
 TRAIN_CUP = "white_200ml"
 
@@ -95,8 +100,7 @@ class MaterialSpec:
 MATERIALS: dict[str, MaterialSpec] = {
     "water": MaterialSpec("water"),
     # Dry sand: angle of repose 30-35 deg, outflow nearly independent of head (Beverloo).
-    "sand": MaterialSpec("sand", repose_angle_deg=33.0, granular_rate_ml_s=25.0,
-                         rgba=(0.86, 0.74, 0.48, 1.0)),
+    "sand": MaterialSpec("sand", repose_angle_deg=33.0, granular_rate_ml_s=25.0, rgba=(0.86, 0.74, 0.48, 1.0)),
 }
 
 
@@ -116,11 +120,13 @@ class TaskSpec:
 
     def __post_init__(self) -> None:
         if self.material not in MATERIALS:
-            raise ValueError(f"task.material must be one of {sorted(MATERIALS)}, "
-                             f"got {self.material!r}")
-        _require_positive(f"task[{self.name}]", initial_ml=self.initial_ml,
-                          tolerance_ml=self.tolerance_ml,
-                          spill_tolerance_ml=self.spill_tolerance_ml)
+            raise ValueError(f"task.material must be one of {sorted(MATERIALS)}, got {self.material!r}")
+        _require_positive(
+            f"task[{self.name}]",
+            initial_ml=self.initial_ml,
+            tolerance_ml=self.tolerance_ml,
+            spill_tolerance_ml=self.spill_tolerance_ml,
+        )
 
     def target_ml(self, cup: CupSpec) -> float:
         """The volume the task asks for in this cup (the minimum for non-quantitative tasks)."""
@@ -140,8 +146,7 @@ QUANTITATIVE_FRACTIONS = (0.1, 0.5, 1.0)
 
 TASKS: dict[str, TaskSpec] = {
     "water": TaskSpec("water", "water"),
-    "quantitative": TaskSpec("quantitative", "water", min_fill_fraction=None,
-                             target_fraction=0.5, quantitative=True),
+    "quantitative": TaskSpec("quantitative", "water", min_fill_fraction=None, target_fraction=0.5, quantitative=True),
     "sand": TaskSpec("sand", "sand"),
 }
 
