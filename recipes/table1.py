@@ -41,6 +41,7 @@ import numpy as np  # noqa: E402
 from sklearn.metrics import confusion_matrix  # noqa: E402
 
 from ucmr_policy.audio.labels import LABEL_NAMES  # noqa: E402
+from ucmr_policy.encoders.evaluate import heldout_accuracy  # noqa: E402
 from ucmr_policy.encoders.mixup import PERFORMER_NAMES  # noqa: E402
 from ucmr_policy.encoders.train import EncoderTrainConfig, StageConfig, Trainer, load_training_set  # noqa: E402
 
@@ -197,7 +198,7 @@ def main(argv: list[str] | None = None) -> dict:
             result = trainer.fit()
             preds = trainer.heldout_predictions(probe=name == "Net1")
             held = trainer.held_set
-            metrics = {f"heldout_acc_{k}": float((v == held.audio_label).mean()) for k, v in preds.items()}
+            metrics = heldout_accuracy(preds, held.audio_label)
             if name == "Net1":  # its classification module never trained: how the paper's 16.27 % can arise
                 rows[name]["acc_untrained_head"].append(trainer.evaluate()["heldout_acc_mixed"])
             rows[name]["confusion_mixed"].append(

@@ -37,13 +37,7 @@ REPO = Path(__file__).resolve().parents[1]
 TINY_MODEL = UCMRConfig(backbone="resnet_small", image_size=32, proj_dim=64, pred_dim=16)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """Tiny tensors run fastest on one thread, and a shared 2-core box slows multi-threaded OMP badly."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 # ---------------------------------------------------------------- Task-Performer Mixup

@@ -8,20 +8,17 @@ import sys
 from pathlib import Path
 
 import pytest
-import torch
 
 REPO = Path(__file__).resolve().parents[1]
-TINY = [
-    "--train.model.image_size=32",
-    "--train.model.proj_dim=64",
-    "--train.model.pred_dim=16",
-    "--train.dataset.synthetic_cfg.image_size=32",
-    "--train.dataset.synthetic_cfg.episodes_per_performer=5",
-    "--train.dataset.synthetic_cfg.frames_per_episode=8",
-    "--train.dataset.synthetic_cfg.aux_per_performer=16",
-    "--train.progress=false",
-    "--train.cpu=true",
+# the figures recipe must see the data Table I trained on (same held-out episodes)
+TINY_DATA = [
+    "dataset.synthetic_cfg.image_size=32",
+    "dataset.synthetic_cfg.episodes_per_performer=5",
+    "dataset.synthetic_cfg.frames_per_episode=8",
+    "dataset.synthetic_cfg.aux_per_performer=16",
 ]
+TINY_TRAINING = ["model.image_size=32", "model.proj_dim=64", "model.pred_dim=16", "progress=false", "cpu=true"]
+TINY = [f"--train.{a}" for a in TINY_TRAINING + TINY_DATA]
 
 
 def _recipe(name: str):
@@ -32,12 +29,7 @@ def _recipe(name: str):
     return module
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_table1_writes_all_nets_and_seeds_and_the_figures_recipe_reads_its_encoder(tmp_path):
@@ -63,10 +55,7 @@ def test_table1_writes_all_nets_and_seeds_and_the_figures_recipe_reads_its_encod
     fig_args = [
         f"--encoder_path={tmp_path / 'runs/cpu_t/seed0/net3/encoder'}",
         "--dataset.synthetic=true",
-        "--dataset.synthetic_cfg.image_size=32",
-        "--dataset.synthetic_cfg.episodes_per_performer=5",
-        "--dataset.synthetic_cfg.frames_per_episode=8",
-        "--dataset.synthetic_cfg.aux_per_performer=16",
+        *(f"--{a}" for a in TINY_DATA),
         "--resnet50_image_size=32",
         "--simple_cnn_image_size=64",
         "--max_probe_frames=40",

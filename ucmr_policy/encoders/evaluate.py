@@ -54,6 +54,14 @@ def classifier_predictions(model, images, performer, mixup, device, batch_size: 
     return logits.argmax(1).numpy()
 
 
+def heldout_accuracy(predictions: dict[str, np.ndarray], labels: np.ndarray) -> dict:
+    """{"heldout_acc_<key>": accuracy} for each set of predictions (e.g. "mixed", "unmixed"), plus n_heldout."""
+    labels = np.asarray(labels)
+    return {f"heldout_acc_{k}": float((v == labels).mean()) for k, v in predictions.items()} | {
+        "n_heldout": len(labels)
+    }
+
+
 def extract_features(encoder: ImageEncoder, images, performer, mixup, device, batch_size: int = 256) -> np.ndarray:
     was_training = encoder.training
     encoder.eval()

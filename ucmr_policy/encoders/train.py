@@ -32,6 +32,7 @@ from ucmr_policy.encoders.checkpoint import CheckpointManager
 from ucmr_policy.encoders.data import EncoderTrainingSet
 from ucmr_policy.encoders.evaluate import (
     classifier_predictions,
+    heldout_accuracy,
     linear_probe_predictions,
     to_model_tensor,
 )
@@ -42,6 +43,7 @@ from ucmr_policy.encoders.ucmr import UCMR, UCMRConfig
 
 logger = logging.getLogger(__name__)
 STAGES = ("con", "crom")
+LR_SCHEDULES = ("cosine", "constant")
 
 
 @dataclass
@@ -83,6 +85,9 @@ class EncoderTrainConfig:
     cpu: bool = False  # force CPU even if a GPU is visible
     num_threads: int | None = None  # torch CPU threads (None: torch's default)
     progress: bool = True  # tqdm bars
+
+    def __post_init__(self):
+        stage_lr(self.lr, self.lr_schedule, 1, 1)  # an unknown schedule fails at parse time, not mid-run
 
 
 @dataclass
@@ -137,9 +142,6 @@ class _CroMStep(nn.Module):
         return F.cross_entropy(self.model.logits(x), labels)
 
 
-LR_SCHEDULES = ("cosine", "constant")
-
-
 def stage_lr(base_lr: float, schedule: str, epoch: int, n_epochs: int) -> float:
     """Learning rate of 1-based `epoch` of a stage of `n_epochs` epochs."""
     if schedule == "constant":
@@ -161,8 +163,6 @@ class Trainer:
         from accelerate.utils import set_seed
 
         self.cfg = cfg
-        if cfg.lr_schedule not in LR_SCHEDULES:
-            raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {cfg.lr_schedule!r}")
         if cfg.num_threads:
             torch.set_num_threads(cfg.num_threads)
         data = (data if data is not None else load_training_set(cfg.dataset)).validate()
@@ -243,9 +243,7 @@ class Trainer:
 
     def evaluate(self, probe: bool = False) -> dict:
         """Held-out-episode accuracy on mixed and unmixed frames (see `heldout_predictions`)."""
-        labels = self.held_set.audio_label
-        preds = self.heldout_predictions(probe)
-        return {f"heldout_acc_{k}": float((v == labels).mean()) for k, v in preds.items()} | {"n_heldout": len(labels)}
+        return heldout_accuracy(self.heldout_predictions(probe), self.held_set.audio_label)
 
     # -- training ----------------------------------------------------------------------------------
     def make_stage(self, stage: str):
