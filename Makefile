@@ -9,14 +9,16 @@ export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 export HF_HUB_OFFLINE ?= 1
 DEMO_OUT ?= outputs/demo
+# Every package at the version CI tested; the stamp below depends on it, so a change reinstalls once.
+CONSTRAINTS := constraints.txt
 
-.PHONY: venv test demo lint bench clean
+.PHONY: venv test demo lint bench constraints clean
 
-$(VENV)/.installed: pyproject.toml
+$(VENV)/.installed: pyproject.toml $(CONSTRAINTS)
 	@test -n "$(PYTHON312)" || { echo "error: Python 3.12 not found (install python3.12 or set PYTHON312=/path/to/python3.12)"; exit 1; }
 	test -x $(PY) || $(PYTHON312) -m venv $(VENV)
-	$(PY) -m pip install --upgrade pip
-	$(PY) -m pip install -e ".[test]"
+	$(PY) -m pip install -c $(CONSTRAINTS) pip
+	$(PY) -m pip install -c $(CONSTRAINTS) -e ".[test]"
 	touch $@
 
 venv: $(VENV)/.installed
@@ -27,6 +29,7 @@ test: $(VENV)/.installed
 demo: $(VENV)/.installed
 	$(PY) recipes/demo.py --out $(DEMO_OUT)
 	$(PY) -m data_tools.demo --out $(DEMO_OUT)/data
+	$(PY) -m recipes.demo_pipeline --data $(DEMO_OUT)/data/datasets/water --out $(DEMO_OUT)/pipeline
 
 lint: $(VENV)/.installed
 	$(VENV)/bin/ruff check .
@@ -34,6 +37,14 @@ lint: $(VENV)/.installed
 
 bench: $(VENV)/.installed
 	$(PY) benchmarks/env_speed.py | tee benchmarks/results/env_speed.txt
+
+# After changing dependencies: `$(PY) -m pip install -e ".[test]"` without -c, then `make constraints`
+# (which also refreshes the stamp: the venv is what the file now says), then `make lint test`.
+constraints:
+	test -x $(PY)
+	{ echo "# The venv CI tested, from \`make constraints\` (pip freeze); installed with pip -c by the Makefile."; \
+	  $(PY) -m pip freeze --all --exclude-editable; } > $(CONSTRAINTS)
+	touch $(VENV)/.installed
 
 clean:
 	rm -rf $(VENV) outputs .pytest_cache

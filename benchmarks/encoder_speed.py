@@ -16,30 +16,23 @@ The last line is one JSON object.
 
 from __future__ import annotations
 
+from data_tools.cli import parse_config
+
+# isort: split
+
 import argparse
 import json
-import os
 import statistics
-import sys
 import time
 from pathlib import Path
 
-# Idle OpenMP threads sleep instead of spinning: on a small shared CPU box spinning threads slowed
-# training steps up to 10x. Must be set before torch loads OpenMP; an explicit setting wins.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+import torch
+import torch.nn.functional as F
 
-try:
-    import ucmr_policy  # noqa: F401
-except ImportError:  # running from a checkout that is not pip-installed
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-import draccus  # noqa: E402
-import torch  # noqa: E402
-import torch.nn.functional as F  # noqa: E402
-
-from ucmr_policy.encoders.simsiam import simsiam_loss  # noqa: E402
-from ucmr_policy.encoders.synthetic import SyntheticConfig, make_synthetic_training_set  # noqa: E402
-from ucmr_policy.encoders.train import EncoderTrainConfig, Trainer  # noqa: E402
+from ucmr_policy.constants import NUM_CLASSES
+from ucmr_policy.encoders.simsiam import simsiam_loss
+from ucmr_policy.encoders.train import EncoderTrainConfig, Trainer
+from ucmr_policy.testing.synthetic_encoder_data import SyntheticEncoderDataConfig, make_synthetic_training_set
 
 REPO = Path(__file__).resolve().parents[1]
 TARGET = 1.2
@@ -68,7 +61,7 @@ def bench_stage(trainer: Trainer, stage: str, steps: int, warmup: int, block: in
     order = torch.randperm(len(trainer.images), generator=torch.Generator().manual_seed(0))
     size = cfg.model.image_size
     rand = [torch.randn(bs, 3, size, size, device=device) for _ in range(2)]
-    labels = torch.randint(0, 3, (bs,), device=device)
+    labels = torch.randint(0, NUM_CLASSES, (bs,), device=device)
     cursor = {"i": 0}
 
     def train_step():
@@ -125,13 +118,13 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--cpu", action="store_true", help="force CPU")
     args = ap.parse_args(argv)
     config_path = REPO / f"recipes/configs/encoder_{args.scale}.yaml"
-    cfg = draccus.parse(EncoderTrainConfig, config_path=config_path, args=[])
+    cfg = parse_config(EncoderTrainConfig, ["--config_path", str(config_path)])
     cfg.progress, cfg.cpu, cfg.num_threads = False, args.cpu, args.num_threads
     cfg.output_dir = "/tmp/encoder_speed_unused"  # nothing is written: no epoch is run
     n_frames = 4 * max(cfg.con.batch_size, cfg.crom.batch_size)
     per_ep = 16
     data = make_synthetic_training_set(
-        SyntheticConfig(
+        SyntheticEncoderDataConfig(
             image_size=cfg.model.image_size,
             episodes_per_performer=n_frames // (2 * per_ep) + 2,
             frames_per_episode=per_ep,

@@ -1,6 +1,9 @@
 """Data tools of ucmr: multimodal LeRobot v3 datasets (collect, convert, label, inspect, merge, share).
 
-The schema lives in `data_tools.schema`; every tool imports it from there.
+The dataset's keys, codes and meta file names are contract constants (`ucmr_policy.constants`); the
+feature set built from them, its checks and the sidecar files live in `data_tools.schema`, and every
+tool takes them from those two modules. Writing is crash safe (`data_tools.store`); labels are filled
+in by `data_tools.finalize` once every episode is in.
 """
 
 import logging

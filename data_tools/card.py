@@ -9,32 +9,44 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from data_tools.schema import (
+from data_tools.schema import NO_GROUND_TRUTH, read_dataset_meta
+from ucmr_policy.audio.formants import FORMANT_FEATURE_NAMES
+from ucmr_policy.constants import (
     ACTION_KEY,
     AUDIO_KEY,
+    CONTINUOUS_ACTION_NAMES,
+    DATASET_FILE,
+    EPISODES_FILE,
     FORMANTS_KEY,
+    FPS,
     GT_LABEL_KEY,
     IMAGE_KEY,
     LABEL_KEY,
+    LABEL_NAMES,
+    LABELER_FILE,
     MASK_KEY,
     PERFORMER_KEY,
+    PERFORMER_NAMES,
     STATE_KEY,
-    read_dataset_meta,
+    WINDOW_S,
 )
 
 DEFAULT_LICENSE = "apache-2.0"
 PAPER = "Robot imitation from multimodal observation with unsupervised cross-modal representation (UCMR)"
 
+_WINDOW_MS = round(WINDOW_S * 1000)
 _MEANING = {
-    IMAGE_KEY: "camera frame, 20 Hz (HWC uint8; AV1 video or PNG)",
-    AUDIO_KEY: "the 50 ms mono audio window that ends at the frame, float32 in [-1, 1]",
-    FORMANTS_KEY: "formant features of that window: f1-f4, b1-b4 (Hz), energy_db, centroid_hz",
-    LABEL_KEY: "audio class from the unsupervised labeler: 0 noise, 1 pour-in, 2 pour-out",
-    PERFORMER_KEY: "0 human, 1 robot",
+    IMAGE_KEY: f"camera frame, {FPS} Hz (HWC uint8; AV1 video or PNG)",
+    AUDIO_KEY: f"the {_WINDOW_MS} ms mono audio window that ends at the frame, float32 in [-1, 1]",
+    FORMANTS_KEY: f"formant features of that window: {', '.join(FORMANT_FEATURE_NAMES)}",
+    LABEL_KEY: "audio class from the unsupervised labeler: " + ", ".join(f"{i} {n}" for i, n in enumerate(LABEL_NAMES)),
+    PERFORMER_KEY: ", ".join(f"{code} {name}" for code, name in sorted(PERFORMER_NAMES.items())),
     STATE_KEY: "joint positions (UR5: 6 joints + gripper; human arm: 7 joints)",
     MASK_KEY: "1 where `action` is a real robot action, 0 for humans (imitation from observation)",
-    ACTION_KEY: "end-effector velocity (dx, dy, dz, dtilt) as fractions of max speed; zeros for humans",
-    GT_LABEL_KEY: "EVALUATION ONLY: the simulator's ground-truth audio class (-1 for real recordings)",
+    ACTION_KEY: (
+        f"end-effector velocity ({', '.join(CONTINUOUS_ACTION_NAMES)}) as fractions of max speed; zeros for humans"
+    ),
+    GT_LABEL_KEY: f"EVALUATION ONLY: the simulator's ground-truth audio class ({NO_GROUND_TRUTH} for real recordings)",
 }
 
 
@@ -44,17 +56,44 @@ def card_description(root: str | Path, license: str = DEFAULT_LICENSE) -> str:
     meta = read_dataset_meta(root)
     info = json.loads((root / "meta" / "info.json").read_text())
     lines = [
-        f"Multimodal pouring demonstrations for reproducing *{PAPER}*: images and the 50 ms audio window "
-        "of every frame, formant features, and audio labels (noise / pour-in / pour-out) that come from "
-        "an unsupervised labeler, not from people.",
+        f"Multimodal pouring demonstrations for reproducing *{PAPER}*: images and the {_WINDOW_MS} ms audio "
+        "window of every frame, formant features, and audio labels (noise / pour-in / pour-out) that come "
+        "from an unsupervised labeler, not from people.",
         "",
         "## How it was made",
         "",
+        *_provenance_lines(meta),
+        "",
+        "## Contents",
+        "",
+        *_contents_lines(meta, info),
+        "",
+        "## Audio labels",
+        "",
+        *_label_lines(meta),
+        "",
+        "## Schema",
+        "",
+        "| key | dtype | shape | meaning |",
+        "|---|---|---|---|",
+        *(
+            f"| `{key}` | {ft['dtype']} | {tuple(ft['shape'])} | {_MEANING[key]} |"
+            for key, ft in info["features"].items()
+            if key in _MEANING
+        ),
+        "",
+        *_USAGE_LINES,
+        "",
+        f"License: {license}.",
     ]
+    return "\n".join(lines)
+
+
+def _provenance_lines(meta: dict) -> list[str]:
     source = meta.get("source")
     if source == "simulator":
         cfg = meta.get("collect_config", {})
-        lines += [
+        return [
             "Collected with `ucmr-collect` in the ucmr MuJoCo UR5 pouring simulator (procedural "
             "pouring sound driven by the simulated flow).",
             f"Task `{', '.join(cfg.get('tasks', []))}`, cup `{cfg.get('cup')}`, {cfg.get('demos')} "
@@ -64,29 +103,34 @@ def card_description(root: str | Path, license: str = DEFAULT_LICENSE) -> str:
             f"{cfg.get('aux_episodes')} empty-handed waving episodes of {cfg.get('aux_steps')} frames per "
             f"performer; seed {cfg.get('seed')} (episode k of a kind always has the same seed).",
         ]
-    elif source == "recordings":
-        lines += ["Converted with `ucmr-convert` from real recordings (performer: human, no actions):", ""]
-        lines += [f"- `{s}`" for s in meta.get("sources", [])]
-    elif source == "merge":
-        lines += ["Merged with `ucmr-merge` from:", ""] + [f"- `{s}`" for s in meta.get("sources", [])]
-    else:
-        lines += ["(no provenance recorded)"]
-    lines += [
-        "",
-        "## Contents",
-        "",
+    if source == "recordings":
+        return [
+            "Converted with `ucmr-convert` from real recordings (performer: human, no actions):",
+            "",
+            *(f"- `{s}`" for s in meta.get("sources", [])),
+        ]
+    if source == "merge":
+        return ["Merged with `ucmr-merge` from:", "", *(f"- `{s}`" for s in meta.get("sources", []))]
+    return ["(no provenance recorded)"]
+
+
+def _contents_lines(meta: dict, info: dict) -> list[str]:
+    return [
         f"- {meta.get('episodes', info.get('total_episodes'))} episodes, "
         f"{meta.get('frames', info.get('total_frames'))} frames at {info.get('fps')} Hz; "
         f"audio {meta.get('sample_rate')} Hz mono; images {meta.get('image_size')} px "
         f"({meta.get('image_storage')})",
+        *(f"- {k}: {v}" for k, v in (meta.get("counts") or {}).items()),
+        *(f"- frames labelled {k}: {v}" for k, v in (meta.get("label_counts") or {}).items()),
     ]
-    lines += [f"- {k}: {v}" for k, v in (meta.get("counts") or {}).items()]
-    lines += [f"- frames labelled {k}: {v}" for k, v in (meta.get("label_counts") or {}).items()]
-    lines += ["", "## Audio labels", ""]
+
+
+def _label_lines(meta: dict) -> list[str]:
+    """How the labels were made, and their agreement with the simulator where it is known."""
     lab = meta.get("labeler") or {}
     acc = lab.get("accuracy_vs_simulator") or {}
-    lines.append(
-        "An unsupervised labeler (`ucmr_policy/audio/labeler.py`, saved in `meta/ucmr_labeler.json`) "
+    lines = [
+        f"An unsupervised labeler (`ucmr_policy/audio/labeler.py`, saved in `{LABELER_FILE}`) "
         "clusters the formant features: quiet windows are noise; a loud cluster whose lowest resonance "
         "climbs within an episode (the air column shortens as the cup fills) is pour-in; loud without "
         "a climbing resonance is pour-out. "
@@ -95,45 +139,39 @@ def card_description(root: str | Path, license: str = DEFAULT_LICENSE) -> str:
             if lab.get("fitted_here")
             else f"It was fitted elsewhere: `{lab.get('source')}`."
         )
-    )
-    if acc:
-        lines += [
-            "",
-            "Agreement with the simulator's ground truth (`gt_audio_label`):",
-            "",
-            "| frames | windows | accuracy | noise | pour-in | pour-out |",
-            "|---|---|---|---|---|---|",
-        ]
-        for part, table in acc.items():
-            rec = table["recall"]
-            cells = [f"{rec[n]:.3f}" if rec[n] is not None else "-" for n in ("noise", "pour_in", "pour_out")]
-            lines.append(f"| {part} | {table['n_windows']} | {table['accuracy']:.4f} | " + " | ".join(cells) + " |")
-        lines += ["", "(per-class columns are recalls)"]
-    lines += ["", "## Schema", "", "| key | dtype | shape | meaning |", "|---|---|---|---|"]
-    for key, ft in info["features"].items():
-        if key in _MEANING:
-            lines.append(f"| `{key}` | {ft['dtype']} | {tuple(ft['shape'])} | {_MEANING[key]} |")
+    ]
+    if not acc:
+        return lines
     lines += [
         "",
-        "Per-episode metadata (kind demo/explore/aux, outcome, success, cup, material, target volume, "
-        "seed) is in `meta/ucmr_episodes.jsonl`; dataset-level metadata (sample rate, provenance, labeler "
-        "accuracy) in `meta/ucmr_dataset.json`. LeRobot 0.6.1 has no audio modality, so audio travels as a "
-        "float32 feature "
-        "with its sample rate in the feature's `info`. `gt_audio_label` is top level on purpose: LeRobot's "
-        "policy preprocessor drops it, so it can never leak into training.",
+        f"Agreement with the simulator's ground truth (`{GT_LABEL_KEY}`):",
         "",
-        "## Load",
-        "",
-        "```python",
-        "from lerobot.datasets import LeRobotDataset",
-        "ds = LeRobotDataset(repo_id)            # or LeRobotDataset('local/name', root=path)",
-        "from data_tools.schema import read_episode_records",
-        "episodes = read_episode_records(ds.root)",
-        "```",
-        "",
-        f"License: {license}.",
+        "| frames | windows | accuracy | noise | pour-in | pour-out |",
+        "|---|---|---|---|---|---|",
     ]
-    return "\n".join(lines)
+    for part, table in acc.items():
+        rec = table["recall"]
+        cells = [f"{rec[n]:.3f}" if rec[n] is not None else "-" for n in LABEL_NAMES]
+        lines.append(f"| {part} | {table['n_windows']} | {table['accuracy']:.4f} | " + " | ".join(cells) + " |")
+    return [*lines, "", "(per-class columns are recalls)"]
+
+
+_USAGE_LINES = [
+    "Per-episode metadata (kind demo/explore/aux, outcome, success, cup, material, target volume, "
+    f"seed) is in `{EPISODES_FILE}`; dataset-level metadata (sample rate, provenance, labeler "
+    f"accuracy) in `{DATASET_FILE}`. LeRobot 0.6.1 has no audio modality, so audio travels as a "
+    f"float32 feature with its sample rate in the feature's `info`. `{GT_LABEL_KEY}` is top level on "
+    "purpose: LeRobot's policy preprocessor drops it, so it can never leak into training.",
+    "",
+    "## Load",
+    "",
+    "```python",
+    "from lerobot.datasets import LeRobotDataset",
+    "ds = LeRobotDataset(repo_id)            # or LeRobotDataset('local/name', root=path)",
+    "from data_tools.schema import read_episode_records",
+    "episodes = read_episode_records(ds.root)",
+    "```",
+]
 
 
 def make_card(

@@ -1,14 +1,25 @@
-"""Config parsing shared by the console scripts: draccus dataclasses, `--config_path` YAML presets.
+"""The one command-line helper of data_tools and recipes: process setup, draccus configs, one-line errors.
 
-draccus already rejects unknown keys; this wrapper turns its exceptions into one line that names the
-bad key (instead of a traceback), and keeps `SystemExit` for `--help`.
+Every entry point imports this module before torch (in recipes: as their first import, kept first
+by an `isort: split`) and runs through `run_cli`:
+  * importing it sets `OMP_WAIT_POLICY=PASSIVE` unless the environment says otherwise, so idle
+    OpenMP threads sleep instead of spinning: on a small shared CPU box spinning threads slowed
+    training steps up to 10x. OpenMP reads the variable once, when torch loads it, so it must be set
+    before; this module imports nothing that loads OpenMP;
+  * `parse_config` parses a draccus dataclass (`--config_path` YAML presets, nested `--a.b=` keys;
+    unknown keys are errors) and turns draccus' exceptions into one `ConfigError` line that names
+    the bad key, keeping `SystemExit` for `--help`;
+  * `run_cli` prints bad input (`known_errors`) as `error: ...` with exit code 2, not a traceback.
 """
 
 from __future__ import annotations
 
+import os
 import sys
 
-from data_tools.schema import DataToolsError
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+from data_tools.schema import DataToolsError  # noqa: E402
 
 
 class ConfigError(DataToolsError):
@@ -39,7 +50,7 @@ def known_errors() -> tuple[type[Exception], ...]:
 
 
 def run_cli(config_class: type, body, argv: list[str] | None = None) -> int:
-    """Console-script main: parse the config, run `body(cfg)`; bad input -> `error: ...`, exit code 2."""
+    """Entry-point main: parse the config, run `body(cfg)`; bad input -> `error: ...`, exit code 2."""
     import logging
 
     from data_tools import quiet_third_party

@@ -14,16 +14,13 @@ labeler is fitted on the dataset's formants and writes the audio labels (data_to
 
 from __future__ import annotations
 
-import logging
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 from tqdm.auto import tqdm
 
 from data_tools.schema import (
-    KINDS,
-    PERFORMER_CODES,
     TASK_STRINGS,
     EpisodeArrays,
     EpisodeRecord,
@@ -33,36 +30,52 @@ from data_tools.schema import (
 )
 from data_tools.store import BackgroundWriter, EpisodeStore, crash_point
 from ucmr_policy.audio.labeler import LabelerConfig
+from ucmr_policy.constants import (
+    CONTINUOUS_EPISODE_TICKS,
+    DEFAULT_CUP,
+    DEFAULT_IMAGE_SIZE,
+    DEFAULT_SAMPLE_RATE,
+    EPISODE_KINDS,
+    HUMAN,
+    OBS_AGENT_POS,
+    OBS_AUDIO,
+    OBS_PIXELS,
+    OUTCOMES,
+    PERFORMER_CODES,
+    PERFORMER_NAMES,
+    PERFORMERS,
+    QUANTITATIVE_FRACTIONS,
+    ROBOT,
+    TASK_NAMES,
+)
 
-logger = logging.getLogger(__name__)
-
-TASKS = ("water", "quantitative", "sand")
 PAPER_DEMOS = {"water": 100, "quantitative": 30, "sand": 100}  # §4.1.4
 SEED_OFFSETS = {"demo": 0, "explore": 100_000, "aux_human": 200_000, "aux_robot": 300_000}
-OUTCOMES = ("success", "spill", "overpour")
 
 
 @dataclass
 class CollectConfig:
+    """What `ucmr-collect` simulates and how it writes it; every problem is named in one error."""
+
     tasks: list[str] = field(default_factory=lambda: ["water"])
     root: str = "outputs/datasets"  # task t goes to <root>/<t>
     repo_prefix: str = "local/ucmr_"  # repo_id of task t: <repo_prefix><t> (push may rename)
-    cup: str = "white_200ml"
+    cup: str = DEFAULT_CUP
     # Counts. demos=None: the paper's count for the task (water 100, quantitative 30, sand 100).
     demos: int | None = None
     success_fraction: float = 0.5  # §4.1.4: 50 successful, 50 failed
-    failure_outcomes: list[str] = field(default_factory=lambda: ["spill", "overpour"])
-    demo_performer: str = "human"  # imitation from observation: humans demonstrate
-    quantitative_fractions: list[float] = field(default_factory=lambda: [0.1, 0.5, 1.0])  # §4.4
-    max_demo_steps: int = 300
+    failure_outcomes: list[str] = field(default_factory=lambda: list(OUTCOMES[1:]))  # every failure
+    demo_performer: str = PERFORMER_NAMES[HUMAN]  # imitation from observation: humans demonstrate
+    quantitative_fractions: list[float] = field(default_factory=lambda: list(QUANTITATIVE_FRACTIONS))
+    max_demo_steps: int = CONTINUOUS_EPISODE_TICKS
     explore_episodes: int = 20  # 20 x 50 frames = the paper's 1,000 robot exploration images
     explore_steps: int = 50
     aux_episodes: int = 10  # empty-handed waving, per performer
     aux_steps: int = 50
-    kinds: list[str] = field(default_factory=lambda: list(KINDS))  # which kinds to collect
+    kinds: list[str] = field(default_factory=lambda: list(EPISODE_KINDS))  # which kinds to collect
     # Media.
-    image_size: int = 96
-    sample_rate: int = 48_000
+    image_size: int = DEFAULT_IMAGE_SIZE
+    sample_rate: int = DEFAULT_SAMPLE_RATE
     video: bool = True  # False: PNG frames inside the parquet files
     vcodec: str | None = None  # None: LeRobot's default (libsvtav1); h264 is faster to write
     # Process.
@@ -79,12 +92,12 @@ class CollectConfig:
 
     def __post_init__(self) -> None:
         problems = []
-        bad_tasks = [t for t in self.tasks if t not in TASKS]
+        bad_tasks = [t for t in self.tasks if t not in TASK_NAMES]
         if bad_tasks or not self.tasks:
-            problems.append(f"tasks must be a non-empty subset of {TASKS}, got {self.tasks}")
-        bad_kinds = [k for k in self.kinds if k not in KINDS]
+            problems.append(f"tasks must be a non-empty subset of {TASK_NAMES}, got {self.tasks}")
+        bad_kinds = [k for k in self.kinds if k not in EPISODE_KINDS]
         if bad_kinds or not self.kinds:
-            problems.append(f"kinds must be a non-empty subset of {KINDS}, got {self.kinds}")
+            problems.append(f"kinds must be a non-empty subset of {EPISODE_KINDS}, got {self.kinds}")
         if not 0.0 <= self.success_fraction <= 1.0:
             problems.append(f"success_fraction must be in [0, 1], got {self.success_fraction}")
         bad_out = [o for o in self.failure_outcomes if o not in OUTCOMES[1:]]
@@ -93,7 +106,7 @@ class CollectConfig:
                 f"failure_outcomes must be a non-empty subset of {OUTCOMES[1:]}, got {self.failure_outcomes}"
             )
         if self.demo_performer not in PERFORMER_CODES:
-            problems.append(f"demo_performer must be one of {tuple(PERFORMER_CODES)}, got {self.demo_performer!r}")
+            problems.append(f"demo_performer must be one of {PERFORMERS}, got {self.demo_performer!r}")
         for name in ("explore_episodes", "aux_episodes"):
             if getattr(self, name) < 0:
                 problems.append(f"{name} must be >= 0")
@@ -153,7 +166,7 @@ def make_plan(cfg: CollectConfig, task: str) -> list[EpisodeSpec]:
             EpisodeSpec(
                 f"explore/{k:05d}",
                 "explore",
-                "robot",
+                PERFORMER_NAMES[ROBOT],
                 cfg.seed + SEED_OFFSETS["explore"] + k,
                 cfg.explore_steps,
             )
@@ -161,7 +174,7 @@ def make_plan(cfg: CollectConfig, task: str) -> list[EpisodeSpec]:
         ]
     if "aux" in cfg.kinds:
         for k in range(cfg.aux_episodes):
-            for performer in ("human", "robot"):
+            for performer in PERFORMERS:
                 plan.append(
                     EpisodeSpec(
                         f"aux_{performer}/{k:05d}",
@@ -185,27 +198,16 @@ def task_string(task: str, kind: str, material: str, target_fraction: float | No
 def run_episode(env, spec: EpisodeSpec) -> tuple[EpisodeArrays, EpisodeRecord]:
     """Simulate one whole episode in memory; frames pair each observation with the action then sent."""
     from ucmr_policy.audio.formants import formant_features_batch
-    from ucmr_policy.envs.demonstrator import RandomExplorer, ScriptedPourer, WavingPerformer
 
-    options = {"performer": spec.performer, "mode": "wave" if spec.kind == "aux" else "pour"}
-    if spec.target_fraction is not None:
-        options["target_fraction"] = spec.target_fraction
-    obs, info = env.reset(seed=spec.seed, options=options)
-    rng = np.random.default_rng(spec.seed)
-    if spec.kind == "demo":
-        driver = ScriptedPourer(env, rng, outcome=spec.outcome)
-    elif spec.kind == "explore":
-        driver = RandomExplorer(env, rng)
-    else:
-        driver = WavingPerformer(env, rng)
-    robot = spec.performer == "robot"
+    obs, info, driver = _start_episode(env, spec)
+    robot = PERFORMER_CODES[spec.performer] == ROBOT
     images, audio, state, actions, gt = [], [], [], [], []
     label = info["audio_label"]
     for _ in range(spec.steps):
         action = driver.act()
-        images.append(obs["pixels"])
-        audio.append(obs["audio"])
-        state.append(obs["agent_pos"])
+        images.append(obs[OBS_PIXELS])
+        audio.append(obs[OBS_AUDIO])
+        state.append(obs[OBS_AGENT_POS])
         actions.append(action if robot else np.zeros_like(action))  # human demos carry no actions
         gt.append(label)
         obs, _, terminated, truncated, info = env.step(action)
@@ -225,25 +227,48 @@ def run_episode(env, spec: EpisodeSpec) -> tuple[EpisodeArrays, EpisodeRecord]:
         gt_label=np.asarray(gt, np.int64),
         task=task_string(env.task.name, spec.kind, env.material.name, spec.target_fraction),
     )
-    record = EpisodeRecord(
+    return arrays, _episode_record(env, spec, info, t)
+
+
+def _start_episode(env, spec: EpisodeSpec):
+    """Reset the env for `spec` and make the performer that drives it: (obs, info, driver)."""
+    from ucmr_policy.envs.demonstrator import RandomExplorer, ScriptedPourer, WavingPerformer
+
+    options = {"performer": spec.performer, "mode": "wave" if spec.kind == "aux" else "pour"}
+    if spec.target_fraction is not None:
+        options["target_fraction"] = spec.target_fraction
+    obs, info = env.reset(seed=spec.seed, options=options)
+    rng = np.random.default_rng(spec.seed)
+    if spec.kind == "demo":
+        driver = ScriptedPourer(env, rng, outcome=spec.outcome)
+    elif spec.kind == "explore":
+        driver = RandomExplorer(env, rng)
+    else:
+        driver = WavingPerformer(env, rng)
+    return obs, info, driver
+
+
+def _episode_record(env, spec: EpisodeSpec, final_info: dict, length: int) -> EpisodeRecord:
+    """The sidecar line of a simulated episode; the simulator judges success at its last step."""
+    demo = spec.kind == "demo"
+    return EpisodeRecord(
         episode_index=-1,
         kind=spec.kind,
         performer=spec.performer,
-        length=t,
+        length=length,
         key=spec.key,
         source="sim",
         task=env.task.name,
         material=env.material.name,
         cup=env.cup.name,
         outcome=spec.outcome,
-        success=bool(info["is_success"]) if spec.kind == "demo" else None,
-        target_ml=float(info["target_ml"]) if spec.kind == "demo" else None,
+        success=bool(final_info["is_success"]) if demo else None,
+        target_ml=float(final_info["target_ml"]) if demo else None,
         target_fraction=spec.target_fraction,
-        in_target_ml=float(info["in_target_ml"]),
-        spilled_ml=float(info["spilled_ml"]),
+        in_target_ml=float(final_info["in_target_ml"]),
+        spilled_ml=float(final_info["spilled_ml"]),
         seed=spec.seed,
     )
-    return arrays, record
 
 
 def _check_plan_matches(root: Path, plan: list[EpisodeSpec]) -> None:
@@ -267,9 +292,7 @@ def _check_plan_matches(root: Path, plan: list[EpisodeSpec]) -> None:
 
 def collect_task(cfg: CollectConfig, task: str) -> dict:
     """Collect (or continue collecting) one task's dataset; returns its finalize report."""
-    import ucmr_policy  # noqa: F401  (MUJOCO_GL before mujoco)
     from data_tools.finalize import finalize_dataset
-    from ucmr_policy.envs.pouring_env import PouringEnv
 
     root = Path(cfg.root) / task
     repo_id = f"{cfg.repo_prefix}{task}"
@@ -279,10 +302,35 @@ def collect_task(cfg: CollectConfig, task: str) -> dict:
     done = store.open()
     _check_plan_matches(root, plan)
     todo = [s for s in plan if s.key not in done]
-    order = [s.key for s in plan]
+    frames = _simulate_and_store(cfg, task, store, todo, order=[s.key for s in plan])
+    report = {
+        "task": task,
+        "root": str(root),
+        "repo_id": repo_id,
+        "new_episodes": len(todo),
+        "new_frames": frames,
+        "planned_episodes": len(plan),
+    }
+    if cfg.finalize:
+        meta = {"source": "simulator", "collect_config": _config_dict(cfg, task)}
+        report["finalize"] = finalize_dataset(
+            root, repo_id=repo_id, labeler_path=cfg.labeler_path, labeler_config=cfg.labeler, extra_meta=meta
+        )
+        crash_point("finalized")
+        store.close()
+    return report
+
+
+def _simulate_and_store(
+    cfg: CollectConfig, task: str, store: EpisodeStore, todo: list[EpisodeSpec], order: list[str]
+) -> int:
+    """Simulate `todo`, journal each episode, flush every `flush_every`; returns the frames simulated."""
+    import ucmr_policy  # noqa: F401  (MUJOCO_GL before mujoco)
+    from ucmr_policy.envs.pouring_env import PouringEnv
+
     env = PouringEnv(
         task=task,
-        performer="human",
+        performer=PERFORMER_NAMES[HUMAN],
         cup=cfg.cup,
         image_size=cfg.image_size,
         action_mode="continuous",
@@ -311,28 +359,12 @@ def collect_task(cfg: CollectConfig, task: str) -> dict:
         env.close()
         if writer is not None:
             writer.close()
-    report = {
-        "task": task,
-        "root": str(root),
-        "repo_id": repo_id,
-        "new_episodes": len(todo),
-        "new_frames": frames,
-        "planned_episodes": len(plan),
-    }
-    if cfg.finalize:
-        meta = {"source": "simulator", "collect_config": _config_dict(cfg, task)}
-        report["finalize"] = finalize_dataset(
-            root, repo_id=repo_id, labeler_path=cfg.labeler_path, labeler_config=cfg.labeler, extra_meta=meta
-        )
-        crash_point("finalized")
-        store.close()
-    return report
+    return frames
 
 
 def _config_dict(cfg: CollectConfig, task: str) -> dict:
-    import dataclasses
-
-    d = dataclasses.asdict(cfg)
+    """The config as recorded in the dataset's metadata: this task only, the demo count resolved."""
+    d = asdict(cfg)
     d["tasks"] = [task]
     d["demos"] = PAPER_DEMOS[task] if cfg.demos is None else cfg.demos
     return d

@@ -16,7 +16,6 @@ leaves no partial dataset behind.
 
 from __future__ import annotations
 
-import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,21 +23,25 @@ import numpy as np
 
 from data_tools.media import MediaError, read_audio, read_video
 from data_tools.schema import (
-    FPS,
     NO_GROUND_TRUTH,
-    PERFORMER_CODES,
-    STATE_DIM,
     DataToolsError,
     EpisodeArrays,
     EpisodeRecord,
     SchemaError,
     building_directory,
     make_features,
-    window_samples,
 )
 from ucmr_policy.audio.labeler import LabelerConfig
-
-logger = logging.getLogger(__name__)
+from ucmr_policy.constants import (
+    CONTINUOUS_ACTION_DIM,
+    DEFAULT_IMAGE_SIZE,
+    DEFAULT_SAMPLE_RATE,
+    FPS,
+    HUMAN,
+    PERFORMER_NAMES,
+    STATE_DIM,
+    window_samples,
+)
 
 
 class ConvertError(DataToolsError):
@@ -47,6 +50,8 @@ class ConvertError(DataToolsError):
 
 @dataclass
 class ConvertConfig:
+    """What `ucmr-convert` reads and writes; the input lists must line up one entry per recording."""
+
     inputs: list[str] = field(default_factory=list)  # videos (mp4/mov/...), one episode each
     audio: list[str] | None = None  # optional separate audio (WAV), one per input, same order
     root: str = "outputs/datasets/real"
@@ -55,8 +60,8 @@ class ConvertConfig:
     material: str | None = "water"
     cup: str | None = None
     success: list[bool] | None = None  # optional outcome per input (unknown otherwise)
-    image_size: int = 96
-    sample_rate: int = 48_000
+    image_size: int = DEFAULT_IMAGE_SIZE
+    sample_rate: int = DEFAULT_SAMPLE_RATE
     video: bool = True
     vcodec: str | None = None
     max_av_mismatch_s: float = 0.25  # audio and video may differ by this much (phones: tens of ms)
@@ -65,12 +70,15 @@ class ConvertConfig:
     overwrite: bool = False
 
     def __post_init__(self) -> None:
+        problems = []
         if not self.inputs:
-            raise SchemaError("convert needs --inputs (a list of video files)")
+            problems.append("convert needs --inputs (a list of video files)")
         if self.audio is not None and len(self.audio) != len(self.inputs):
-            raise SchemaError(f"--audio must list one file per input ({len(self.inputs)}), got {len(self.audio)}")
+            problems.append(f"--audio must list one file per input ({len(self.inputs)}), got {len(self.audio)}")
         if self.success is not None and len(self.success) != len(self.inputs):
-            raise SchemaError(f"--success must list one value per input ({len(self.inputs)}), got {len(self.success)}")
+            problems.append(f"--success must list one value per input ({len(self.inputs)}), got {len(self.success)}")
+        if problems:
+            raise SchemaError("invalid convert config:\n  - " + "\n  - ".join(problems))
 
 
 def recording_to_episode(
@@ -99,7 +107,7 @@ def recording_to_episode(
     duration = min(timing.duration_s, track.duration_s)
     n_frames = int(np.floor(duration * FPS + 1e-6))
     if n_frames < 2:
-        raise MediaError(f"{video_path}: only {duration:.3f} s of overlapping audio and video (need >= 0.1 s)")
+        raise MediaError(f"{video_path}: only {duration:.3f} s of overlapping audio and video (need >= {2 / FPS} s)")
     times = np.arange(n_frames) / FPS
     frames = read_video(video_path, times, image_size).frames
     n = window_samples(sample_rate)
@@ -113,9 +121,9 @@ def recording_to_episode(
         audio=windows,
         formants=formant_features_batch(windows, sample_rate),
         state=np.zeros((n_frames, STATE_DIM), np.float32),
-        action=np.zeros((n_frames, 4), np.float32),
+        action=np.zeros((n_frames, CONTINUOUS_ACTION_DIM), np.float32),
         action_mask=np.zeros(n_frames, np.float32),
-        performer=np.full(n_frames, PERFORMER_CODES["human"], np.int64),
+        performer=np.full(n_frames, HUMAN, np.int64),
         gt_label=np.full(n_frames, NO_GROUND_TRUTH, np.int64),
         task=task,
     )
@@ -154,7 +162,7 @@ def convert(cfg: ConvertConfig) -> dict:
         record = EpisodeRecord(
             episode_index=-1,
             kind="demo",
-            performer="human",
+            performer=PERFORMER_NAMES[HUMAN],
             length=len(arrays),
             key=f"real/{i:05d}",
             source=Path(video_path).name,

@@ -20,11 +20,6 @@ import pyarrow.parquet as pq
 
 from data_tools.finalize import data_files, read_columns
 from data_tools.schema import (
-    DATASET_FILE,
-    EPISODES_FILE,
-    IMAGE_KEY,
-    LABEL_KEY,
-    LABELER_FILE,
     PLACEHOLDER_LABEL,
     SchemaError,
     check_features,
@@ -32,7 +27,16 @@ from data_tools.schema import (
     read_episode_records,
     sample_rate_of,
 )
-from ucmr_policy.audio.labels import LABEL_NAMES
+from ucmr_policy.audio.labeler import AudioLabeler, LabelerError
+from ucmr_policy.constants import (
+    DATASET_FILE,
+    EPISODES_FILE,
+    IMAGE_KEY,
+    LABEL_KEY,
+    LABEL_NAMES,
+    LABELER_FILE,
+    NUM_CLASSES,
+)
 
 
 def resolve_root(root: str | Path | None = None, repo_id: str | None = None) -> Path:
@@ -79,41 +83,13 @@ def validate_dataset(root: str | Path, *, min_label_classes: int = 2, require_fi
     labels = read_columns(root, [LABEL_KEY])[LABEL_KEY]
     if len(labels) != meta.total_frames:
         problems.append(f"data files hold {len(labels)} frames, meta/info.json says {meta.total_frames}")
-    if np.any(labels == PLACEHOLDER_LABEL):
-        problems.append(
-            f"{int(np.sum(labels == PLACEHOLDER_LABEL))} frames have no audio label yet (-1): the labeler has not run"
-        )
-    bad = sorted(set(np.unique(labels).tolist()) - {PLACEHOLDER_LABEL, *range(len(LABEL_NAMES))})
-    if bad:
-        problems.append(f"audio labels outside 0..{len(LABEL_NAMES) - 1}: {bad}")
-    present = sorted(set(np.unique(labels).tolist()) & set(range(len(LABEL_NAMES))))
-    if len(labels) and len(present) < min_label_classes:
-        problems.append(
-            f"single-class label set: every frame is {[LABEL_NAMES[c] for c in present]} "
-            f"(need >= {min_label_classes} of {list(LABEL_NAMES)})"
-        )
-    if require_finalized and not (root / LABELER_FILE).exists():
-        problems.append(f"no fitted labeler saved ({LABELER_FILE})")
-    elif (root / LABELER_FILE).exists():
-        from ucmr_policy.audio.labeler import AudioLabeler, LabelerError
-
-        try:
-            lab_sr = AudioLabeler.load(root / LABELER_FILE).sample_rate
-            if lab_sr != sr:
-                problems.append(
-                    f"wrong sample rate: the saved labeler was fitted on {lab_sr} Hz audio, the dataset is {sr} Hz"
-                )
-        except (LabelerError, KeyError, TypeError) as err:
-            problems.append(f"{LABELER_FILE} is unreadable: {err}")
+    problems += _label_problems(labels, min_label_classes)
+    problems += _labeler_problems(root, sr, require_finalized)
     if meta.features[IMAGE_KEY]["dtype"] == "video":
-        videos = sorted((root / "videos").rglob("*.mp4"))
-        if not videos:
-            problems.append("image feature is video but there are no video files")
-        for v in videos:
-            if v.stat().st_size == 0:
-                problems.append(f"empty video file {v.relative_to(root)}")
+        problems += _video_problems(root)
     if problems:
         raise SchemaError(f"{root} is not a valid ucmr dataset:\n  - " + "\n  - ".join(problems))
+    present = sorted(set(np.unique(labels).tolist()) & set(range(NUM_CLASSES)))
     return {
         "root": str(root),
         "episodes": meta.total_episodes,
@@ -121,6 +97,47 @@ def validate_dataset(root: str | Path, *, min_label_classes: int = 2, require_fi
         "sample_rate": sr,
         "labels": {LABEL_NAMES[c]: int(np.sum(labels == c)) for c in present},
     }
+
+
+def _label_problems(labels: np.ndarray, min_label_classes: int) -> list[str]:
+    problems = []
+    if np.any(labels == PLACEHOLDER_LABEL):
+        problems.append(
+            f"{int(np.sum(labels == PLACEHOLDER_LABEL))} frames have no audio label yet "
+            f"({PLACEHOLDER_LABEL}): the labeler has not run"
+        )
+    bad = sorted(set(np.unique(labels).tolist()) - {PLACEHOLDER_LABEL, *range(NUM_CLASSES)})
+    if bad:
+        problems.append(f"audio labels outside 0..{NUM_CLASSES - 1}: {bad}")
+    present = sorted(set(np.unique(labels).tolist()) & set(range(NUM_CLASSES)))
+    if len(labels) and len(present) < min_label_classes:
+        problems.append(
+            f"single-class label set: every frame is {[LABEL_NAMES[c] for c in present]} "
+            f"(need >= {min_label_classes} of {list(LABEL_NAMES)})"
+        )
+    return problems
+
+
+def _labeler_problems(root: Path, sample_rate: int, require_finalized: bool) -> list[str]:
+    path = root / LABELER_FILE
+    if not path.exists():
+        return [f"no fitted labeler saved ({LABELER_FILE})"] if require_finalized else []
+    try:
+        labeler_sr = AudioLabeler.load(path).sample_rate
+    except (LabelerError, KeyError, TypeError) as err:
+        return [f"{LABELER_FILE} is unreadable: {err}"]
+    if labeler_sr != sample_rate:
+        return [
+            f"wrong sample rate: the saved labeler was fitted on {labeler_sr} Hz audio, the dataset is {sample_rate} Hz"
+        ]
+    return []
+
+
+def _video_problems(root: Path) -> list[str]:
+    videos = sorted((root / "videos").rglob("*.mp4"))
+    if not videos:
+        return ["image feature is video but there are no video files"]
+    return [f"empty video file {v.relative_to(root)}" for v in videos if v.stat().st_size == 0]
 
 
 def read_episode_columns(root: str | Path, episode_index: int, columns: list[str]) -> dict[str, np.ndarray]:

@@ -14,7 +14,9 @@ import numpy as np
 
 from data_tools.dataset import iter_episode_frames, resolve_root, validate_dataset
 from data_tools.finalize import read_columns
-from data_tools.schema import LABEL_KEY, PERFORMER_KEY, read_episode_records
+from data_tools.schema import read_episode_records
+from ucmr_policy.constants import LABEL_KEY, PERFORMER_KEY
+from ucmr_policy.encoders.data import EncoderTrainingSet
 
 
 def load_encoder_arrays(
@@ -60,11 +62,15 @@ def load_encoder_arrays(
     }
 
 
-def load_encoder_training_set(roots: list[str | Path] | None = None, repo_ids: list[str] | None = None, **kw):
-    """The encoder's `EncoderTrainingSet` (validated), ready for `split_by_episode`."""
-    from ucmr_policy.encoders.data import EncoderTrainingSet
-
-    a = load_encoder_arrays(roots, repo_ids, **kw)
+def load_encoder_training_set(
+    roots: list[str | Path] | None = None,
+    repo_ids: list[str] | None = None,
+    *,
+    image_size: int | None = None,
+    frame_stride: int = 1,
+) -> EncoderTrainingSet:
+    """The encoder's `EncoderTrainingSet` (validated), ready for `ucmr_policy.encoders.train.train`."""
+    a = load_encoder_arrays(roots, repo_ids, image_size=image_size, frame_stride=frame_stride)
     return EncoderTrainingSet(
         images=a["images"],
         audio_label=a["audio_label"],

@@ -20,15 +20,11 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from data_tools.card import write_local_card
 from data_tools.schema import (
-    EPISODES_FILE,
-    FORMANTS_KEY,
-    GT_LABEL_KEY,
-    IMAGE_KEY,
-    LABEL_KEY,
-    LABELER_FILE,
     PLACEHOLDER_LABEL,
     SCHEMA_VERSION,
+    EpisodeRecord,
     SchemaError,
     check_features,
     read_dataset_meta,
@@ -38,7 +34,16 @@ from data_tools.schema import (
 )
 from data_tools.store import crash_point
 from ucmr_policy.audio.labeler import AudioLabeler, LabelerConfig, accuracy_table
-from ucmr_policy.audio.labels import LABEL_NAMES
+from ucmr_policy.constants import (
+    EPISODES_FILE,
+    FORMANTS_KEY,
+    GT_LABEL_KEY,
+    IMAGE_KEY,
+    LABEL_KEY,
+    LABEL_NAMES,
+    LABELER_FILE,
+    NUM_CLASSES,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -144,17 +149,7 @@ def finalize_dataset(
         raise SchemaError(
             f"{root}: data files hold {len(cols['index'])} frames, meta/info.json says {meta.total_frames}"
         )
-    if labeler_path:
-        labeler = AudioLabeler.load(labeler_path)
-    else:
-        labeler = AudioLabeler.fit(
-            cols[FORMANTS_KEY], cols["episode_index"], cols["frame_index"], sample_rate, labeler_config
-        )
-    labels = labeler.predict(cols[FORMANTS_KEY], sample_rate=sample_rate)
-    labels_by_index = np.full(int(cols["index"].max()) + 1, PLACEHOLDER_LABEL, dtype=np.int64)
-    labels_by_index[cols["index"]] = labels
-    write_labels(root, labels_by_index, meta.features[LABEL_KEY])
-    labeler.save(root / LABELER_FILE)
+    labels = _label_every_frame(root, meta, cols, sample_rate, labeler_path, labeler_config)
     images = root / "images"  # LeRobot's per-frame staging PNGs; empty once every episode is saved
     if images.is_dir() and not any(p.is_file() for p in images.rglob("*")):
         shutil.rmtree(images)
@@ -164,32 +159,11 @@ def finalize_dataset(
         raise SchemaError(f"{root}: {EPISODES_FILE} has {len(records)} episodes, the dataset {meta.total_episodes}")
     kind_of = np.array([r.kind for r in sorted(records, key=lambda r: r.episode_index)])
     accuracy = _accuracy(labels, cols[GT_LABEL_KEY], kind_of[cols["episode_index"]])
-    previous = read_dataset_meta(root)
-    dataset_meta = {
-        **previous,
-        **(extra_meta or {}),
-        "schema_version": SCHEMA_VERSION,
-        "state": "finalized",
-        "repo_id": repo_id or previous.get("repo_id"),
-        "sample_rate": sample_rate,
-        "fps": meta.fps,
-        "image_size": int(meta.features[IMAGE_KEY]["shape"][0]),
-        "image_storage": meta.features[IMAGE_KEY]["dtype"],
-        "episodes": meta.total_episodes,
-        "frames": meta.total_frames,
-        "counts": _counts(records),
-        "label_counts": {LABEL_NAMES[i]: int(c) for i, c in enumerate(np.bincount(labels, minlength=3))},
-        "labeler": {
-            "file": LABELER_FILE,
-            "fitted_here": not labeler_path,
-            "source": str(labeler_path) if labeler_path else None,
-            "accuracy_vs_simulator": accuracy,
-        },
-    }
+    dataset_meta = _finalized_meta(
+        root, meta, records, labels, accuracy, repo_id=repo_id, labeler_path=labeler_path, extra_meta=extra_meta
+    )
     write_dataset_meta(root, dataset_meta)
     if write_card:
-        from data_tools.card import write_local_card
-
         write_local_card(root)
     overall = accuracy.get("all", {}).get("accuracy") if accuracy else None
     logger.info(
@@ -205,6 +179,68 @@ def finalize_dataset(
         "labeler_accuracy": overall,
         "accuracy": accuracy,
         "label_counts": dataset_meta["label_counts"],
+    }
+
+
+def _label_every_frame(
+    root: Path,
+    meta,
+    cols: dict[str, np.ndarray],
+    sample_rate: int,
+    labeler_path: str | Path | None,
+    labeler_config: LabelerConfig | None,
+) -> np.ndarray:
+    """Fit the labeler on the dataset's windows (or load `labeler_path`), write its labels and save it.
+
+    Returns the labels in the order of `cols`.
+    """
+    if labeler_path:
+        labeler = AudioLabeler.load(labeler_path)
+    else:
+        labeler = AudioLabeler.fit(
+            cols[FORMANTS_KEY], cols["episode_index"], cols["frame_index"], sample_rate, labeler_config
+        )
+    labels = labeler.predict(cols[FORMANTS_KEY], sample_rate=sample_rate)
+    labels_by_index = np.full(int(cols["index"].max()) + 1, PLACEHOLDER_LABEL, dtype=np.int64)
+    labels_by_index[cols["index"]] = labels
+    write_labels(root, labels_by_index, meta.features[LABEL_KEY])
+    labeler.save(root / LABELER_FILE)
+    return labels
+
+
+def _finalized_meta(
+    root: Path,
+    meta,
+    records: list[EpisodeRecord],
+    labels: np.ndarray,
+    accuracy: dict,
+    *,
+    repo_id: str | None,
+    labeler_path: str | Path | None,
+    extra_meta: dict | None,
+) -> dict:
+    """The new dataset meta file: what was there, the caller's provenance, and the finalize results."""
+    previous = read_dataset_meta(root)
+    return {
+        **previous,
+        **(extra_meta or {}),
+        "schema_version": SCHEMA_VERSION,
+        "state": "finalized",
+        "repo_id": repo_id or previous.get("repo_id"),
+        "sample_rate": sample_rate_of(meta.features),
+        "fps": meta.fps,
+        "image_size": int(meta.features[IMAGE_KEY]["shape"][0]),
+        "image_storage": meta.features[IMAGE_KEY]["dtype"],
+        "episodes": meta.total_episodes,
+        "frames": meta.total_frames,
+        "counts": _counts(records),
+        "label_counts": {LABEL_NAMES[i]: int(c) for i, c in enumerate(np.bincount(labels, minlength=NUM_CLASSES))},
+        "labeler": {
+            "file": LABELER_FILE,
+            "fitted_here": not labeler_path,
+            "source": str(labeler_path) if labeler_path else None,
+            "accuracy_vs_simulator": accuracy,
+        },
     }
 
 

@@ -12,15 +12,12 @@ card, and touches nothing. The upload itself is LeRobot's `push_to_hub` (which a
 from __future__ import annotations
 
 import json
-import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from data_tools.card import DEFAULT_LICENSE, PAPER, card_description, make_card
 from data_tools.dataset import validate_dataset
 from data_tools.schema import SchemaError
-
-logger = logging.getLogger(__name__)
 
 IGNORED_DIRS = ("images",)  # LeRobot's staging PNGs; push_to_hub skips them too
 

@@ -13,27 +13,26 @@ ground truth when there is one) under it.
 from __future__ import annotations
 
 import json
-import logging
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from data_tools.dataset import read_episode_columns, resolve_root, validate_dataset
+from data_tools.dataset import open_dataset, read_episode_columns, resolve_root, validate_dataset
 from data_tools.finalize import read_columns
-from data_tools.schema import (
+from data_tools.schema import read_dataset_meta, read_episode_records
+from ucmr_policy.audio.formants import FORMANT_FEATURE_NAMES
+from ucmr_policy.constants import (
     AUDIO_KEY,
     FORMANTS_KEY,
+    FPS,
     GT_LABEL_KEY,
     IMAGE_KEY,
     LABEL_KEY,
-    read_dataset_meta,
-    read_episode_records,
+    LABEL_NAMES,
+    WINDOW_S,
 )
-from ucmr_policy.audio.formants import FORMANT_FEATURE_NAMES
-from ucmr_policy.audio.labels import LABEL_NAMES
 
-logger = logging.getLogger(__name__)
 LABEL_COLORS = ("#9e9e9e", "#1e88e5", "#e53935")  # noise grey, pour-in blue, pour-out red
 
 
@@ -68,7 +67,7 @@ def summarize(root: str | Path) -> dict:
                 "success": r.success if r else None,
                 "source": r.source if r else None,
                 "frames": int(sel.sum()),
-                "seconds": float(sel.sum() / 20),
+                "seconds": float(sel.sum() / FPS),
                 "in_target_ml": r.in_target_ml if r else None,
                 "spilled_ml": r.spilled_ml if r else None,
                 "label_share": {LABEL_NAMES[c]: float(np.mean(lab == c)) for c in range(len(LABEL_NAMES))},
@@ -140,20 +139,16 @@ def episode_png(
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.colors import ListedColormap
-    from scipy.signal import spectrogram
 
     root = Path(root)
     cols = read_episode_columns(root, episode_index, [AUDIO_KEY, LABEL_KEY, GT_LABEL_KEY])
     t = len(cols["frame_index"])
     if t == 0:
         raise ValueError(f"episode {episode_index} has no frames")
-    audio = cols[AUDIO_KEY].reshape(-1)  # consecutive 50 ms windows tile the episode's sound
-    sr = sample_rate or int(round(cols[AUDIO_KEY].shape[1] / 0.05))
+    audio = cols[AUDIO_KEY].reshape(-1)  # consecutive windows tile the episode's sound
+    sr = sample_rate or int(round(cols[AUDIO_KEY].shape[1] / WINDOW_S))
     picks = np.unique(np.linspace(0, t - 1, min(n_frames, t)).astype(int))
     if dataset is None:
-        from data_tools.dataset import open_dataset
-
         dataset = open_dataset(root=root)
     start = int(dataset.meta.episodes[episode_index]["dataset_from_index"])
     frames = [dataset[start + int(i)][IMAGE_KEY].permute(1, 2, 0).numpy() for i in picks]
@@ -164,11 +159,27 @@ def episode_png(
     for j, (i, img) in enumerate(zip(picks, frames, strict=True)):
         ax = fig.add_subplot(grid[0, j])
         ax.imshow(np.clip(img, 0, 1))
-        ax.set_title(f"{i / 20:.1f} s", fontsize=8)
+        ax.set_title(f"{i / FPS:.1f} s", fontsize=8)
         ax.axis("off")
-    ax = fig.add_subplot(grid[1, :])
-    f, tt, sxx = spectrogram(audio, fs=sr, nperseg=1024, noverlap=768)
-    keep = f <= min(16000, sr / 2)
+    _draw_spectrogram(fig.add_subplot(grid[1, :]), audio, sr, t)
+    bands = [("labeler", cols[LABEL_KEY])] + ([("simulator", cols[GT_LABEL_KEY])] if has_gt else [])
+    for r, (name, labels) in enumerate(bands):
+        _draw_label_band(fig.add_subplot(grid[2 + r, :]), name, labels, last=r == len(bands) - 1)
+    handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c in LABEL_COLORS]
+    fig.legend(handles, LABEL_NAMES, loc="lower right", ncol=3, fontsize=8, frameon=False)
+    fig.suptitle(_episode_title(root, episode_index), fontsize=11)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def _draw_spectrogram(ax, audio: np.ndarray, sample_rate: int, n_frames: int) -> None:
+    from scipy.signal import spectrogram
+
+    f, tt, sxx = spectrogram(audio, fs=sample_rate, nperseg=1024, noverlap=768)
+    keep = f <= min(16000, sample_rate / 2)
     ax.pcolormesh(
         tt,
         f[keep] / 1000,
@@ -179,46 +190,44 @@ def episode_png(
         vmax=-30,
     )
     ax.set_ylabel("kHz")
-    ax.set_xlim(0, t * 0.05)
+    ax.set_xlim(0, n_frames * WINDOW_S)
     ax.set_xticklabels([])
-    cmap = ListedColormap(LABEL_COLORS)
-    bands = [("labeler", cols[LABEL_KEY])] + ([("simulator", cols[GT_LABEL_KEY])] if has_gt else [])
-    for r, (name, lab) in enumerate(bands):
-        bx = fig.add_subplot(grid[2 + r, :])
-        # frame k's window covers [(k-1) * 50 ms, k * 50 ms): draw it there, under its sound
-        bx.imshow(
-            np.clip(lab, 0, 2)[None, :],
-            aspect="auto",
-            cmap=cmap,
-            vmin=0,
-            vmax=2,
-            extent=(-0.05, (t - 1) * 0.05, 0, 1),
-            interpolation="nearest",
-        )
-        bx.set_xlim(0, t * 0.05)
-        bx.set_yticks([])
-        bx.set_ylabel(name, rotation=0, ha="right", va="center", fontsize=8)
-        if r < len(bands) - 1:
-            bx.set_xticklabels([])
-    bx.set_xlabel("time (s)")
-    handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c in LABEL_COLORS]
-    fig.legend(handles, LABEL_NAMES, loc="lower right", ncol=3, fontsize=8, frameon=False)
-    records = {r.episode_index: r for r in read_episode_records(root)}
-    r = records.get(episode_index)
+
+
+def _draw_label_band(ax, name: str, labels: np.ndarray, *, last: bool) -> None:
+    """One row of label colours: frame k's label spans [(k - 1), k) * WINDOW_S, under its window's sound."""
+    from matplotlib.colors import ListedColormap
+
+    t = len(labels)
+    ax.imshow(
+        np.clip(labels, 0, len(LABEL_NAMES) - 1)[None, :],
+        aspect="auto",
+        cmap=ListedColormap(LABEL_COLORS),
+        vmin=0,
+        vmax=len(LABEL_NAMES) - 1,
+        extent=(-WINDOW_S, (t - 1) * WINDOW_S, 0, 1),
+        interpolation="nearest",
+    )
+    ax.set_xlim(0, t * WINDOW_S)
+    ax.set_yticks([])
+    ax.set_ylabel(name, rotation=0, ha="right", va="center", fontsize=8)
+    if last:
+        ax.set_xlabel("time (s)")
+    else:
+        ax.set_xticklabels([])
+
+
+def _episode_title(root: Path, episode_index: int) -> str:
+    record = {r.episode_index: r for r in read_episode_records(root)}.get(episode_index)
     title = f"episode {episode_index}"
-    if r is not None:
+    if record is not None:
         title += (
-            f": {r.kind}, {r.performer}"
-            + (f", scripted outcome {r.outcome}" if r.outcome else "")
-            + (f", judged success={r.success}" if r.success is not None else "")
-            + (f", {r.source}" if r.source != "sim" else "")
+            f": {record.kind}, {record.performer}"
+            + (f", scripted outcome {record.outcome}" if record.outcome else "")
+            + (f", judged success={record.success}" if record.success is not None else "")
+            + (f", {record.source}" if record.source != "sim" else "")
         )
-    fig.suptitle(title, fontsize=11)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90, bbox_inches="tight")
-    plt.close(fig)
-    return path
+    return title
 
 
 def inspect(cfg: InspectConfig) -> dict:
@@ -231,8 +240,6 @@ def inspect(cfg: InspectConfig) -> dict:
     (out / "summary.md").write_text(summary_markdown(summary))
     pngs = []
     if cfg.png:
-        from data_tools.dataset import open_dataset
-
         dataset = open_dataset(root=root)
         wanted = cfg.episodes if cfg.episodes is not None else [e["episode_index"] for e in summary["episodes"]]
         from tqdm.auto import tqdm

@@ -49,11 +49,6 @@ def _open(path: Path):
         raise MediaError(f"{path}: unreadable media file ({err})") from err
 
 
-def has_audio(path: str | Path) -> bool:
-    with _open(Path(path)) as c:
-        return len(c.streams.audio) > 0
-
-
 def _to_mono_float(frame) -> np.ndarray:
     arr = frame.to_ndarray()
     channels = len(frame.layout.channels)

@@ -13,14 +13,11 @@ directory and renamed into place: an interrupted merge leaves nothing half-made.
 from __future__ import annotations
 
 import dataclasses
-import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from data_tools.dataset import validate_dataset
 from data_tools.schema import (
-    IMAGE_KEY,
-    ROBOT_TYPE,
     SchemaError,
     building_directory,
     check_features,
@@ -30,8 +27,7 @@ from data_tools.schema import (
     write_episode_records,
 )
 from ucmr_policy.audio.labeler import LabelerConfig
-
-logger = logging.getLogger(__name__)
+from ucmr_policy.constants import IMAGE_KEY, ROBOT_TYPE
 
 
 @dataclass

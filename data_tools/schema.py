@@ -8,6 +8,10 @@ sample rate sits in that feature's `info` and in `meta/ucmr_dataset.json`.
 Everything a policy needs lives under `observation.*` or `action` (LeRobot's policy preprocessor
 drops other top-level keys); the simulator's ground-truth label is deliberately top level
 (`gt_audio_label`), so it reaches evaluation code but never a policy.
+
+The keys, sizes, codes and meta file names are the project's contract constants
+(`ucmr_policy.constants`); this module builds the LeRobot features from them, checks datasets
+against them, and reads and writes the ucmr sidecar files under `meta/`.
 """
 
 from __future__ import annotations
@@ -22,37 +26,33 @@ from pathlib import Path
 import numpy as np
 
 from ucmr_policy.audio.formants import FORMANT_FEATURE_NAMES
-from ucmr_policy.audio.labels import LABEL_NAMES
+from ucmr_policy.constants import (
+    ACTION_KEY,
+    AUDIO_KEY,
+    CONTINUOUS_ACTION_NAMES,
+    DATASET_FILE,
+    DEFAULT_IMAGE_SIZE,
+    DEFAULT_SAMPLE_RATE,
+    EPISODES_FILE,
+    FORMANTS_KEY,
+    GT_LABEL_KEY,
+    IMAGE_KEY,
+    LABEL_KEY,
+    LABEL_NAMES,
+    LABELER_FILE,
+    MASK_KEY,
+    PERFORMER_KEY,
+    PERFORMER_NAMES,
+    STATE_DIM,
+    STATE_KEY,
+    STATE_NAMES,
+    WINDOW_S,
+    window_samples,
+)
 
 SCHEMA_VERSION = 1
-FPS = 20  # paper §4.1.4: images at 20 Hz ...
-WINDOW_S = 0.05  # ... and a 50 ms audio window per image
-DEFAULT_SAMPLE_RATE = 48_000
-DEFAULT_IMAGE_SIZE = 96
-ROBOT_TYPE = "ucmr_pouring"  # aggregate_datasets requires equal robot_type: one for all our datasets
-
-IMAGE_KEY = "observation.image"
-AUDIO_KEY = "observation.audio"
-FORMANTS_KEY = "observation.formants"
-LABEL_KEY = "observation.audio_label"
-PERFORMER_KEY = "observation.performer"
-STATE_KEY = "observation.state"
-MASK_KEY = "observation.action_mask"
-ACTION_KEY = "action"
-GT_LABEL_KEY = "gt_audio_label"  # top level on purpose: evaluation only, never a policy input
-
 PLACEHOLDER_LABEL = -1  # label of a frame not yet seen by the labeler (never in a finalized dataset)
 NO_GROUND_TRUTH = -1  # gt_audio_label of real recordings
-PERFORMER_CODES = {"human": 0, "robot": 1}
-PERFORMER_NAMES = {v: k for k, v in PERFORMER_CODES.items()}
-KINDS = ("demo", "explore", "aux")  # human demonstration, robot random exploration, empty-handed waving
-ACTION_NAMES = ("dx", "dy", "dz", "dtilt")  # continuous end-effector velocity, fractions of max speed
-STATE_DIM = 7
-STATE_NAMES = tuple(f"joint_{i}" for i in range(STATE_DIM))  # UR5: 6 joints + gripper; human: 7 joints
-
-EPISODES_FILE = "meta/ucmr_episodes.jsonl"
-LABELER_FILE = "meta/ucmr_labeler.json"
-DATASET_FILE = "meta/ucmr_dataset.json"
 
 TASK_STRINGS = {
     "explore": "explore at random while holding the container",
@@ -66,11 +66,6 @@ class DataToolsError(ValueError):
 
 class SchemaError(DataToolsError):
     """A dataset or input that does not follow the ucmr schema; the message names every problem."""
-
-
-def window_samples(sample_rate: int) -> int:
-    """Samples in one 50 ms window (2400 at 48 kHz)."""
-    return int(round(WINDOW_S * sample_rate))
 
 
 def make_features(
@@ -114,11 +109,15 @@ def make_features(
             "dtype": "int64",
             "shape": (1,),
             "names": None,
-            "info": {"classes": [PERFORMER_NAMES[i] for i in range(2)]},
+            "info": {"classes": [PERFORMER_NAMES[i] for i in range(len(PERFORMER_NAMES))]},
         },
         STATE_KEY: {"dtype": "float32", "shape": (STATE_DIM,), "names": list(STATE_NAMES)},
         MASK_KEY: {"dtype": "float32", "shape": (1,), "names": None},
-        ACTION_KEY: {"dtype": "float32", "shape": (len(ACTION_NAMES),), "names": list(ACTION_NAMES)},
+        ACTION_KEY: {
+            "dtype": "float32",
+            "shape": (len(CONTINUOUS_ACTION_NAMES),),
+            "names": list(CONTINUOUS_ACTION_NAMES),
+        },
         GT_LABEL_KEY: {
             "dtype": "int64",
             "shape": (1,),
@@ -156,7 +155,7 @@ def check_features(features: dict, *, sample_rate: int | None = None, image_size
         if n != (window_samples(declared_sr),):
             problems.append(
                 f"wrong sample rate: '{AUDIO_KEY}' holds {n} samples per window but info says "
-                f"{declared_sr} Hz (50 ms = {window_samples(declared_sr)} samples)"
+                f"{declared_sr} Hz ({WINDOW_S * 1000:.0f} ms = {window_samples(declared_sr)} samples)"
             )
         if sample_rate is not None and declared_sr != sample_rate:
             problems.append(f"wrong sample rate: dataset audio is {declared_sr} Hz, expected {sample_rate} Hz")
@@ -277,6 +276,10 @@ def _jsonable(value):
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
+# The per-frame arrays of EpisodeArrays, as stored in a journal file.
+_NPZ_ARRAYS = ("image", "audio", "formants", "state", "action", "action_mask", "performer", "gt_label")
+
+
 @dataclass
 class EpisodeArrays:
     """One finished episode in memory (T frames), exactly the per-frame features of the schema."""
@@ -284,8 +287,8 @@ class EpisodeArrays:
     image: np.ndarray  # (T, S, S, 3) uint8
     audio: np.ndarray  # (T, n) float32
     formants: np.ndarray  # (T, F) float32
-    state: np.ndarray  # (T, 7) float32
-    action: np.ndarray  # (T, 4) float32
+    state: np.ndarray  # (T, STATE_DIM) float32
+    action: np.ndarray  # (T, CONTINUOUS_ACTION_DIM) float32
     action_mask: np.ndarray  # (T,) float32
     performer: np.ndarray  # (T,) int64
     gt_label: np.ndarray  # (T,) int64
@@ -305,7 +308,7 @@ class EpisodeArrays:
             "audio": (t, *features[AUDIO_KEY]["shape"]),
             "formants": (t, len(FORMANT_FEATURE_NAMES)),
             "state": (t, STATE_DIM),
-            "action": (t, len(ACTION_NAMES)),
+            "action": (t, len(CONTINUOUS_ACTION_NAMES)),
             "action_mask": (t,),
             "performer": (t,),
             "gt_label": (t,),
@@ -339,10 +342,7 @@ class EpisodeArrays:
     def save_npz(self, path: Path, record: EpisodeRecord) -> None:
         """Journal copy (no pickle); written to a temp name and renamed, so it is all or nothing."""
         tmp = path.with_name(path.name + ".tmp")
-        arrays = {
-            k: getattr(self, k)
-            for k in ("image", "audio", "formants", "state", "action", "action_mask", "performer", "gt_label")
-        }
+        arrays = {name: getattr(self, name) for name in _NPZ_ARRAYS}
         with open(tmp, "wb") as fh:
             np.savez(
                 fh,
@@ -357,21 +357,6 @@ class EpisodeArrays:
     @classmethod
     def load_npz(cls, path: Path) -> tuple[EpisodeArrays, EpisodeRecord]:
         with np.load(path, allow_pickle=False) as z:
-            arrays = cls(
-                **{
-                    k: z[k]
-                    for k in (
-                        "image",
-                        "audio",
-                        "formants",
-                        "state",
-                        "action",
-                        "action_mask",
-                        "performer",
-                        "gt_label",
-                    )
-                },
-                task=str(z["task"]),
-            )
+            arrays = cls(**{name: z[name] for name in _NPZ_ARRAYS}, task=str(z["task"]))
             record = EpisodeRecord.from_dict(json.loads(str(z["record"])))
         return arrays, record

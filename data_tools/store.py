@@ -32,8 +32,6 @@ import signal
 from pathlib import Path
 
 from data_tools.schema import (
-    FPS,
-    ROBOT_TYPE,
     EpisodeArrays,
     EpisodeRecord,
     SchemaError,
@@ -42,6 +40,7 @@ from data_tools.schema import (
     read_episode_records,
     write_episode_records,
 )
+from ucmr_policy.constants import DATASET_FILE, EPISODES_FILE, FPS, ROBOT_TYPE
 
 logger = logging.getLogger(__name__)
 
@@ -50,8 +49,8 @@ _SNAPSHOT_FILES = (
     "meta/info.json",
     "meta/stats.json",
     "meta/tasks.parquet",
-    "meta/ucmr_episodes.jsonl",
-    "meta/ucmr_dataset.json",
+    EPISODES_FILE,
+    DATASET_FILE,
 )
 _SESSION_DIRS = ("data", "videos", "meta/episodes")
 _STAGING_DIR = "images"  # LeRobot's per-frame PNG staging; only ever holds an unsaved episode
@@ -296,10 +295,6 @@ class EpisodeStore:
         if self.journal.exists() and not any(self.journal.glob("*.npz")):
             shutil.rmtree(self.journal)
         self._opened = False
-
-    def sync_commit(self) -> None:
-        """Re-record the committed state after an in-place edit of the dataset (finalize)."""
-        self._commit()
 
 
 def _check_compatible(have: dict, want: dict) -> None:

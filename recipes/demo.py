@@ -16,23 +16,20 @@ from scipy.io import wavfile
 from tqdm import tqdm
 
 import ucmr_policy  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
-from ucmr_policy.audio.labels import LABEL_NAMES
+from ucmr_policy.constants import DEFAULT_IMAGE_SIZE, FPS, LABEL_NAMES, OBS_PIXELS, OUTCOMES, PERFORMERS, TASK_NAMES
 from ucmr_policy.envs.demonstrator import ScriptedPourer
 from ucmr_policy.envs.pouring_env import PouringEnv
-
-TASKS = ("water", "quantitative", "sand")
-PERFORMERS = ("robot", "human")
 
 
 def rollout(env: PouringEnv, seed: int, outcome: str, keep_media: bool) -> dict:
     obs, _ = env.reset(seed=seed)
     demo = ScriptedPourer(env, np.random.default_rng(seed), outcome)
-    frames, audio, labels = [obs["pixels"]], [], []
+    frames, audio, labels = [obs[OBS_PIXELS]], [], []
     while not demo.done:
         obs, _, term, trunc, info = env.step(demo.act())
         labels.append(info["audio_label"])
         if keep_media:
-            frames.append(obs["pixels"])
+            frames.append(obs[OBS_PIXELS])
             audio.append(info["audio_chunk"])
         if term or trunc:
             break
@@ -58,14 +55,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("outputs/demo"))
     parser.add_argument("--episodes", type=int, default=4, help="per task, performer and outcome")
-    parser.add_argument("--image-size", type=int, default=96)
+    parser.add_argument("--image-size", type=int, default=DEFAULT_IMAGE_SIZE)
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
 
     report: dict = {}
     rows = []
     sheet_rows = []
-    jobs = [(t, p, o) for t in TASKS for p in PERFORMERS for o in ("success", "spill", "overpour")]
+    jobs = [(t, p, o) for t in TASK_NAMES for p in PERFORMERS for o in OUTCOMES]
     for task, performer, outcome in tqdm(jobs, desc="rollouts"):
         env = PouringEnv(task=task, performer=performer, action_mode="continuous", image_size=args.image_size)
         results = [
@@ -111,7 +108,7 @@ def main() -> None:
     )
     (args.out / "report.md").write_text(
         "# Scripted demonstrators in every task\n\n"
-        f"{args.episodes} seeded episodes per row, 20 Hz ticks, labels are the simulator's ground truth.\n"
+        f"{args.episodes} seeded episodes per row, {FPS} Hz ticks, labels are the simulator's ground truth.\n"
         "Rows: task, performer, intended outcome. Contact sheet: one successful episode per task and "
         "performer (frames, then the spectrogram 0-8 kHz).\n\n" + header + "\n".join(rows) + "\n"
     )

@@ -9,7 +9,7 @@ r"""Encoder figures of the paper, as PNGs, from one command:
     python recipes/encoder_figures.py --encoder_path outputs/encoder_cpu/encoder --dataset.root DATA \
         --resnet50_weights weights/resnet50-11ad3fa6.pth
 
-Pass the same --dataset.* as for training so the held-out episodes are the same. The baselines are
+Pass the same --dataset.* and --holdout.* as for training so the held-out episodes are the same. The baselines are
 not trained on the task (as in the paper): the ResNet50 uses local ImageNet weights if given (random
 init otherwise, said in the figure), the simple CNN is randomly initialised. Each baseline's Grad-CAM
 target is a linear probe fitted on its frozen features, UCMR's is its own classification module.
@@ -18,35 +18,32 @@ Images are drawn with PIL (no matplotlib dependency).
 
 from __future__ import annotations
 
+from data_tools.cli import run_cli
+
+# isort: split
+
 import json
 import logging
-import os
 import shlex
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-# Idle OpenMP threads sleep instead of spinning: on a small shared CPU box spinning threads slowed
-# training steps up to 10x. Must be set before torch loads OpenMP; an explicit setting wins.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+import cv2
+import numpy as np
+import torch
+from PIL import Image, ImageDraw, ImageFont
+from sklearn.manifold import TSNE
+from sklearn.metrics import balanced_accuracy_score
 
-try:
-    import ucmr_policy  # noqa: F401
-except ImportError:  # running from a checkout that is not pip-installed
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-import cv2  # noqa: E402
-import draccus  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-from PIL import Image, ImageDraw, ImageFont  # noqa: E402
-
-from ucmr_policy.audio.labels import LABEL_NAMES  # noqa: E402
-from ucmr_policy.encoders.base import images_from_hwc, make_encoder  # noqa: E402
-from ucmr_policy.encoders.evaluate import extract_features, fit_linear_probe  # noqa: E402
-from ucmr_policy.encoders.gradcam import grad_cam, probe_as_linear  # noqa: E402
-from ucmr_policy.encoders.mixup import HUMAN  # noqa: E402
-from ucmr_policy.encoders.train import DatasetConfig, load_training_set  # noqa: E402
+from recipes.train_encoder import EncoderDataConfig
+from ucmr_policy.constants import HUMAN, LABEL_NAMES, NUM_CLASSES, PERFORMER_NAMES
+from ucmr_policy.encoders.base import ImageEncoder, images_from_hwc
+from ucmr_policy.encoders.data import EncoderTrainingSet
+from ucmr_policy.encoders.evaluate import extract_features, fit_linear_probe
+from ucmr_policy.encoders.factory import make_encoder
+from ucmr_policy.encoders.gradcam import grad_cam, probe_as_linear
+from ucmr_policy.encoders.train import HoldoutConfig
 
 CLASS_COLOURS = ((70, 110, 200), (40, 160, 70), (215, 50, 50))  # noise, pour in, pour out
 
@@ -54,7 +51,8 @@ CLASS_COLOURS = ((70, 110, 200), (40, 160, 70), (215, 50, 50))  # noise, pour in
 @dataclass
 class FiguresConfig:
     encoder_path: str = "outputs/encoder_cpu/encoder"  # trained UCMR: local dir or Hub repo id
-    dataset: DatasetConfig = field(default_factory=DatasetConfig)
+    dataset: EncoderDataConfig = field(default_factory=EncoderDataConfig)  # the training run's frames ...
+    holdout: HoldoutConfig = field(default_factory=HoldoutConfig)  # ... and its held-out episodes
     resnet50_weights: str | None = None  # optional local torchvision ImageNet file
     resnet50_image_size: int = 224
     simple_cnn_image_size: int = 84
@@ -72,8 +70,8 @@ def _font(size: int):
 
 def _pick_frames(held, n: int, rng) -> np.ndarray:
     picks = []
-    for c in range(3):
-        for p in (0, 1):
+    for c in range(NUM_CLASSES):
+        for p in PERFORMER_NAMES:
             rows = np.flatnonzero((held.audio_label == c) & (held.performer == p))
             if len(rows):
                 picks.append(rng.choice(rows))
@@ -98,8 +96,8 @@ def gradcam_figure(frames, labels, performers, cams: dict[str, tuple[np.ndarray,
     for i, frame in enumerate(frames):
         y = head + i * (cell + 22)
         img.paste(Image.fromarray(cv2.resize(frame, (cell, cell))), (left, y))
-        who = "human" if performers[i] == HUMAN else "robot"
-        draw.text((left, y + cell + 2), f"{LABEL_NAMES[labels[i]]}, {who}", fill="black", font=_font(12))
+        caption = f"{LABEL_NAMES[labels[i]]}, {PERFORMER_NAMES[performers[i]]}"
+        draw.text((left, y + cell + 2), caption, fill="black", font=_font(12))
         for j, (maps, targets) in enumerate(cams.values(), start=1):
             x = left + j * (cell + 6)
             img.paste(Image.fromarray(_overlay(frame, maps[i], cell)), (x, y))
@@ -134,58 +132,63 @@ def tsne_figure(embeddings: dict[str, np.ndarray], labels, performers, size: int
     return img
 
 
-def main(argv: list[str] | None = None) -> dict:
-    argv = sys.argv[1:] if argv is None else argv
-    cfg = draccus.parse(FiguresConfig, args=argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
-    from sklearn.manifold import TSNE
-    from sklearn.metrics import balanced_accuracy_score
-
-    rng = np.random.default_rng(cfg.seed)
-    torch.manual_seed(cfg.seed)
-    data = load_training_set(cfg.dataset).validate()
-    train, held = data.split_by_episode(cfg.dataset.holdout_fraction, cfg.dataset.split_seed)
-    device = torch.device("cpu")
+def figure_encoders(cfg: FiguresConfig) -> dict[str, tuple[ImageEncoder, torch.nn.Module | None]]:
+    """name -> (encoder, its Grad-CAM head): UCMR's own classifier; None = a probe on frozen features."""
     ucmr = make_encoder("ucmr", path=cfg.encoder_path).eval()
-    encoders = {
+    resnet = make_encoder("resnet50", pretrained_path=cfg.resnet50_weights, image_size=cfg.resnet50_image_size)
+    return {
         "UCMR": (ucmr, ucmr.classifier),
-        "ResNet50" + ("" if cfg.resnet50_weights else " (random init)"): (
-            make_encoder("resnet50", pretrained_path=cfg.resnet50_weights, image_size=cfg.resnet50_image_size),
-            None,
-        ),
+        "ResNet50" + ("" if cfg.resnet50_weights else " (random init)"): (resnet, None),
         "simple CNN (random init)": (make_encoder("simple_cnn", image_size=cfg.simple_cnn_image_size), None),
     }
+
+
+def probe_and_embed(enc: ImageEncoder, train: EncoderTrainingSet, held: EncoderTrainingSet, seed: int):
+    """Linear probes on frozen features of `train` (audio class; performer), scored on `held`, and the
+    t-SNE of `held`'s features: (scores, the audio-class probe, (N, 2) embedding)."""
+    device = torch.device("cpu")
+    enc.eval()
+    feats = {
+        split: extract_features(
+            enc, images_from_hwc(ds.images), torch.as_tensor(ds.performer), None, device, batch_size=64
+        )
+        for split, ds in (("held", held), ("train", train))
+    }
+    probe = fit_linear_probe(feats["train"], train.audio_label)
+    who = fit_linear_probe(feats["train"], train.performer)  # how much of "who performs" the features keep
+    scores = {
+        "probe_heldout_acc_unmixed": float((probe.predict(feats["held"]) == held.audio_label).mean()),
+        "performer_probe_heldout_balanced_acc": float(
+            balanced_accuracy_score(held.performer, who.predict(feats["held"]))
+        ),
+    }
+    perplexity = float(min(30, max(5, len(held) // 4)))
+    embedding = TSNE(2, perplexity=perplexity, init="pca", random_state=seed).fit_transform(feats["held"])
+    return scores, probe, embedding
+
+
+def run(cfg: FiguresConfig, argv: list[str]) -> dict:
+    """Grad-CAM and t-SNE figures of every encoder on held-out frames, plus their probe scores."""
+    rng = np.random.default_rng(cfg.seed)
+    torch.manual_seed(cfg.seed)
+    data = cfg.dataset.load().validate()
+    train, held = data.split_by_episode(cfg.holdout.fraction, cfg.holdout.seed)
     probe_rows = rng.choice(len(train), size=min(cfg.max_probe_frames, len(train)), replace=False)
-    tr_img = images_from_hwc(train.images[probe_rows])
-    tr_perf, tr_lab = torch.as_tensor(train.performer[probe_rows]), train.audio_label[probe_rows]
     shown = rng.choice(len(held), size=min(cfg.max_tsne_frames, len(held)), replace=False)
-    he_img, he_perf = images_from_hwc(held.images[shown]), torch.as_tensor(held.performer[shown])
-    he_lab = held.audio_label[shown]
     frames = _pick_frames(held, cfg.n_frames, rng)
+    probe_frames, shown_frames = train.subset(probe_rows), held.subset(shown)
     cams, embeds, summary = {}, {}, {}
-    for name, (enc, head) in encoders.items():
+    for name, (enc, head) in figure_encoders(cfg).items():
         logging.info("encoding with %s", name)
-        enc.eval()
-        he_feat = extract_features(enc, he_img, he_perf, None, device, batch_size=64)
-        tr_feat = extract_features(enc, tr_img, tr_perf, None, device, batch_size=64)
-        probe = fit_linear_probe(tr_feat, tr_lab)
-        who = fit_linear_probe(tr_feat, tr_perf.numpy())  # how much of "who performs" the features keep
-        summary[name] = {
-            "probe_heldout_acc_unmixed": float((probe.predict(he_feat) == he_lab).mean()),
-            "performer_probe_heldout_balanced_acc": float(
-                balanced_accuracy_score(he_perf.numpy(), who.predict(he_feat))
-            ),
-        }
+        summary[name], probe, embeds[name] = probe_and_embed(enc, probe_frames, shown_frames, cfg.seed)
         head = head if head is not None else probe_as_linear(probe)
         cams[name] = grad_cam(enc, head, images_from_hwc(held.images[frames]))
-        perplexity = float(min(30, max(5, len(he_feat) // 4)))
-        embeds[name] = TSNE(2, perplexity=perplexity, init="pca", random_state=cfg.seed).fit_transform(he_feat)
     out = Path(cfg.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     gradcam_figure(held.images[frames], held.audio_label[frames], held.performer[frames], cams, cfg.cell).save(
         out / "gradcam.png"
     )
-    tsne_figure(embeds, he_lab, held.performer[shown]).save(out / "tsne.png")
+    tsne_figure(embeds, shown_frames.audio_label, shown_frames.performer).save(out / "tsne.png")
     summary = {
         "encoder_path": cfg.encoder_path,
         "n_heldout_shown": len(shown),
@@ -198,5 +201,10 @@ def main(argv: list[str] | None = None) -> dict:
     return summary
 
 
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    return run_cli(FiguresConfig, lambda cfg: run(cfg, argv), argv)
+
+
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

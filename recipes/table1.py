@@ -5,84 +5,68 @@
     Net3  ConLoss, then CroMLoss (the UCMR recipe)
 Each net gets the same epoch budget, as in §4.2 (Net1 200 Con, Net2 200 CroM, Net3 100 + 100).
 
-    python recipes/table1.py --scale cpu --synthetic=true          # demo data, smoke run
     python recipes/table1.py --config_path recipes/configs/table1_cpu.yaml   # the committed cpu table
-    python recipes/table1.py --scale cpu --dataset_root DATA
-    python recipes/table1.py --scale paper --dataset_root DATA --seeds "[0,1,2]"
+    python recipes/table1.py --config_path recipes/configs/table1_cpu.yaml --dataset.synthetic=true --tag=smoke
+    python recipes/table1.py --config_path recipes/configs/table1_cpu.yaml --dataset.root DATA --tag=mydata
+    python recipes/table1.py --config_path recipes/configs/table1_paper.yaml   # needs a GPU
 
-Writes results/table1_<scale>[_<tag>].json and .md. `--train.<key>=...` overrides the scale's training config
-(recipes/configs/encoder_<scale>.yaml), e.g. `--train.model.image_size=96`. Each net trains into
-outputs/table1/<scale>/seed<k>/net<i> and resumes there if the command is rerun.
+The config nests the training config every net starts from (`train`, which the yaml includes from
+recipes/configs/encoder_<scale>.yaml) and the frames (`dataset`, as for recipes/train_encoder.py);
+`--train.<key>=...` overrides the former, e.g. `--train.model.image_size=96`. Each net replaces its
+epochs, seed and output dir. Writes results/table1_<scale>[_<tag>].json and .md; each net trains
+into outputs/table1/<scale>[_<tag>]/seed<k>/net<i> and resumes there if the command is rerun.
 """
 
 from __future__ import annotations
 
+from data_tools.cli import run_cli
+
+# isort: split
+
 import dataclasses
 import json
 import logging
-import os
 import shlex
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-# Idle OpenMP threads sleep instead of spinning: on a small shared CPU box spinning threads slowed
-# training steps up to 10x. Must be set before torch loads OpenMP; an explicit setting wins.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+import numpy as np
+from sklearn.metrics import confusion_matrix
 
-try:
-    import ucmr_policy  # noqa: F401
-except ImportError:  # running from a checkout that is not pip-installed
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from recipes.train_encoder import EncoderDataConfig
+from ucmr_policy.constants import LABEL_NAMES, NUM_CLASSES, PERFORMER_NAMES, PERFORMERS
+from ucmr_policy.encoders.data import EncoderTrainingSet
+from ucmr_policy.encoders.evaluate import heldout_accuracy
+from ucmr_policy.encoders.train import EncoderTrainConfig, StageConfig, Trainer
 
-import draccus  # noqa: E402
-import numpy as np  # noqa: E402
-from sklearn.metrics import confusion_matrix  # noqa: E402
-
-from ucmr_policy.audio.labels import LABEL_NAMES  # noqa: E402
-from ucmr_policy.encoders.evaluate import heldout_accuracy  # noqa: E402
-from ucmr_policy.encoders.mixup import PERFORMER_NAMES  # noqa: E402
-from ucmr_policy.encoders.train import EncoderTrainConfig, StageConfig, Trainer, load_training_set  # noqa: E402
-
-REPO = Path(__file__).resolve().parents[1]
 PAPER = {"Net1": 16.27, "Net2": 95.41, "Net3": 98.07}  # Table I, %
-PAPER_TABLE1_EPOCHS = (100, 100)  # §4.2: Net3 = 100 ConLoss + 100 CroMLoss epochs
+SCORES = ("acc_mixed", "acc_unmixed", "acc_untrained_head", "confusion_mixed", "acc_mixed_by_performer")
 
 
 @dataclass
 class Table1Config:
-    scale: str = "cpu"  # picks recipes/configs/encoder_<scale>.yaml
-    con_epochs: int | None = None  # Net3's ConLoss epochs (None: the scale config's; paper scale: 100)
-    crom_epochs: int | None = None  # Net3's CroMLoss epochs (None: the scale config's; paper scale: 100)
+    train: EncoderTrainConfig = field(default_factory=EncoderTrainConfig)  # §4.1.1; each net sets epochs, seed, dir
+    dataset: EncoderDataConfig = field(default_factory=EncoderDataConfig)
+    con_epochs: int = 100  # Net3's ConLoss epochs (§4.2); Net1 trains con + crom ConLoss epochs
+    crom_epochs: int = 100  # Net3's CroMLoss epochs (§4.2); Net2 trains con + crom CroMLoss epochs
     seeds: list[int] = field(default_factory=lambda: [0])  # training seeds; the held-out split stays fixed
-    synthetic: bool = False  # cartoon demo data instead of a dataset (smoke runs only)
-    dataset_root: str | None = None
-    dataset_repo_id: str | None = None
+    scale: str = "paper"  # names the results: the preset `train` holds (encoder_<scale>.yaml)
+    tag: str | None = None  # names a variant: results/table1_<scale>_<tag>.json, outputs/table1/<scale>_<tag>
     output_root: str = "outputs/table1"
     results_dir: str = "results"
-    tag: str | None = None  # names a variant: results/table1_<scale>_<tag>.json, outputs/table1/<scale>_<tag>
+
+    @property
+    def name(self) -> str:
+        return self.scale + (f"_{self.tag}" if self.tag else "")
 
 
-def parse(argv: list[str]) -> tuple[Table1Config, EncoderTrainConfig]:
-    own = [a for a in argv if not a.startswith("--train.")]
-    train_args = ["--" + a[len("--train.") :] for a in argv if a.startswith("--train.")]
-    cfg = draccus.parse(Table1Config, args=own)
-    base = draccus.parse(
-        EncoderTrainConfig, config_path=REPO / f"recipes/configs/encoder_{cfg.scale}.yaml", args=train_args
-    )
-    base.dataset = dataclasses.replace(
-        base.dataset, synthetic=cfg.synthetic, root=cfg.dataset_root, repo_id=cfg.dataset_repo_id
-    )
-    return cfg, base
-
-
-def net_configs(cfg: Table1Config, base: EncoderTrainConfig, seed: int) -> dict[str, EncoderTrainConfig]:
-    default = PAPER_TABLE1_EPOCHS if cfg.scale == "paper" else (base.con.epochs, base.crom.epochs)
-    con = cfg.con_epochs if cfg.con_epochs is not None else default[0]
-    crom = cfg.crom_epochs if cfg.crom_epochs is not None else default[1]
+def net_configs(cfg: Table1Config, seed: int) -> dict[str, EncoderTrainConfig]:
+    """Each net's training config: the same epoch budget split over the two losses."""
+    con, crom, base = cfg.con_epochs, cfg.crom_epochs, cfg.train
     plan = {"Net1": (con + crom, 0), "Net2": (0, con + crom), "Net3": (con, crom)}
-    root = Path(cfg.output_root) / _name(cfg) / f"seed{seed}"
+    root = Path(cfg.output_root) / cfg.name / f"seed{seed}"
     return {
         name: dataclasses.replace(
             base,
@@ -95,21 +79,43 @@ def net_configs(cfg: Table1Config, base: EncoderTrainConfig, seed: int) -> dict[
     }
 
 
-def _name(cfg: Table1Config) -> str:
-    return cfg.scale + (f"_{cfg.tag}" if cfg.tag else "")
+def score_net(trainer: Trainer, name: str) -> dict:
+    """One seed's held-out scores of a trained net (the values of `SCORES`)."""
+    held = trainer.held_set
+    preds = trainer.heldout_predictions(probe=name == "Net1")
+    metrics = heldout_accuracy(preds, held.audio_label)
+    correct = preds["mixed"] == held.audio_label
+    scores = {
+        "acc_mixed": metrics["heldout_acc_mixed"],
+        "acc_unmixed": metrics["heldout_acc_unmixed"],
+        # rows = audio label, columns = prediction
+        "confusion_mixed": confusion_matrix(held.audio_label, preds["mixed"], labels=range(NUM_CLASSES)).tolist(),
+        "acc_mixed_by_performer": {
+            PERFORMER_NAMES[p]: float(correct[held.performer == p].mean()) for p in np.unique(held.performer)
+        },
+    }
+    if name == "Net1":  # its classification module never trained: how the paper's 16.27 % can arise
+        scores["acc_untrained_head"] = trainer.evaluate()["heldout_acc_mixed"]
+    return scores
+
+
+def heldout_summary(held: EncoderTrainingSet) -> dict:
+    counts = np.bincount(held.audio_label, minlength=NUM_CLASSES)
+    return {
+        "n_heldout": int(len(held)),
+        "n_heldout_per_class": dict(zip(LABEL_NAMES, counts.tolist(), strict=True)),
+        "n_heldout_episodes": int(len(np.unique(held.episode_index))),
+        "chance": float(counts.max() / len(held)),
+    }
 
 
 def _mean_std(xs: list[float]) -> tuple[float, float]:
     return float(np.mean(xs)), float(np.std(xs, ddof=1)) if len(xs) > 1 else 0.0
 
 
-def write_markdown(path: Path, res: dict) -> None:
+def _accuracy_table(res: dict) -> list[str]:
     seeds = res["seeds"]
     lines = [
-        f"# Table I (proxy-task accuracy), scale `{res['scale']}`"
-        + (f", variant `{res['tag']}`" if res.get("tag") else "")
-        + f", data `{res['data']}`",
-        "",
         f"Held-out episodes: {res.get('n_heldout_episodes', '?')} ({res['n_heldout']} frames: "
         + ", ".join(f"{k} {v}" for k, v in res.get("n_heldout_per_class", {}).items())
         + f"); majority-class rate {100 * res['chance']:.2f}%. "
@@ -130,26 +136,44 @@ def write_markdown(path: Path, res: dict) -> None:
             f"{100 * m:.2f}{pm} | {100 * um:.2f}{pu} | {PAPER[row['net']]:.2f} | "
             f"{np.mean(row['seconds']):.0f} |"
         )
-    lines += [
-        "",
+    return lines
+
+
+def _error_table(res: dict) -> list[str]:
+    """Recall per audio class and accuracy per performer, from the per-seed confusion matrices."""
+    columns = [f"{c} recall (%)" for c in LABEL_NAMES] + [f"{p} (%)" for p in PERFORMERS]
+    lines = [
         "Where the errors are (mixed held-out frames, mean over seeds): recall per audio class and accuracy "
         "per performer.",
         "",
-        "| | " + " | ".join(f"{c} recall (%)" for c in LABEL_NAMES) + " | human (%) | robot (%) |",
-        "|---|" + "--:|" * (len(LABEL_NAMES) + 2),
+        "| | " + " | ".join(columns) + " |",
+        "|---|" + "--:|" * len(columns),
     ]
     for row in res["rows"]:
         conf = np.asarray(row["confusion_mixed"], dtype=float).sum(0)
         recall = 100 * np.diag(conf) / np.maximum(conf.sum(1), 1)
-        perf = {k: 100 * np.mean([d[k] for d in row["acc_mixed_by_performer"] if k in d]) for k in ("human", "robot")}
-        lines.append(
-            f"| {row['net']} | "
-            + " | ".join(f"{r:.1f}" for r in recall)
-            + f" | {perf['human']:.1f} | {perf['robot']:.1f} |"
-        )
+        perf = [100 * np.mean([d[p] for d in row["acc_mixed_by_performer"] if p in d]) for p in PERFORMERS]
+        lines.append(f"| {row['net']} | " + " | ".join(f"{v:.1f}" for v in [*recall, *perf]) + " |")
+    return lines
+
+
+def write_markdown(path: Path, res: dict) -> None:
+    title = (
+        f"# Table I (proxy-task accuracy), scale `{res['scale']}`"
+        + (f", variant `{res['tag']}`" if res.get("tag") else "")
+        + f", data `{res['data']}`"
+    )
+    lines = [title, ""]
+    if res["data"] == "synthetic":
+        lines += [
+            "**Synthetic cartoon data (ucmr_policy.testing.synthetic_encoder_data): a smoke test of the "
+            "pipeline, not a reproduction of the paper's numbers.**\n"
+        ]
+    feature_dim = res["train_config"]["model"]["feature_dim"]
+    lines += _accuracy_table(res) + [""] + _error_table(res)
     lines += [
         "",
-        "Net1 is scored by a logistic-regression probe on its frozen 512-d features; Net2/Net3 by their "
+        f"Net1 is scored by a logistic-regression probe on its frozen {feature_dim}-d features; Net2/Net3 by their "
         'classification module. "Mixed" = held-out frames after Task-Performer Mixup with a fixed draw of '
         'aux partners (the proxy task as trained); "unmixed" = the raw held-out frames.',
         "The paper does not say how Net1 was scored; its 16.27 % is below the majority-class rate, which "
@@ -160,68 +184,33 @@ def write_markdown(path: Path, res: dict) -> None:
         "",
         f"Command: `{res['command']}`",
     ]
-    if res["data"] == "synthetic":
-        lines.insert(
-            2,
-            "**Synthetic cartoon data (ucmr_policy.encoders.synthetic): a smoke test of the pipeline, "
-            "not a reproduction of the paper's numbers.**\n",
-        )
     path.write_text("\n".join(lines) + "\n")
 
 
-def main(argv: list[str] | None = None) -> dict:
-    argv = sys.argv[1:] if argv is None else argv
-    cfg, base = parse(argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
+def run(cfg: Table1Config, argv: list[str]) -> dict:
+    """Train and score every net for every seed; write the json and markdown tables; return the json."""
     t_all = time.perf_counter()
-    data = load_training_set(base.dataset).validate()
+    data = cfg.dataset.load().validate()
     rows = {
-        n: {
-            "net": n,
-            "conloss": n != "Net2",
-            "cromloss": n != "Net1",
-            "acc_mixed": [],
-            "acc_unmixed": [],
-            "acc_untrained_head": [],
-            "confusion_mixed": [],  # per seed, rows = audio label, columns = prediction
-            "acc_mixed_by_performer": [],
-            "seconds": [],
-        }
+        n: {"net": n, "conloss": n != "Net2", "cromloss": n != "Net1"} | {k: [] for k in SCORES} | {"seconds": []}
         for n in PAPER
     }
     epochs, held_info = {}, {}
     for seed in cfg.seeds:
-        for name, net_cfg in net_configs(cfg, base, seed).items():
+        for name, net_cfg in net_configs(cfg, seed).items():
             epochs[name] = {"con": net_cfg.con.epochs, "crom": net_cfg.crom.epochs}
             t0 = time.perf_counter()
             trainer = Trainer(net_cfg, data)
             result = trainer.fit()
-            preds = trainer.heldout_predictions(probe=name == "Net1")
-            held = trainer.held_set
-            metrics = heldout_accuracy(preds, held.audio_label)
-            if name == "Net1":  # its classification module never trained: how the paper's 16.27 % can arise
-                rows[name]["acc_untrained_head"].append(trainer.evaluate()["heldout_acc_mixed"])
-            rows[name]["confusion_mixed"].append(
-                confusion_matrix(held.audio_label, preds["mixed"], labels=range(len(LABEL_NAMES))).tolist()
-            )
-            rows[name]["acc_mixed_by_performer"].append(
-                {
-                    PERFORMER_NAMES[p]: float((preds["mixed"] == held.audio_label)[held.performer == p].mean())
-                    for p in np.unique(held.performer)
-                }
-            )
-            seconds = sum(h["seconds"] for h in result.history)  # training time, also across resumes
-            logging.info("seed %d %s: %s (%.0f s this call)", seed, name, metrics, time.perf_counter() - t0)
-            rows[name]["acc_mixed"].append(metrics["heldout_acc_mixed"])
-            rows[name]["acc_unmixed"].append(metrics["heldout_acc_unmixed"])
-            rows[name]["seconds"].append(seconds)
-            counts = np.bincount(held.audio_label, minlength=len(LABEL_NAMES))
-            held_info = {
-                "n_heldout": int(len(held)),
-                "n_heldout_per_class": dict(zip(LABEL_NAMES, counts.tolist(), strict=True)),
-                "n_heldout_episodes": int(len(np.unique(held.episode_index))),
-                "chance": float(counts.max() / len(held)),
-            }
+            scores = score_net(trainer, name)
+            for key, value in scores.items():
+                rows[name][key].append(value)
+            rows[name]["seconds"].append(sum(h["seconds"] for h in result.history))  # also across resumes
+            logging.info(
+                "seed %d %s: mixed %.4f, unmixed %.4f (%.0f s this call)",
+                seed, name, scores["acc_mixed"], scores["acc_unmixed"], time.perf_counter() - t0,
+            )  # fmt: skip
+            held_info = heldout_summary(trainer.held_set)
     for row in rows.values():
         row["acc_mixed_mean"], row["acc_mixed_std"] = _mean_std(row["acc_mixed"])
         row["acc_unmixed_mean"], row["acc_unmixed_std"] = _mean_std(row["acc_unmixed"])
@@ -229,7 +218,7 @@ def main(argv: list[str] | None = None) -> dict:
     res = {
         "scale": cfg.scale,
         "tag": cfg.tag,
-        "data": "synthetic" if cfg.synthetic else (cfg.dataset_root or cfg.dataset_repo_id),
+        "data": cfg.dataset.name,
         "seeds": cfg.seeds,
         "epochs": epochs,
         **held_info,
@@ -239,15 +228,20 @@ def main(argv: list[str] | None = None) -> dict:
         "net3_ge_98": bool(acc[2] >= 0.98),
         "wall_seconds_this_call": time.perf_counter() - t_all,
         "command": "python recipes/table1.py " + shlex.join(argv),
-        "train_config": json.loads(json.dumps(dataclasses.asdict(base), default=str)),
+        "train_config": json.loads(json.dumps(dataclasses.asdict(cfg.train), default=str)),
     }
     out = Path(cfg.results_dir)
     out.mkdir(parents=True, exist_ok=True)
-    (out / f"table1_{_name(cfg)}.json").write_text(json.dumps(res, indent=2))
-    write_markdown(out / f"table1_{_name(cfg)}.md", res)
+    (out / f"table1_{cfg.name}.json").write_text(json.dumps(res, indent=2))
+    write_markdown(out / f"table1_{cfg.name}.md", res)
     print(json.dumps({r["net"]: round(100 * r["acc_mixed_mean"], 2) for r in res["rows"]}))
     return res
 
 
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    return run_cli(Table1Config, lambda cfg: run(cfg, argv), argv)
+
+
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -21,17 +21,18 @@ from ucmr_policy.audio.formants import (
     formant_features,
     formant_features_batch,
 )
-from ucmr_policy.audio.labels import NOISE, POUR_IN, POUR_OUT, label_from_flows
+from ucmr_policy.audio.labels import label_from_flows
 from ucmr_policy.audio.synthesis import AudioConfig, PouringSynth, TickAcoustics
+from ucmr_policy.constants import MATERIAL_NAMES, NOISE, POUR_IN, POUR_OUT, TICK_S, window_samples
 
 FS = AudioConfig().sample_rate
-TICK_S = 0.05
-TICK_N = round(TICK_S * FS)
+TICK_N = window_samples(FS)
 CUP_RADIUS_M = 0.035
 CUP_VOLUME_ML = 200.0
 CUP_HEIGHT_M = CUP_VOLUME_ML / physics.ML_PER_M3 / (np.pi * CUP_RADIUS_M**2)  # 5.2 cm
 POUR_FLOW_ML_S = 20.0
-MATERIALS = ("water", "sand")
+MATERIALS = MATERIAL_NAMES
+SPEED_OF_SOUND_M_S = 343.0  # air at 20 degC
 FLOWS_BY_LABEL = {NOISE: (0.0, 0.0), POUR_IN: (POUR_FLOW_ML_S, 0.0), POUR_OUT: (0.0, POUR_FLOW_ML_S)}
 
 
@@ -40,7 +41,13 @@ def air_column_at(fill: float) -> float:
 
 
 def first_resonance_hz(fill: float) -> float:
-    return float(physics.air_column_resonances(air_column_at(fill), CUP_RADIUS_M, 3)[0])
+    """Quarter-wave pipe, closed at the liquid and open at the rim: c / (4 (L + 0.6 a)).
+
+    Written out here, not taken from `physics.air_column_resonances` (which tunes the synthesiser),
+    so the pitch tests below check the synthesiser against the acoustics rather than against itself.
+    """
+    air_column = CUP_HEIGHT_M - fill * CUP_VOLUME_ML / physics.ML_PER_M3 / (np.pi * CUP_RADIUS_M**2)
+    return SPEED_OF_SOUND_M_S / (4.0 * (air_column + 0.6 * CUP_RADIUS_M))
 
 
 def make_tick(
@@ -110,10 +117,18 @@ def test_pour_in_pitch_rises_as_the_cup_fills(material):
         assert abs(peak / expected - 1) < 0.15, (material, fill, peak, expected)
 
 
-def test_first_resonance_matches_the_notes_table():
-    # notes/simulation.md §3: 1.27 kHz at 10% and 3.27 kHz at 90% for the 200 ml cup.
+def test_first_resonance_matches_the_documented_values():
+    """docs/simulation.md (Sound): 1.18 kHz empty and 3.27 kHz at 90 % for the 200 ml cup.
+
+    The synthesiser's own resonance function must agree with the quarter-wave formula above, and
+    its odd modes must sit at 1 : 3 : 5.
+    """
+    assert first_resonance_hz(0.0) == pytest.approx(1180, rel=0.02)
     assert first_resonance_hz(0.1) == pytest.approx(1270, rel=0.02)
     assert first_resonance_hz(0.9) == pytest.approx(3270, rel=0.02)
+    for fill in (0.0, 0.5, 0.9):
+        modes = physics.air_column_resonances(air_column_at(fill), CUP_RADIUS_M, 3)
+        np.testing.assert_allclose(modes, first_resonance_hz(fill) * np.array([1.0, 3.0, 5.0]), rtol=1e-9)
 
 
 @pytest.mark.parametrize("material", MATERIALS)
@@ -224,17 +239,57 @@ def test_no_clicks_at_tick_boundaries(material):
     assert _boundary_jump_ratio(np.concatenate(forgetful)) > 2.0
 
 
-def test_motor_tones_continue_in_phase_across_ticks():
-    quiet = dataclasses.replace(AudioConfig(), room_noise_level=0.0)
-    x = render([make_tick(joint_speed=1.0)] * 12, config=quiet)[TICK_N:].astype(np.float64)
-    steps = np.abs(np.diff(x))
-    boundary_steps = steps[TICK_N - 1 :: TICK_N]
-    assert boundary_steps.max() <= 1.01 * steps.max()
+def _boundary_curvature_ratio(x: np.ndarray) -> float:
+    """Largest |second difference| touching a tick boundary over the largest one within ticks.
+
+    A tone that continues across the boundary is one sinusoid there too, so the ratio stays near 1
+    or below; a phase jump breaks the slope and spikes the second difference at the boundary.
+    """
+    curvature = np.abs(np.diff(x.astype(np.float64), 2))
+    centre = np.arange(1, x.size - 1)  # curvature[i] is centred on sample i + 1
+    at_boundary = (centre % TICK_N == 0) | (centre % TICK_N == TICK_N - 1)
+    return float(curvature[at_boundary].max() / curvature[~at_boundary].max())
+
+
+@pytest.mark.parametrize(
+    ("config_changes", "joint_speed"),
+    [
+        ({}, 0.37),  # whine 748 Hz: 37.4 cycles per tick (the 100 Hz hum fits 5 whole cycles)
+        ({"motor_hum_hz": 130.0, "motor_hum_fraction": 1.0}, 1.0),  # hum alone, 6.5 cycles per tick
+    ],
+    ids=["whine", "hum"],
+)
+def test_motor_tones_continue_in_phase_across_ticks(config_changes, joint_speed):
+    """No slope break at tick boundaries, and a synthesiser that restarts its tones every tick has one.
+
+    The tones are chosen not to fit whole cycles in a tick (at 1 rad/s both do, and a restart would
+    go unheard). The negative control zeroes the oscillator phases after every tick.
+    """
+    config = dataclasses.replace(AudioConfig(), room_noise_level=0.0, **config_changes)
+    ticks = [make_tick(joint_speed=joint_speed)] * 12
+
+    def rendered(restart_phases: bool) -> np.ndarray:
+        synth = PouringSynth(config, np.random.default_rng(0))
+        chunks = []
+        for tick in ticks:
+            chunks.append(synth.render(tick))
+            if restart_phases:
+                synth._hum_phase = synth._whine_phase = 0.0
+        return np.concatenate(chunks)[TICK_N:]  # the first tick ramps up from silence
+
+    x = rendered(restart_phases=False)
     assert np.max(np.abs(x)) > 0  # the motor is audible at all
+    assert _boundary_curvature_ratio(x) < 1.1
+    assert _boundary_curvature_ratio(rendered(restart_phases=True)) > 1.1  # the check has teeth
 
 
-@pytest.mark.parametrize("duration", (0.05, 0.0333, 0.2, 1e-3, 1e-6))
+@pytest.mark.parametrize("duration", (TICK_S, 0.0333, 0.2, 1e-3, 1e-6))
 def test_render_contract(duration):
+    """The length is the contract under test; even an absurd 5 l/s pour at 20 m/s stays finite.
+
+    dtype and |x| <= 1 are true by construction (`render` clips and casts last); they guard against
+    a later stage added after the clip.
+    """
     synth = PouringSynth(AudioConfig(), np.random.default_rng(0))
     tick = dataclasses.replace(make_tick("water", 5000.0, 5000.0, impact_speed=20.0), duration_s=duration)
     out = synth.render(tick)
@@ -247,7 +302,7 @@ def test_render_contract(duration):
     ("field", "value"),
     [
         ("duration_s", 0.0),
-        ("duration_s", -0.05),
+        ("duration_s", -TICK_S),
         ("material", "honey"),
         ("flow_in_ml_s", -1.0),
         ("flow_out_ml_s", float("nan")),

@@ -17,10 +17,13 @@ import pytest
 
 from data_tools import quiet_third_party
 from data_tools.collect import PAPER_DEMOS, CollectConfig, collect_task, demo_outcome, make_plan, run_episode
-from data_tools.schema import (
+from data_tools.schema import SchemaError, make_features, read_dataset_meta, read_episode_records
+from ucmr_policy.constants import (
     ACTION_KEY,
     AUDIO_KEY,
+    DEFAULT_SAMPLE_RATE,
     FORMANTS_KEY,
+    FPS,
     GT_LABEL_KEY,
     IMAGE_KEY,
     LABEL_KEY,
@@ -28,10 +31,6 @@ from data_tools.schema import (
     MASK_KEY,
     PERFORMER_KEY,
     STATE_KEY,
-    SchemaError,
-    make_features,
-    read_dataset_meta,
-    read_episode_records,
 )
 
 REPO = Path(__file__).resolve().parents[1]
@@ -109,8 +108,8 @@ def test_round_trip_every_feature_through_lerobot(water):
     assert ds.num_episodes == len(records) == 6
     assert [r.kind for r in records] == ["demo"] * 3 + ["explore", "aux", "aux"]
     assert {r.outcome for r in records if r.kind == "demo"} == {"success", "spill", "overpour"}
-    features = make_features(32, 48_000)
-    assert set(features) <= set(ds.features) and ds.features[AUDIO_KEY]["info"]["sample_rate"] == 48_000
+    features = make_features(32, DEFAULT_SAMPLE_RATE)
+    assert set(features) <= set(ds.features) and ds.features[AUDIO_KEY]["info"]["sample_rate"] == DEFAULT_SAMPLE_RATE
 
     cfg = small_config(water.parent, demos=3, explore_episodes=1, aux_episodes=1)
     specs = {s.key: s for s in make_plan(cfg, "water")}
@@ -245,7 +244,9 @@ def test_labeler_refuses_single_class_and_wrong_sample_rate(water, tmp_path):
     cols = read_columns(water, [FORMANTS_KEY, "episode_index", "frame_index", LABEL_KEY])
     quiet = cols[LABEL_KEY] == 0
     with pytest.raises(LabelerError, match="single-class"):
-        AudioLabeler.fit(cols[FORMANTS_KEY][quiet], cols["episode_index"][quiet], cols["frame_index"][quiet], 48_000)
+        AudioLabeler.fit(
+            cols[FORMANTS_KEY][quiet], cols["episode_index"][quiet], cols["frame_index"][quiet], DEFAULT_SAMPLE_RATE
+        )
     labeler = AudioLabeler.load(water / LABELER_FILE)  # plain JSON, no pickle
     labeler.save(tmp_path / "l.json")
     again = AudioLabeler.load(tmp_path / "l.json")
@@ -268,8 +269,8 @@ def _encode(path: Path, frames: np.ndarray, audio: np.ndarray | None, *, fps: in
         if audio is not None:
             a = c.add_stream("aac", rate=audio_rate)
             a.layout = "mono"
-        for j in range(int(len(frames) / 20 * fps)):  # sim frames are 20 Hz
-            for p in v.encode(av.VideoFrame.from_ndarray(frames[min(j * 20 // fps, len(frames) - 1)], format="rgb24")):
+        for j in range(int(len(frames) / FPS * fps)):  # sim frames are at FPS
+            for p in v.encode(av.VideoFrame.from_ndarray(frames[min(j * FPS // fps, len(frames) - 1)], format="rgb24")):
                 c.mux(p)
         for p in v.encode():
             c.mux(p)
@@ -406,17 +407,17 @@ def test_bad_datasets_give_one_clear_error(water, tmp_path):
     from data_tools.finalize import write_labels
     from data_tools.schema import check_features
 
-    features = make_features(32, 48_000)
+    features = make_features(32, DEFAULT_SAMPLE_RATE)
     del features[FORMANTS_KEY]
     with pytest.raises(SchemaError, match="missing required feature.*observation.formants"):
         check_features(features)
-    wrong = make_features(32, 48_000)
+    wrong = make_features(32, DEFAULT_SAMPLE_RATE)
     wrong[AUDIO_KEY]["info"]["sample_rate"] = 16_000
     with pytest.raises(SchemaError, match="wrong sample rate"):
         check_features(wrong)
     with pytest.raises(SchemaError, match="wrong sample rate"):
-        check_features(make_features(32, 16_000), sample_rate=48_000)
-    bare = LeRobotDataset.create("local/bare", 20, {STATE_KEY: make_features()[STATE_KEY]}, root=tmp_path / "bare")
+        check_features(make_features(32, 16_000), sample_rate=DEFAULT_SAMPLE_RATE)
+    bare = LeRobotDataset.create("local/bare", FPS, {STATE_KEY: make_features()[STATE_KEY]}, root=tmp_path / "bare")
     bare.finalize()
     with pytest.raises(SchemaError, match="missing required feature"):
         validate_dataset(tmp_path / "bare")

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import ast
 import dataclasses
+import json
 import logging
 from pathlib import Path
 
@@ -10,31 +12,30 @@ import numpy as np
 import pytest
 import torch
 
+from ucmr_policy.constants import HUMAN, ROBOT
 from ucmr_policy.encoders import (
-    HUMAN,
-    ROBOT,
-    UCMR,
     EncoderTrainingSet,
     MixupConfig,
     SimSiamHead,
     TaskPerformerMixup,
-    UCMRConfig,
+    UCMREncoder,
+    UCMREncoderConfig,
     make_encoder,
     simsiam_loss,
 )
 from ucmr_policy.encoders.augment import AugmentConfig, augment_batch
-from ucmr_policy.encoders.synthetic import SyntheticConfig, make_synthetic_training_set
 from ucmr_policy.encoders.train import (
-    DatasetConfig,
     EncoderTrainConfig,
+    HoldoutConfig,
     StageConfig,
     Trainer,
     stage_lr,
     train,
 )
+from ucmr_policy.testing.synthetic_encoder_data import SyntheticEncoderDataConfig, make_synthetic_training_set
 
 REPO = Path(__file__).resolve().parents[1]
-TINY_MODEL = UCMRConfig(backbone="resnet_small", image_size=32, proj_dim=64, pred_dim=16)
+TINY_MODEL = UCMREncoderConfig(backbone="resnet_small", image_size=32, proj_dim=64, pred_dim=16)
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -130,7 +131,7 @@ def test_simsiam_stop_gradient():
 
 def test_ucmr_simsiam_gradients_reach_encoder_only_through_predictor():
     torch.manual_seed(0)
-    model = UCMR(TINY_MODEL)
+    model = UCMREncoder(TINY_MODEL)
     x1, x2 = torch.rand(4, 3, 32, 32), torch.rand(4, 3, 32, 32)
     simsiam_loss(*model.simsiam_outputs(x1, x2)).backward()
     assert all(p.grad is not None for p in model.simsiam_head.predictor.parameters())
@@ -188,7 +189,7 @@ def test_resnet50_loads_local_weights_only(tmp_path):
 
 def test_save_load_identical_outputs(tmp_path):
     torch.manual_seed(0)
-    model = UCMR(TINY_MODEL)
+    model = UCMREncoder(TINY_MODEL)
     model.train()
     model(torch.rand(8, 3, 32, 32))  # move BN running stats away from their init
     model.eval()
@@ -196,6 +197,8 @@ def test_save_load_identical_outputs(tmp_path):
     files = sorted(p.name for p in (tmp_path / "enc").iterdir())
     assert "model.safetensors" in files and "config.json" in files
     assert not any(f.endswith((".bin", ".pt", ".pth", ".pkl")) for f in files)
+    # fields only, no class name: directories saved before a rename of the class still load
+    assert json.loads((tmp_path / "enc/config.json").read_text()) == dataclasses.asdict(model.config)
     loaded = make_encoder("ucmr", path=str(tmp_path / "enc"))
     assert loaded.config == model.config and not loaded.training
     x = torch.randint(0, 256, (3, 3, 48, 48), dtype=torch.uint8)
@@ -207,7 +210,9 @@ def test_save_load_identical_outputs(tmp_path):
 # ---------------------------------------------------------------- data validation
 def _tiny_set(**overrides) -> EncoderTrainingSet:
     ds = make_synthetic_training_set(
-        SyntheticConfig(image_size=32, episodes_per_performer=6, frames_per_episode=10, aux_per_performer=20, seed=0)
+        SyntheticEncoderDataConfig(
+            image_size=32, episodes_per_performer=6, frames_per_episode=10, aux_per_performer=20, seed=0
+        )
     )
     return dataclasses.replace(ds, **overrides)
 
@@ -290,7 +295,7 @@ def test_config_presets_parse_and_unknown_keys_fail(tmp_path):
 def _tiny_cfg(out: Path, con: int, crom: int, **kw) -> EncoderTrainConfig:
     return EncoderTrainConfig(
         model=TINY_MODEL,
-        dataset=DatasetConfig(holdout_fraction=0.25),
+        holdout=HoldoutConfig(fraction=0.25),
         con=StageConfig(con, 32),
         crom=StageConfig(crom, 16),
         output_dir=str(out),
@@ -302,7 +307,9 @@ def _tiny_cfg(out: Path, con: int, crom: int, **kw) -> EncoderTrainConfig:
 
 def test_tiny_run_learns_proxy_task_above_chance(tmp_path):
     ds = make_synthetic_training_set(
-        SyntheticConfig(image_size=32, episodes_per_performer=10, frames_per_episode=12, aux_per_performer=30, seed=1)
+        SyntheticEncoderDataConfig(
+            image_size=32, episodes_per_performer=10, frames_per_episode=12, aux_per_performer=30, seed=1
+        )
     )
     cfg = dataclasses.replace(_tiny_cfg(tmp_path / "run", con=1, crom=6), lr=1e-3)
     result = train(cfg, ds)
@@ -336,3 +343,18 @@ def test_resume_after_kill_continues_and_matches_uninterrupted(tmp_path):
     assert again.epochs_run == []
     with pytest.raises(ValueError, match="resume"):
         train(dataclasses.replace(cfg, resume=False), ds)
+    other = dataclasses.replace(ds, audio_label=np.roll(ds.audio_label, 1))
+    with pytest.raises(ValueError, match="training data"):
+        train(cfg, other)
+    with pytest.raises(ValueError, match="`holdout` config"):
+        train(dataclasses.replace(cfg, holdout=HoldoutConfig(fraction=0.5)), ds)
+
+
+# ---------------------------------------------------------------- layering
+def test_the_interface_imports_no_encoder():
+    """base.py is what every encoder imports, so it imports none of them (the factory sits above both);
+    tests/test_architecture.py checks the package-wide layers and cycles."""
+    tree = ast.parse((REPO / "ucmr_policy/encoders/base.py").read_text())
+    imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
+    imported |= {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    assert imported and not {m for m in imported if m.startswith("ucmr_policy.encoders")}, imported

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from ucmr_policy.audio.labels import POUR_IN
+from ucmr_policy.constants import MACRO_ACTIONS, POUR_IN
 from ucmr_policy.envs.demonstrator import RandomExplorer, ScriptedPourer
-from ucmr_policy.envs.pouring_env import MACRO_ACTIONS, PouringEnv
+from ucmr_policy.envs.pouring_env import PouringEnv
 from ucmr_policy.envs.specs import CupSpec, SourceSpec
 
 
@@ -32,6 +32,12 @@ def test_continuous_mode_passes_check_env():
 
 @pytest.mark.parametrize("task", ["water", "quantitative", "sand"])
 def test_volume_is_conserved_over_random_rollouts(task):
+    """The sum is true by construction: `Volumes.transfer` adds to `in_target` or `spilled` exactly
+    what it takes from `remaining`. It guards against env code that moves volume outside `transfer`.
+
+    The bounds (nothing negative, the cup never above its capacity) and that something pours at all
+    are what the flow model and the env must earn.
+    """
     env = PouringEnv(task=task, action_mode="continuous", observe_pixels=False)
     for episode in range(3):
         env.reset(seed=episode)
@@ -50,6 +56,8 @@ def test_volume_is_conserved_over_random_rollouts(task):
 
 
 def test_discrete_macro_actions_conserve_volume_and_truncate_at_ten_steps():
+    """The volume sum is true by construction (see the random-rollout test); the audio length per
+    macro step and the truncation after ten steps are not."""
     env = PouringEnv(observe_pixels=False)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
@@ -73,6 +81,13 @@ def _tilt_at_flow_start(task: str) -> float:
 
 
 def test_sand_starts_to_flow_at_a_larger_tilt_than_water():
+    """Water's onset comes from the retention geometry: 300 ml in the 462 ml source reach the lip at
+    about 50 deg (pi R^2 (H - R tan theta) = 300 ml).
+
+    The sand gap is true by construction: `flow.effective_tilt` subtracts the fixed 33 deg repose
+    angle, so sand's onset is water's plus about 33 deg. It guards against the env
+    pouring sand without the repose angle (or with the wrong material).
+    """
     water, sand = _tilt_at_flow_start("water"), _tilt_at_flow_start("sand")
     assert 40 < water < 60
     assert sand > water + 25  # the angle of repose (~33 deg) must be overcome first
@@ -205,6 +220,8 @@ def test_non_positive_sizes_and_volumes_are_rejected():
 
 
 def test_custom_cup_geometry_is_used():
+    """The target is 40 % of the capacity by construction (`TaskSpec.target_ml`); both checks guard
+    against the env keeping a named cup instead of the one passed in."""
     cup = CupSpec("jam_jar", radius_m=0.04, height_m=0.06, rgba=(0.8, 0.3, 0.6, 1.0))
     env = PouringEnv(cup=cup, observe_pixels=False)
     _, info = env.reset(seed=0)

@@ -20,9 +20,7 @@ mixup:
   mode: blend
   task_weight_min: 0.5
   task_weight_max: 0.7
-dataset:
-  holdout_fraction: 0.2
-  synthetic_cfg:
-    image_size: 64
+holdout:
+  fraction: 0.2              # whole episodes per performer, stratified by audio class
 eval_every: 5
 output_dir: outputs/encoder_cpu

@@ -2,8 +2,10 @@
 # Net1 200 ConLoss epochs, Net2 200 CroMLoss epochs, Net3 100 + 100; three seeds. Needs a GPU.
 #   python -m data_tools.collect --config_path recipes/configs/data_paper.yaml --tasks '[water]'
 #   python recipes/table1.py --config_path recipes/configs/table1_paper.yaml
+train: !include encoder_paper.yaml
+dataset:
+  root: outputs/datasets/paper/water
 scale: paper
-dataset_root: outputs/datasets/paper/water
 con_epochs: 100
 crom_epochs: 100
 seeds: [0, 1, 2]

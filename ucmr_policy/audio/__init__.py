@@ -1,4 +1,10 @@
-"""Audio of the pouring task: labels, physics-driven synthesis, and formant features."""
+"""Audio of the pouring task, from the simulated flow to the labels the encoder learns from.
+
+`synthesis` turns each control tick's flow into one window of sound, `formants` describes a window
+by its resonances, `labeler` names windows noise / pour-in / pour-out from those features alone (no
+ground truth), and `labels` gives the simulator's ground truth of a window, used only to evaluate
+the labeler. The three categories are contract constants (`ucmr_policy.constants`).
+"""
 
 from ucmr_policy.audio.formants import (
     FORMANT_FEATURE_NAMES,
@@ -6,8 +12,9 @@ from ucmr_policy.audio.formants import (
     formant_features,
     formant_features_batch,
 )
-from ucmr_policy.audio.labels import LABEL_NAMES, NOISE, POUR_IN, POUR_OUT, label_from_flows
+from ucmr_policy.audio.labels import label_from_flows
 from ucmr_policy.audio.synthesis import AudioConfig, PouringSynth, TickAcoustics
+from ucmr_policy.constants import LABEL_NAMES, NOISE, POUR_IN, POUR_OUT
 
 __all__ = [
     "FORMANT_FEATURE_NAMES",

@@ -1,4 +1,4 @@
-"""Formant features of short audio windows (paper §3.1, Fig. 3; notes/simulation.md §4).
+"""Formant features of short audio windows (paper §3.1, Fig. 3; the sound: docs/simulation.md, "Sound").
 
 Formants are the spectral regions where a resonant cavity concentrates energy; for a pour into a
 cup they are the air-column modes, which rise as the cup fills. Features per window:

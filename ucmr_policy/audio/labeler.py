@@ -13,6 +13,7 @@ dataset's own windows and name the clusters by physics, not by people:
    episode, averaged over episodes); a stream on the table has no air column, so nothing climbs.
    Climbing clusters are pour-in, the others pour-out. A cluster too small to judge in any episode
    takes the name of the nearest judged one.
+4. a fit that calls every window the same class is refused: it has found nothing to learn from.
 
 Prediction needs no episode context (one window is enough), so the same fitted labeler labels a
 simulated set, a converted phone video or live audio. It saves as plain JSON numbers, no pickle.
@@ -27,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from ucmr_policy.audio.formants import FORMANT_FEATURE_NAMES, SILENCE_DB
-from ucmr_policy.audio.labels import LABEL_NAMES, NOISE, POUR_IN, POUR_OUT
+from ucmr_policy.constants import LABEL_NAMES, NOISE, POUR_IN, POUR_OUT
 
 LABELER_VERSION = 1
 
@@ -123,114 +124,86 @@ class AudioLabeler:
         config: LabelerConfig | None = None,
         feature_names: tuple[str, ...] = FORMANT_FEATURE_NAMES,
     ) -> AudioLabeler:
-        """Fit on (N, F) formant features of whole episodes; no labels are used."""
-        from sklearn.mixture import GaussianMixture  # fit-time only; prediction is plain numpy
+        """Fit on (N, F) formant features of whole episodes; no labels are used.
 
+        The steps are those of the module docstring: split quiet from loud by energy, cluster the
+        loud windows, name each cluster by whether its f1 climbs, and refuse a single-class result.
+        """
         config = config or LabelerConfig()
         feature_names = tuple(feature_names)
         features = _check_features(features, feature_names)
-        episode_index = np.asarray(episode_index).reshape(-1)
-        frame_index = np.asarray(frame_index).reshape(-1)
-        if not (len(episode_index) == len(frame_index) == len(features)):
-            raise LabelerError(
-                f"features ({len(features)}), episode_index ({len(episode_index)}) and "
-                f"frame_index ({len(frame_index)}) must have one entry per window"
-            )
+        episode_index, frame_index = _check_window_indices(len(features), episode_index, frame_index)
         energy = features[:, feature_names.index("energy_db")]
-        audible = energy > SILENCE_DB + 1e-3  # digital silence (a reset frame) is noise by definition
-        if audible.sum() < 2 * config.min_loud_windows:
-            raise LabelerError(f"too few audible windows to fit a labeler ({int(audible.sum())})")
-        threshold = _otsu(energy[audible])
-        quiet_e, loud_e = energy[audible & (energy <= threshold)], energy[energy > threshold]
-        gap = float(np.median(loud_e) - np.median(quiet_e)) if len(loud_e) and len(quiet_e) else 0.0
-        if len(loud_e) < config.min_loud_windows or gap < config.min_loud_gap_db:
-            raise LabelerError(
-                "single-class audio: every window sounds alike (no loud pouring windows stand out from "
-                f"the background: {len(loud_e)} loud windows, median gap {gap:.1f} dB < "
-                f"{config.min_loud_gap_db} dB), so the labeler cannot find noise / pour-in / pour-out. "
-                "Fit it on a dataset that contains pours, then apply it with --labeler_path"
-            )
+        threshold, gap = _split_quiet_loud(energy, config)
         loud = energy > threshold
         x = _transform(features[loud], config.cluster_features, feature_names)
         mean, scale = x.mean(axis=0), x.std(axis=0) + 1e-6
         z = (x - mean) / scale
-        best = None
-        for k in range(1, min(config.max_loud_components, len(z) // config.min_loud_windows) + 1):
-            gmm = GaussianMixture(k, covariance_type="diag", random_state=config.seed, n_init=2, reg_covar=1e-4).fit(z)
-            bic = gmm.bic(z)
-            if best is None or bic < best[0]:
-                best = (bic, gmm)
-        gmm = best[1]
+        mixture = _cluster_loud_windows(z, config)
         labeler = cls(
             sample_rate=int(sample_rate),
             energy_threshold_db=threshold,
             cluster_features=config.cluster_features,
             mean=mean.tolist(),
             scale=scale.tolist(),
-            weights=gmm.weights_.tolist(),
-            means=gmm.means_.tolist(),
-            variances=gmm.covariances_.tolist(),
-            component_labels=[POUR_OUT] * gmm.n_components,
+            weights=mixture.weights_.tolist(),
+            means=mixture.means_.tolist(),
+            variances=mixture.covariances_.tolist(),
+            component_labels=[POUR_OUT] * mixture.n_components,  # placeholder until named by climb below
             feature_names=feature_names,
         )
-        component = labeler._components(z)
-        f1 = features[loud, feature_names.index("f1")]
-        eps, frames = episode_index[loud], frame_index[loud]
-        scores, zs, support = [], [], []
-        for k in range(gmm.n_components):
-            score, z_k, n_eps = _climb_score(
-                f1[component == k],
-                eps[component == k],
-                frames[component == k],
-                config.min_windows_per_episode,
-            )
-            scores.append(score)
-            zs.append(z_k)
-            support.append(n_eps)
-        judged = [k for k in range(gmm.n_components) if support[k] > 0]
-        if not judged:
-            raise LabelerError(
-                "cannot name the loud clusters: no episode has "
-                f"{config.min_windows_per_episode} loud windows with a resonance"
-            )
-        names = []
-        for k in range(gmm.n_components):
-            if support[k] == 0:  # too small to judge: take the nearest judged cluster's name
-                dist = [np.linalg.norm(np.subtract(gmm.means_[k], gmm.means_[j])) for j in judged]
-                k_ref = judged[int(np.argmin(dist))]
-            else:
-                k_ref = k
-            climbs = scores[k_ref] >= config.climb_threshold and zs[k_ref] >= config.climb_min_z
-            names.append(POUR_IN if climbs else POUR_OUT)
-        labeler.component_labels = names
-        labels = labeler.predict(features)
-        counts = np.bincount(labels, minlength=len(LABEL_NAMES))
-        labeler.report = {
-            "n_windows": int(len(features)),
-            "n_episodes": int(len(np.unique(episode_index))),
-            "energy_threshold_db": threshold,
-            "loud_quiet_gap_db": gap,
+        evidence = _climb_evidence(
+            features[loud, feature_names.index("f1")],
+            episode_index[loud],
+            frame_index[loud],
+            labeler._components(z),
+            mixture.n_components,
+            config.min_windows_per_episode,
+        )
+        labeler.component_labels = _name_clusters_by_climb(evidence, mixture.means_, config)
+        counts = np.bincount(labeler.predict(features), minlength=len(LABEL_NAMES))
+        _refuse_single_class(counts)
+        labeler.report = labeler._fit_report(
+            n_windows=len(features),
+            n_episodes=len(np.unique(episode_index)),
+            loud_quiet_gap_db=gap,
+            evidence=evidence,
+            counts=counts,
+            config=config,
+        )
+        return labeler
+
+    def _fit_report(
+        self,
+        *,
+        n_windows: int,
+        n_episodes: int,
+        loud_quiet_gap_db: float,
+        evidence: list[ClimbEvidence],
+        counts: np.ndarray,
+        config: LabelerConfig,
+    ) -> dict:
+        """What the fit saw and decided, saved with the labeler so a dataset explains its labels."""
+        centres = np.asarray(self.means) * np.asarray(self.scale) + np.asarray(self.mean)
+        return {
+            "n_windows": int(n_windows),
+            "n_episodes": int(n_episodes),
+            "energy_threshold_db": self.energy_threshold_db,
+            "loud_quiet_gap_db": loud_quiet_gap_db,
             "components": [
                 {
-                    "weight": float(gmm.weights_[k]),
-                    "climb_score": scores[k],
-                    "climb_z": zs[k],
-                    "episodes_judged": support[k],
-                    "label": LABEL_NAMES[names[k]],
-                    "mean_features": dict(
-                        zip(config.cluster_features, (gmm.means_[k] * scale + mean).tolist(), strict=True)
-                    ),
+                    "weight": float(self.weights[k]),
+                    "climb_score": evidence[k].score,
+                    "climb_z": evidence[k].z,
+                    "episodes_judged": evidence[k].episodes,
+                    "label": LABEL_NAMES[self.component_labels[k]],
+                    "mean_features": dict(zip(self.cluster_features, centres[k].tolist(), strict=True)),
                 }
-                for k in range(gmm.n_components)
+                for k in range(len(self.weights))
             ],
             "label_counts": {LABEL_NAMES[i]: int(c) for i, c in enumerate(counts)},
             "config": asdict(config),
         }
-        if np.count_nonzero(counts) < 2:
-            raise LabelerError(
-                f"single-class label set: the fitted labeler calls every window '{LABEL_NAMES[int(np.argmax(counts))]}'"
-            )
-        return labeler
 
     # ------------------------------------------------------------------ prediction
     def _components(self, z: np.ndarray) -> np.ndarray:
@@ -299,6 +272,111 @@ def _check_features(features: np.ndarray, feature_names: tuple[str, ...]) -> np.
     if not np.all(np.isfinite(features)):
         raise LabelerError("formant features contain NaN or inf")
     return features
+
+
+def _check_window_indices(
+    n_windows: int, episode_index: np.ndarray, frame_index: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    episode_index = np.asarray(episode_index).reshape(-1)
+    frame_index = np.asarray(frame_index).reshape(-1)
+    if not (len(episode_index) == len(frame_index) == n_windows):
+        raise LabelerError(
+            f"features ({n_windows}), episode_index ({len(episode_index)}) and "
+            f"frame_index ({len(frame_index)}) must have one entry per window"
+        )
+    return episode_index, frame_index
+
+
+def _split_quiet_loud(energy: np.ndarray, config: LabelerConfig) -> tuple[float, float]:
+    """Step 1: the energy threshold (dB) above which a window is loud, and the loud-quiet median gap.
+
+    Raises when the audible windows do not fall into two clearly separate energy modes: then the
+    set holds no pouring, and any split would invent classes.
+    """
+    audible = energy > SILENCE_DB + 1e-3  # digital silence (a reset frame) is noise by definition
+    if audible.sum() < 2 * config.min_loud_windows:
+        raise LabelerError(f"too few audible windows to fit a labeler ({int(audible.sum())})")
+    threshold = _otsu(energy[audible])
+    quiet_e, loud_e = energy[audible & (energy <= threshold)], energy[energy > threshold]
+    gap = float(np.median(loud_e) - np.median(quiet_e)) if len(loud_e) and len(quiet_e) else 0.0
+    if len(loud_e) < config.min_loud_windows or gap < config.min_loud_gap_db:
+        raise LabelerError(
+            "single-class audio: every window sounds alike (no loud pouring windows stand out from "
+            f"the background: {len(loud_e)} loud windows, median gap {gap:.1f} dB < "
+            f"{config.min_loud_gap_db} dB), so the labeler cannot find noise / pour-in / pour-out. "
+            "Fit it on a dataset that contains pours, then apply it with --labeler_path"
+        )
+    return threshold, gap
+
+
+def _cluster_loud_windows(z: np.ndarray, config: LabelerConfig):
+    """Step 2: the diagonal Gaussian mixture of the standardised loud windows with the lowest BIC."""
+    from sklearn.mixture import GaussianMixture  # fit-time only; prediction is plain numpy
+
+    best = None
+    for k in range(1, min(config.max_loud_components, len(z) // config.min_loud_windows) + 1):
+        gmm = GaussianMixture(k, covariance_type="diag", random_state=config.seed, n_init=2, reg_covar=1e-4).fit(z)
+        bic = gmm.bic(z)
+        if best is None or bic < best[0]:
+            best = (bic, gmm)
+    return best[1]
+
+
+@dataclass(frozen=True)
+class ClimbEvidence:
+    """How consistently one cluster's f1 rises with time inside episodes (see `_climb_score`)."""
+
+    score: float  # mean Spearman r of f1 with the frame index
+    z: float  # the episodes' combined evidence
+    episodes: int  # episodes with enough windows of the cluster to judge; 0: too small to judge
+
+
+def _climb_evidence(
+    f1: np.ndarray,
+    episodes: np.ndarray,
+    frames: np.ndarray,
+    component: np.ndarray,
+    n_components: int,
+    min_windows: int,
+) -> list[ClimbEvidence]:
+    """Step 3a: the climb evidence of each mixture component, from its loud windows."""
+    evidence = []
+    for k in range(n_components):
+        mine = component == k
+        evidence.append(ClimbEvidence(*_climb_score(f1[mine], episodes[mine], frames[mine], min_windows)))
+    return evidence
+
+
+def _name_clusters_by_climb(
+    evidence: list[ClimbEvidence], component_means: np.ndarray, config: LabelerConfig
+) -> list[int]:
+    """Step 3b: POUR_IN for a component whose f1 climbs, POUR_OUT otherwise.
+
+    A component too small to judge takes the name of the nearest judged one (in standardised
+    feature space); when no component can be judged the clusters cannot be named at all.
+    """
+    judged = [k for k, ev in enumerate(evidence) if ev.episodes > 0]
+    if not judged:
+        raise LabelerError(
+            "cannot name the loud clusters: no episode has "
+            f"{config.min_windows_per_episode} loud windows with a resonance"
+        )
+    names = []
+    for k, ev in enumerate(evidence):
+        if ev.episodes == 0:
+            dist = [np.linalg.norm(np.subtract(component_means[k], component_means[j])) for j in judged]
+            ev = evidence[judged[int(np.argmin(dist))]]
+        climbs = ev.score >= config.climb_threshold and ev.z >= config.climb_min_z
+        names.append(POUR_IN if climbs else POUR_OUT)
+    return names
+
+
+def _refuse_single_class(counts: np.ndarray) -> None:
+    """Step 4: a labeling that puts every window in one class has found nothing to learn from."""
+    if np.count_nonzero(counts) < 2:
+        raise LabelerError(
+            f"single-class label set: the fitted labeler calls every window '{LABEL_NAMES[int(np.argmax(counts))]}'"
+        )
 
 
 def _climb_score(

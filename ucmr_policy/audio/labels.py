@@ -1,9 +1,14 @@
-"""The three audio categories of the paper (§3.1): one definition for labeler, env and datasets."""
+"""Ground truth of the three audio categories (paper §3.1), from where the simulated stream landed.
+
+The categories themselves (NOISE, POUR_IN, POUR_OUT, LABEL_NAMES) are contract constants, defined in
+`ucmr_policy.constants` and re-exported here for the audio package's users.
+"""
 
 from __future__ import annotations
 
-NOISE, POUR_IN, POUR_OUT = 0, 1, 2
-LABEL_NAMES = ("noise", "pour_in", "pour_out")
+from ucmr_policy.constants import LABEL_NAMES, NOISE, POUR_IN, POUR_OUT
+
+__all__ = ["FLOW_LABEL_THRESHOLD_ML_S", "LABEL_NAMES", "NOISE", "POUR_IN", "POUR_OUT", "label_from_flows"]
 
 # A window counts as pouring once this much liquid per second lands somewhere (ml/s).
 FLOW_LABEL_THRESHOLD_ML_S = 0.5

@@ -1,4 +1,4 @@
-"""Procedural pouring audio driven by the simulation's physics (docs: notes/simulation.md §3).
+"""Procedural pouring audio driven by the simulation's physics (docs/simulation.md, "Sound").
 
 Every 50 ms control tick the simulator reports what the stream did (`TickAcoustics`);
 `PouringSynth.render` turns that into audio whose category (noise / pour-in / pour-out) is
@@ -16,21 +16,24 @@ audible and measurable, because each category comes from a different physical so
 Filter states, bubble tails, grain tails and oscillator phases carry over between ticks, so
 consecutive renders join without clicks; one `np.random.Generator` drives everything, so the
 same seed and tick sequence give bit-identical audio. Work per tick is a few dozen numpy calls
-and no per-sample Python: on the 2-core dev VM a 50 ms tick at 48 kHz costs ~0.05-0.1 ms when
-idle or spilling and ~0.2-0.35 ms while filling (bubbles and the re-tuned resonator dominate).
+and no per-sample Python; silent sources cost nothing (no calls, no random draws). On the 2-core
+dev VM a 50 ms tick at 48 kHz costs ~0.04 ms with only the motor sounding, ~0.06 ms spilling and
+~0.15 ms while filling (the re-tuned resonator and the bubbles dominate): per-call costs, not
+samples, set the price, so the code keeps the number of numpy calls down.
 """
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass, fields
 
 import numpy as np
 import scipy.signal
+from scipy.signal._sigtools import _linear_filter
 
+from ucmr_policy.constants import DEFAULT_SAMPLE_RATE, MATERIAL_NAMES
 from ucmr_policy.physics import air_column_resonances
-
-MATERIALS = ("water", "sand")
 
 # Minnaert: f = sqrt(3 gamma P0 / rho) / (2 pi r) with gamma = 1.4, P0 = 101.3 kPa,
 # rho = 1000 kg/m^3 gives f * r = 3.28 Hz m; 3.29 is the usual rounded value.
@@ -39,7 +42,7 @@ MINNAERT_HZ_M = 3.29
 BUBBLE_DAMPING_LINEAR = 0.13
 BUBBLE_DAMPING_POWER = 0.0072
 
-CALIBRATION_RATE_HZ = 48_000  # the levels in AudioConfig were calibrated at this rate
+CALIBRATION_RATE_HZ = DEFAULT_SAMPLE_RATE  # the levels in AudioConfig were calibrated at this rate
 _UNIFORM_TO_UNIT_VARIANCE = math.sqrt(12.0)  # uniform on [-0.5, 0.5) has variance 1/12
 _SILENT = 1e-10  # a filter state below this (about -200 dBFS) is treated as rung out
 
@@ -54,7 +57,7 @@ class AudioConfig:
     -60 dBFS and the motor near -50 dBFS at 1 rad/s: noise is far quieter than any pour.
     """
 
-    sample_rate: int = 48_000
+    sample_rate: int = DEFAULT_SAMPLE_RATE
 
     # Background: the "noise" class.
     room_noise_level: float = 1e-3  # RMS, -60 dBFS: a quiet lab
@@ -158,7 +161,7 @@ class AudioConfig:
 class TickAcoustics:
     """What the physics did during one interval (the simulator fills this every 50 ms tick)."""
 
-    duration_s: float  # usually 0.05
+    duration_s: float  # usually constants.TICK_S
     material: str  # "water" | "sand"
     flow_in_ml_s: float  # stream rate landing inside the target cup
     flow_out_ml_s: float  # stream rate landing on the table (spill)
@@ -170,10 +173,12 @@ class TickAcoustics:
 
     def __post_init__(self) -> None:
         # Checked once here so render() can trust every field (and a bad value names itself).
-        if self.material not in MATERIALS:
-            raise ValueError(f"TickAcoustics.material must be one of {MATERIALS}, got {self.material!r}")
+        if self.material not in MATERIAL_NAMES:
+            raise ValueError(f"TickAcoustics.material must be one of {MATERIAL_NAMES}, got {self.material!r}")
         for name in _TICK_NUMBERS:
             value = getattr(self, name)
+            if type(value) is float and 0.0 < value < math.inf:  # the common case, checked cheaply
+                continue
             if not isinstance(value, (int, float, np.integer, np.floating)) or not math.isfinite(value):
                 raise ValueError(f"TickAcoustics.{name} must be a finite number, got {value!r}")
             if value < 0 or (value == 0 and name in _TICK_POSITIVE):
@@ -188,17 +193,24 @@ _TICK_NUMBERS = (
 _TICK_POSITIVE = frozenset({"duration_s", "cup_radius_m"})
 
 
-def _ramp(previous: float, target: float, n: int, shape: np.ndarray) -> float | np.ndarray:
-    """Gain envelope for one tick: `previous` slides to `target` along `shape` (0 -> 1).
+def _iir(b: np.ndarray, a: np.ndarray, x: np.ndarray, zi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`scipy.signal.lfilter(b, a, x, zi=zi)` for 1-d float64 arrays: the kernel lfilter itself calls.
 
-    Returns a scalar when nothing changes, which keeps the common steady-state case cheap.
+    lfilter's array-API dispatch costs more than filtering a 50 ms tick (~6 us against ~5 us on the
+    dev VM, two or three calls a tick); the arithmetic, and so the output, is the same.
     """
+    return _linear_filter(b, a, x, -1, zi)
+
+
+def _apply_ramp(x: np.ndarray, previous: float, target: float, shape: np.ndarray) -> None:
+    """Multiply `x` in place by a gain that slides from `previous` to `target` along `shape` (0 -> 1),
+    then holds `target`: level changes between ticks never click."""
     if previous == target:
-        return target
-    envelope = np.full(n, target)
-    m = min(shape.size, n)
-    envelope[:m] = previous + (target - previous) * shape[:m]
-    return envelope
+        x *= target
+        return
+    m = min(shape.size, x.size)
+    x[:m] *= previous + (target - previous) * shape[:m]
+    x[m:] *= target
 
 
 class _BubbleBank:
@@ -207,6 +219,8 @@ class _BubbleBank:
     The bank holds pre-rendered waveforms for every (radius, amplitude level); a tick adds its
     Poisson arrivals by slicing (a loop over bubbles, not samples), scales them by the tick's
     gain in one multiply, and keeps the part that rings past the tick end for the next tick.
+    Each bubble's onset, radius and level come from one uniform draw each, all in one call: a
+    tick has a handful of bubbles, so per-call costs, not samples, dominate.
     """
 
     def __init__(self, config: AudioConfig) -> None:
@@ -226,13 +240,12 @@ class _BubbleBank:
             for waveform, length in zip(waveforms, lengths.tolist(), strict=True)
             for level in self._levels
         ]  # index = radius_index * n_levels + level_index
-        self.lengths = np.repeat(lengths, self._levels.size)
-        self.max_length = int(lengths.max())
+        self._lengths = np.repeat(lengths, self._levels.size).tolist()
         # Bank radii are log-spaced, so density r^-alpha per unit r is r^(1 - alpha) per entry.
         weights = radii ** (1.0 - config.bubble_size_exponent)
         weights[f0 > config.max_resonance_fraction * fs / 2] = 0.0  # too high for this rate
         self._audible = bool(weights.sum() > 0)
-        self._cumulative = np.cumsum(weights) / max(weights.sum(), 1e-300)
+        self._cumulative = (np.cumsum(weights) / max(weights.sum(), 1e-300)).tolist()
         self.reset()
 
     def reset(self) -> None:
@@ -247,18 +260,23 @@ class _BubbleBank:
         count = count if self._audible else 0
         if count == 0 and not self.ringing:
             return None
-        buffer = np.zeros(n + self.max_length)
         end = self._tail.size
+        bubbles = []  # (start, stop, waveform index)
         if count:
-            starts = rng.integers(0, n, count)
-            radius_index = np.searchsorted(self._cumulative, rng.random(count), side="right")
-            which = radius_index * self._levels.size + rng.integers(0, self._levels.size, count)
-            stops = starts + self.lengths[which]
-            end = max(end, int(stops.max()))
+            onsets, sizes, strengths = rng.random((3, count)).tolist()
+            last_radius, n_levels = len(self._cumulative) - 1, self._levels.size
+            for onset, size, strength in zip(onsets, sizes, strengths, strict=True):
+                radius = min(bisect.bisect_right(self._cumulative, size), last_radius)  # inverse CDF
+                index = radius * n_levels + int(strength * n_levels)
+                start = int(onset * n)
+                bubbles.append((start, start + self._lengths[index], index))
+            end = max(end, max(stop for _, stop, _ in bubbles))
+        buffer = np.zeros(max(end, n))
+        if bubbles:
             waveforms = self.waveforms
-            for start, stop, index in zip(starts.tolist(), stops.tolist(), which.tolist(), strict=True):
+            for start, stop, index in bubbles:
                 buffer[start:stop] += waveforms[index]
-            buffer *= gain
+            buffer[:end] *= gain  # the rest is silent
         buffer[: self._tail.size] += self._tail
         self._tail = buffer[n:end]
         return buffer[:n]
@@ -322,44 +340,50 @@ class _AirColumnResonator:
 
     @property
     def ringing(self) -> bool:
-        return bool(np.abs(self._recent).max() > _SILENT)
+        return max(map(abs, self._recent.tolist())) > _SILENT
 
     def process(
         self, x: np.ndarray, modes_start_hz: np.ndarray, modes_end_hz: np.ndarray, q: tuple[float, ...]
     ) -> np.ndarray:
         # The coefficients are a dozen scalars: plain Python floats beat numpy calls on them.
-        n, order, fs = x.size, self._order, self._fs
+        n, order = x.size, self._order
         blocks = min(self._blocks, n)
-        inverse_start = [1.0 / f for f in modes_start_hz.tolist()]
-        inverse_end = [1.0 / f for f in modes_end_hz.tolist()]
+        periods = list(zip([1.0 / f for f in modes_start_hz.tolist()], [1.0 / f for f in modes_end_hz.tolist()], q))
         y = np.empty(n)
         for block in range(blocks):
             # 1/f_k is linear in the air column length, so interpolating periods is exact for a
             # column that changes linearly during the tick.
-            position = (block + 0.5) / blocks
-            denominator = [1.0]
-            for inv_start, inv_end, mode_q in zip(inverse_start, inverse_end, q, strict=True):
-                freq = 1.0 / ((1 - position) * inv_start + position * inv_end)
-                if freq > self._max_hz:  # not representable at this sample rate: no pole
-                    continue
-                radius = math.exp(-math.pi * freq / (mode_q * fs))
-                b1 = -2.0 * radius * math.cos(2.0 * math.pi * freq / fs)
-                b2 = radius * radius
-                product = denominator + [0.0, 0.0]  # multiply by (1 + b1 z^-1 + b2 z^-2)
-                for i, coefficient in enumerate(denominator):
-                    product[i + 1] += coefficient * b1
-                    product[i + 2] += coefficient * b2
-                denominator = product
-            a = np.zeros(order + 1)
-            a[: len(denominator)] = denominator  # fixed order, so the state keeps its meaning
+            a = self._denominator(periods, (block + 0.5) / blocks)
             # Transposed-direct-form state that continues the past outputs under the new a:
             # zi[k] = -sum_j a[k + 1 + j] y[-1 - j].
-            zi = -np.convolve(a[1:], self._recent)[order - 1 :]
+            denominator = np.array(a)
+            zi = np.convolve(denominator[1:], self._recent)[order - 1 :]
+            np.negative(zi, out=zi)
             lo, hi = n * block // blocks, n * (block + 1) // blocks
-            gain = [sum(denominator)]  # unity gain at DC
-            y[lo:hi], _ = scipy.signal.lfilter(gain, a, x[lo:hi], zi=zi)
-            self._recent = np.concatenate((self._recent, y[lo:hi]))[-order:]
+            y[lo:hi], _ = _iir(np.array([sum(a)]), denominator, x[lo:hi], zi)  # unity gain at DC
+            if hi - lo >= order:
+                self._recent = y[hi - order : hi].copy()
+            else:
+                self._recent = np.concatenate((self._recent, y[lo:hi]))[-order:]
         return y
+
+    def _denominator(self, periods: list[tuple[float, float, float]], position: float) -> list[float]:
+        """1 + a_1 z^-1 + ... of the cascade `position` (0..1) through the tick, zero-padded to the order.
+
+        The order stays fixed when a mode is dropped, so the filter state keeps its meaning.
+        """
+        fs = self._fs
+        denominator = [1.0]
+        for period_start, period_end, mode_q in periods:
+            freq = 1.0 / ((1 - position) * period_start + position * period_end)
+            if freq > self._max_hz:  # not representable at this sample rate: no pole
+                continue
+            radius = math.exp(-math.pi * freq / (mode_q * fs))
+            b1 = -2.0 * radius * math.cos(2.0 * math.pi * freq / fs)
+            b2 = radius * radius
+            padded = [0.0, 0.0, *denominator, 0.0, 0.0]  # multiply by (1 + b1 z^-1 + b2 z^-2)
+            denominator = [padded[i + 2] + b1 * padded[i + 1] + b2 * padded[i] for i in range(len(denominator) + 2)]
+        return denominator + [0.0] * (self._order + 1 - len(denominator))
 
 
 class _FixedFilter:
@@ -374,10 +398,10 @@ class _FixedFilter:
 
     @property
     def ringing(self) -> bool:
-        return bool(np.abs(self._zi).max() > _SILENT)
+        return max(map(abs, self._zi.tolist())) > _SILENT
 
     def process(self, x: np.ndarray) -> np.ndarray:
-        y, self._zi = scipy.signal.lfilter(self._b, self._a, x, zi=self._zi)
+        y, self._zi = _iir(self._b, self._a, x, self._zi)
         return y
 
 
@@ -416,6 +440,8 @@ class PouringSynth:
         self._hum_step = 2 * np.pi * config.motor_hum_hz / fs
         self._hum_amplitude = math.sqrt(2 * config.motor_hum_fraction)  # unit-RMS tone mix
         self._whine_amplitude = math.sqrt(2 * (1 - config.motor_hum_fraction))
+        self._tone_cache = (np.zeros(0, np.float32),) * 4
+        self._modes_key, self._modes = None, np.zeros(0)
         self.reset(rng)
 
     def reset(self, rng: np.random.Generator) -> None:
@@ -443,7 +469,8 @@ class PouringSynth:
         self._add_motor(out, tick.joint_speed_rad_s)
         self._add_pour_in(out, tick)
         self._add_pour_out(out, tick)
-        np.clip(out, -1.0, 1.0, out=out)
+        np.minimum(out, 1.0, out=out)  # clip, without np.clip's Python-level dispatch
+        np.maximum(out, -1.0, out=out)
         return out.astype(np.float32)
 
     # -- sources -------------------------------------------------------------------------------
@@ -470,33 +497,60 @@ class PouringSynth:
     def _add_motor(self, out: np.ndarray, joint_speed: float) -> None:
         """Hum at a fixed pitch plus gear whine whose pitch follows the joint speed.
 
-        Both are proportional to speed, and phases carry over, so the tones never click. The
-        sines run in float32 (10x faster; in a 50 ms tick phases stay below ~50 rad: error < 1e-5).
+        Both are proportional to speed, and phases carry over, so the tones never click. A speed
+        change is ramped over `gain_ramp_s` like every gain here; the whine's pitch glides along.
+        Along the ramp `r` the speed is s_prev + (s - s_prev) r, so the level and the whine's
+        phase are the steady ones plus (s_prev - s) times a fixed curve: (1 - r) for the level, its
+        running sum for the phase (precomputed per tick length). The sines run in float32 (10x
+        faster; phases stay below a few hundred rad within a tick: error < 1e-4 rad).
         """
         config = self.config
         n = out.size
-        speed = _ramp(self._joint_speed, joint_speed, n, self._ramp_shape)
-        self._joint_speed = joint_speed
-        if joint_speed == 0 and np.max(speed) == 0:
+        previous, self._joint_speed = self._joint_speed, joint_speed
+        if joint_speed == 0 and previous == 0:  # speeds are >= 0: silent all tick
             return
-        steps = np.arange(1, n + 1, dtype=np.float32)
-        tones = np.sin(steps * np.float32(self._hum_step) + np.float32(self._hum_phase))
-        tones *= np.float32(self._hum_amplitude)
+        steps, hum_advance, ramp_rest, ramp_lag = self._tone_tables(n)
+        tones = hum_advance + np.float32(self._hum_phase)
+        np.sin(tones, out=tones)
         self._hum_phase = (self._hum_phase + n * self._hum_step) % (2 * np.pi)
+
         to_step = 2 * np.pi / config.sample_rate
-        if np.ndim(speed):  # the pitch glides with the speed ramp
-            whine_steps = to_step * (config.motor_whine_base_hz + config.motor_whine_hz_per_rad_s * speed)
-            whine_phase = np.cumsum(whine_steps)
-            last_phase = float(whine_phase[-1])
-            whine_phase = whine_phase.astype(np.float32)
+        step_now = to_step * (config.motor_whine_base_hz + config.motor_whine_hz_per_rad_s * joint_speed)
+        step_lag = to_step * config.motor_whine_hz_per_rad_s * (previous - joint_speed)  # times ramp_lag
+        whine = steps * np.float32(step_now)
+        if step_lag:
+            whine += np.float32(step_lag) * ramp_lag
+        whine += np.float32(self._whine_phase)
+        self._whine_phase = (self._whine_phase + n * step_now + step_lag * float(ramp_lag[-1])) % (2 * np.pi)
+        np.sin(whine, out=whine)
+        # level * (hum_amplitude sin(hum) + whine_amplitude sin(whine)), hum_amplitude in the level
+        if self._whine_amplitude != self._hum_amplitude:
+            whine *= np.float32(self._whine_amplitude / self._hum_amplitude)
+        tones += whine
+        level = config.motor_noise_per_rad_s * self._hum_amplitude
+        if previous == joint_speed:
+            tones *= np.float32(level * joint_speed)
         else:
-            whine_step = to_step * (config.motor_whine_base_hz + config.motor_whine_hz_per_rad_s * speed)
-            whine_phase = steps * np.float32(whine_step)
-            last_phase = n * whine_step
-        whine_phase += np.float32(self._whine_phase)
-        self._whine_phase = (self._whine_phase + last_phase) % (2 * np.pi)
-        tones += np.float32(self._whine_amplitude) * np.sin(whine_phase)
-        out += tones * (config.motor_noise_per_rad_s * speed)
+            envelope = np.float32(level * (previous - joint_speed)) * ramp_rest
+            envelope += np.float32(level * joint_speed)
+            tones *= envelope
+        out += tones
+
+    def _tone_tables(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Float32 curves of one tick, cached per tick length: sample numbers 1..n, the hum's phase
+        at each, what is left of a gain ramp (1 - r, then 0) and its running sum."""
+        if self._tone_cache[0].size != n:
+            steps = np.arange(1, n + 1, dtype=np.float32)
+            rest = np.zeros(n)
+            m = min(self._ramp_shape.size, n)
+            rest[:m] = 1.0 - self._ramp_shape[:m]
+            self._tone_cache = (
+                steps,
+                steps * np.float32(self._hum_step),
+                rest.astype(np.float32),
+                np.cumsum(rest).astype(np.float32),
+            )
+        return self._tone_cache
 
     def _speed_gain(self, tick: TickAcoustics) -> float:
         config = self.config
@@ -507,9 +561,13 @@ class PouringSynth:
         """Impact noise + bubbles (water) or grains (sand), resonated by the cup's air column."""
         config, rng, n = self.config, self._rng, out.size
         flow = tick.flow_in_ml_s
+        if flow == 0 and not (
+            self._impact_noise_gain > 0 or self._bubbles.ringing or self._grains_in.ringing or self._resonator.ringing
+        ):
+            return  # nothing lands in the cup and nothing rings: silence, and no random draws
         water = tick.material == "water"
-        modes_start = air_column_resonances(tick.air_column_start_m, tick.cup_radius_m, config.n_modes)
-        modes_end = air_column_resonances(tick.air_column_end_m, tick.cup_radius_m, config.n_modes)
+        modes_start = self._air_column_modes(tick.air_column_start_m, tick.cup_radius_m)
+        modes_end = self._air_column_modes(tick.air_column_end_m, tick.cup_radius_m)
         # Resonated power grows with f1 (bandwidth f1/Q at constant peak gain): normalise it out
         # so that loudness follows the flow, not the fill.
         fill_gain = math.sqrt(2 * config.fill_compensation_hz / (modes_start[0] + modes_end[0]))
@@ -520,21 +578,28 @@ class PouringSynth:
         noise_gain = noise_gain * gain if water else 0.0
         if noise_gain > 0 or self._impact_noise_gain > 0:
             excitation = self._white(n)
-            excitation *= _ramp(self._impact_noise_gain, noise_gain, n, self._ramp_shape)
+            _apply_ramp(excitation, self._impact_noise_gain, noise_gain, self._ramp_shape)
         self._impact_noise_gain = noise_gain
 
         bubble_rate = min(config.bubbles_per_ml * flow, config.max_bubble_rate_hz) if water else 0.0
         count = int(rng.poisson(bubble_rate * tick.duration_s)) if bubble_rate > 0 else 0
         bubbles = self._bubbles.render(rng, n, count, config.bubble_level * gain)
         if bubbles is not None:
-            excitation = bubbles if excitation is None else excitation + bubbles
+            if excitation is None:
+                excitation = bubbles
+            else:
+                excitation += bubbles
 
         grain_rate = 0.0 if water else config.sand_grains_per_ml * flow
         count = int(rng.poisson(grain_rate * tick.duration_s)) if grain_rate > 0 else 0
         envelope = self._grains_in.envelope(rng, n, count, config.sand_grain_level * gain)
         if envelope is not None:
-            grains = self._white(n) * envelope
-            excitation = grains if excitation is None else excitation + grains
+            grains = self._white(n)
+            grains *= envelope
+            if excitation is None:
+                excitation = grains
+            else:
+                excitation += grains
 
         if excitation is None:
             if not self._resonator.ringing:
@@ -543,10 +608,21 @@ class PouringSynth:
         q = config.water_resonance_q if water else config.sand_resonance_q
         out += self._resonator.process(excitation, modes_start, modes_end, q)
 
+    def _air_column_modes(self, air_column_m: float, cup_radius_m: float) -> np.ndarray:
+        """`air_column_resonances`, reusing the last result: a tick's column starts where the last one ended."""
+        key = (air_column_m, cup_radius_m)
+        if key != self._modes_key:
+            self._modes_key, self._modes = key, air_column_resonances(air_column_m, cup_radius_m, self.config.n_modes)
+        return self._modes
+
     def _add_pour_out(self, out: np.ndarray, tick: TickAcoustics) -> None:
         """Stream on the table: a fixed splash band (water) or hiss (sand); no air column."""
         config, n = self.config, out.size
         flow = tick.flow_out_ml_s
+        if flow == 0 and not (
+            self._splash_gain > 0 or self._splash.ringing or self._grains_out.ringing or self._hiss.ringing
+        ):
+            return  # nothing lands on the table and nothing rings: silence, and no random draws
         gain = self._speed_gain(tick)
         water = tick.material == "water"
 
@@ -554,7 +630,7 @@ class PouringSynth:
         splash_gain = splash_gain * gain if water else 0.0
         if splash_gain > 0 or self._splash_gain > 0:
             splash = self._white(n)
-            splash *= _ramp(self._splash_gain, splash_gain, n, self._ramp_shape)
+            _apply_ramp(splash, self._splash_gain, splash_gain, self._ramp_shape)
             out += self._splash.process(splash)
         elif self._splash.ringing:
             out += self._splash.process(np.zeros(n))

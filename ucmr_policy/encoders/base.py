@@ -1,5 +1,7 @@
 """The one image-encoder interface every encoder (UCMR, ResNet50, simple CNN, later EC2 / R3M) shares.
 
+Encoders implement it here; `ucmr_policy.encoders.factory` builds them by name.
+
 Input contract of `ImageEncoder.forward(images)`:
   * shape (B, 3, H, W), channels first, RGB, any H and W (the encoder resizes to its own size);
   * dtype uint8 in [0, 255], or floating point in [0, 1];
@@ -8,8 +10,6 @@ A LeRobot frame (H, W, 3) uint8 is turned into this with `images_from_hwc`.
 """
 
 from __future__ import annotations
-
-from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -71,36 +71,3 @@ class ImageEncoder(nn.Module):
     def gradcam_layer(self) -> nn.Module:
         """The spatial feature map Grad-CAM visualises (the last conv stage)."""
         raise NotImplementedError
-
-
-_REGISTRY: dict[str, Callable[..., ImageEncoder]] = {}
-
-
-def register_encoder(name: str) -> Callable:
-    """Decorator that makes a factory (or class) available as `make_encoder(name, ...)`."""
-
-    def wrap(factory: Callable[..., ImageEncoder]) -> Callable[..., ImageEncoder]:
-        if name in _REGISTRY:
-            raise ValueError(f"encoder {name!r} is already registered")
-        _REGISTRY[name] = factory
-        return factory
-
-    return wrap
-
-
-def available_encoders() -> list[str]:
-    _import_builtin_encoders()
-    return sorted(_REGISTRY)
-
-
-def make_encoder(name: str, **kwargs) -> ImageEncoder:
-    """Build a registered encoder: "ucmr", "resnet50", "simple_cnn" (see each factory for kwargs)."""
-    _import_builtin_encoders()
-    if name not in _REGISTRY:
-        raise ValueError(f"unknown encoder {name!r}; available: {sorted(_REGISTRY)}")
-    return _REGISTRY[name](**kwargs)
-
-
-def _import_builtin_encoders() -> None:
-    # Imported lazily so base.py has no import cycle with the modules that register themselves.
-    from ucmr_policy.encoders import baselines, ucmr  # noqa: F401

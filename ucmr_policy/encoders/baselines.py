@@ -1,15 +1,18 @@
-"""Baseline encoders of the paper (§1, Fig. 1, Fig. 5, Table II): a ResNet50 and a ~3-layer CNN."""
+"""Baseline encoders of the paper (§1, Fig. 1, Fig. 5, Table II): a ResNet50 and a ~3-layer CNN.
+
+`ucmr_policy.encoders.factory` registers them as "resnet50" and "simple_cnn".
+"""
 
 from __future__ import annotations
 
 import torch
 from torch import nn
 
+from ucmr_policy.constants import ENCODER_FEATURE_DIM
 from ucmr_policy.encoders.backbones import build_trunk
-from ucmr_policy.encoders.base import ImageEncoder, register_encoder
+from ucmr_policy.encoders.base import ImageEncoder
 
 
-@register_encoder("resnet50")
 class ResNet50Encoder(ImageEncoder):
     """torchvision ResNet50 pooled features (2048-d).
 
@@ -31,7 +34,6 @@ class ResNet50Encoder(ImageEncoder):
         return self.trunk.get_submodule(self._cam_name)
 
 
-@register_encoder("simple_cnn")
 class SimpleCNNEncoder(ImageEncoder):
     """The "about three-layer CNN" the paper compares against (its refs [1, 3, 4]).
 
@@ -39,7 +41,7 @@ class SimpleCNNEncoder(ImageEncoder):
     convs with 32, 64, 64 channels, then a linear layer to `feature_dim`.
     """
 
-    def __init__(self, image_size: int = 84, feature_dim: int = 512):
+    def __init__(self, image_size: int = 84, feature_dim: int = ENCODER_FEATURE_DIM):
         super().__init__()
         self.image_size, self.feature_dim = image_size, feature_dim
         self.convs = nn.Sequential(

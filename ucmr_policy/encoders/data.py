@@ -1,19 +1,18 @@
 """What encoder training consumes: frames, their audio labels and performers, and the aux mixup pools.
 
-Plain numpy arrays so the trainer does not depend on where the frames came from (a LeRobot dataset
-through `from_lerobot`, the simulator, or the synthetic demo generator in tests).
+Plain numpy arrays so the trainer does not depend on where the frames came from: a ucmr LeRobot
+dataset (`data_tools.encoder_data.load_encoder_training_set`), the simulator, or the synthetic
+cartoon of `ucmr_policy.testing`. Whoever builds one hands it to `ucmr_policy.encoders.train`.
 """
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 
 import numpy as np
 
-from ucmr_policy.audio.labels import LABEL_NAMES
-from ucmr_policy.encoders.mixup import PERFORMER_NAMES
-
-NUM_CLASSES = len(LABEL_NAMES)
+from ucmr_policy.constants import LABEL_NAMES, NUM_CLASSES, PERFORMER_NAMES
 
 
 @dataclass
@@ -25,48 +24,48 @@ class EncoderTrainingSet:
     aux_images: np.ndarray  # (M, H, W, 3) uint8 empty-handed "waving" frames for Task-Performer Mixup
     aux_performer: np.ndarray  # (M,) int64, 0 = human, 1 = robot
 
-    @classmethod
-    def from_lerobot(cls, root: str | None = None, repo_id: str | None = None) -> EncoderTrainingSet:
-        """Build from a UCMR LeRobot v3 dataset (demos, robot exploration and both waving pools).
-
-        The schema belongs to data_tools, so the reading lives there; this is the encoder's door to it.
-        """
-        if root is None and repo_id is None:
-            raise ValueError("dataset.root or dataset.repo_id is required (or dataset.synthetic=true)")
-        from data_tools.encoder_data import load_encoder_training_set
-
-        return load_encoder_training_set([root] if root else None, [repo_id] if repo_id else None)
-
     def __len__(self) -> int:
         return len(self.images)
 
     def validate(self) -> EncoderTrainingSet:
         """Raise one ValueError listing every problem, before any training starts."""
-        problems = []
         n = len(self.images)
+        problems = []
         if self.images.ndim != 4 or self.images.shape[-1] != 3 or self.images.dtype != np.uint8:
             problems.append(f"images must be (N, H, W, 3) uint8, got {self.images.shape} {self.images.dtype}")
         if n == 0:
             problems.append("no training images")
-        labels = self.audio_label
-        if labels is None or len(labels) == 0:
-            problems.append("no audio labels: the proxy task needs one audio class per frame (noise/pour in/pour out)")
-        else:
-            if len(labels) != n:
-                problems.append(f"audio_label has {len(labels)} entries for {n} images")
-            bad = sorted(set(np.unique(labels).tolist()) - set(range(NUM_CLASSES)))
-            if bad:
-                problems.append(f"audio labels outside {{0, 1, 2}} ({', '.join(LABEL_NAMES)}): {bad[:10]}")
-            present = sorted(set(np.unique(labels).tolist()) & set(range(NUM_CLASSES)))
-            if len(present) < 2:
-                names = [LABEL_NAMES[c] for c in present]
-                problems.append(f"only one audio class present ({names}); the proxy task needs at least two")
+        problems += self._label_problems()
         for name in ("performer", "episode_index"):
             if len(getattr(self, name)) != n:
                 problems.append(f"{name} has {len(getattr(self, name))} entries for {n} images")
         bad_perf = sorted(set(np.unique(self.performer).tolist()) - set(PERFORMER_NAMES))
         if bad_perf:
-            problems.append(f"performer tags must be 0 (human) or 1 (robot), got {bad_perf}")
+            problems.append(f"performer tags must be one of {PERFORMER_NAMES}, got {bad_perf}")
+        problems += self._aux_problems()
+        if problems:
+            raise ValueError("invalid encoder training set:\n  - " + "\n  - ".join(problems))
+        return self
+
+    def _label_problems(self) -> list[str]:
+        labels = self.audio_label
+        if labels is None or len(labels) == 0:
+            return ["no audio labels: the proxy task needs one audio class per frame (noise/pour in/pour out)"]
+        problems = []
+        if len(labels) != len(self.images):
+            problems.append(f"audio_label has {len(labels)} entries for {len(self.images)} images")
+        bad = sorted(set(np.unique(labels).tolist()) - set(range(NUM_CLASSES)))
+        if bad:
+            problems.append(f"audio labels outside {set(range(NUM_CLASSES))} ({', '.join(LABEL_NAMES)}): {bad[:10]}")
+        present = sorted(set(np.unique(labels).tolist()) & set(range(NUM_CLASSES)))
+        if len(present) < 2:
+            names = [LABEL_NAMES[c] for c in present]
+            problems.append(f"only one audio class present ({names}); the proxy task needs at least two")
+        return problems
+
+    def _aux_problems(self) -> list[str]:
+        """The aux pools must match the frames and hold the other performer of every training performer."""
+        problems = []
         if len(self.aux_images) != len(self.aux_performer):
             problems.append(f"{len(self.aux_images)} aux images but {len(self.aux_performer)} aux performer tags")
         if len(self.aux_images) and (
@@ -84,17 +83,24 @@ class EncoderTrainingSet:
                     f"no auxiliary {PERFORMER_NAMES[other]} images: Task-Performer Mixup mixes every "
                     f"{PERFORMER_NAMES[p]} frame with an empty-handed {PERFORMER_NAMES[other]} frame"
                 )
-        if problems:
-            raise ValueError("invalid encoder training set:\n  - " + "\n  - ".join(problems))
-        return self
+        return problems
 
-    def subset(self, mask: np.ndarray) -> EncoderTrainingSet:
-        """Rows where `mask` is true; the aux pools are shared."""
+    def fingerprint(self) -> str:
+        """A hash of every array, so a resumed training run can refuse data other than its own."""
+        digest = hashlib.blake2b(digest_size=16)
+        for name in ("images", "audio_label", "performer", "episode_index", "aux_images", "aux_performer"):
+            array = np.ascontiguousarray(getattr(self, name))
+            digest.update(f"{name}{array.shape}{array.dtype}".encode())
+            digest.update(array.reshape(-1).view(np.uint8))
+        return digest.hexdigest()
+
+    def subset(self, rows: np.ndarray) -> EncoderTrainingSet:
+        """The frames `rows` selects (a boolean mask, or indices in the order wanted); aux pools are shared."""
         return EncoderTrainingSet(
-            self.images[mask],
-            self.audio_label[mask],
-            self.performer[mask],
-            self.episode_index[mask],
+            self.images[rows],
+            self.audio_label[rows],
+            self.performer[rows],
+            self.episode_index[rows],
             self.aux_images,
             self.aux_performer,
         )

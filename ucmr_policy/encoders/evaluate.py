@@ -6,6 +6,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from ucmr_policy.constants import PERFORMER_NAMES
 from ucmr_policy.encoders.base import ImageEncoder, images_from_hwc
 from ucmr_policy.encoders.mixup import TaskPerformerMixup
 
@@ -60,6 +61,21 @@ def heldout_accuracy(predictions: dict[str, np.ndarray], labels: np.ndarray) -> 
     return {f"heldout_acc_{k}": float((v == labels).mean()) for k, v in predictions.items()} | {
         "n_heldout": len(labels)
     }
+
+
+def heldout_accuracy_by_performer(
+    predictions: dict[str, np.ndarray], labels: np.ndarray, performer: np.ndarray
+) -> dict[str, float]:
+    """{"heldout_acc_<key>_<performer>": accuracy} on each performer's held-out frames."""
+    labels, performer = np.asarray(labels), np.asarray(performer)
+    out = {}
+    for code in np.unique(performer):
+        sel = performer == code
+        for key, pred in predictions.items():
+            out[f"heldout_acc_{key}_{PERFORMER_NAMES[int(code)]}"] = float(
+                (np.asarray(pred)[sel] == labels[sel]).mean()
+            )
+    return out
 
 
 def extract_features(encoder: ImageEncoder, images, performer, mixup, device, batch_size: int = 256) -> np.ndarray:

@@ -20,8 +20,7 @@ from dataclasses import dataclass
 
 import torch
 
-HUMAN, ROBOT = 0, 1
-PERFORMER_NAMES = {HUMAN: "human", ROBOT: "robot"}
+from ucmr_policy.constants import HUMAN, PERFORMER_NAMES, ROBOT
 
 
 @dataclass
@@ -60,7 +59,7 @@ class TaskPerformerMixup:
         """Raise if a performer present in `performers` has no partner pool to mix with."""
         for p in torch.unique(torch.as_tensor(performers)).tolist():
             if p not in PERFORMER_NAMES:
-                raise ValueError(f"performer tag {p} is not 0 (human) or 1 (robot)")
+                raise ValueError(f"performer tag {p} is not one of {PERFORMER_NAMES}")
             other = 1 - p
             if len(self.pools[other]) == 0:
                 need, have = PERFORMER_NAMES[other], PERFORMER_NAMES[p]

@@ -1,13 +1,14 @@
 """UCMR training (paper §3.2-3.3, §4.1.1): Task-Performer Mixup, then ConLoss (SimSiam), then CroMLoss.
 
-    python recipes/train_encoder.py --config_path recipes/configs/encoder_cpu.yaml --dataset.root ...
-    accelerate launch recipes/train_encoder.py --config_path recipes/configs/encoder_paper.yaml ...
+    result = train(EncoderTrainConfig(...), training_set)   # training_set: an EncoderTrainingSet
 
-Stage "con" trains backbone + head + SimSiam projector/predictor; stage "crom" trains backbone + head
-+ classifier. Either can have 0 epochs (Table I's Net1 / Net2). A checkpoint is written after every
-epoch and a rerun of the same command continues after the last finished epoch. All randomness of an
-epoch (order, aux partners, mixing weights, views) comes from a generator seeded by (seed, stage,
-epoch), so a resumed run reproduces the uninterrupted one.
+The caller builds the training set (`data_tools.encoder_data.load_encoder_training_set` reads a
+ucmr dataset); `recipes/train_encoder.py` is the command line. Stage "con" trains backbone + head +
+SimSiam projector/predictor; stage "crom" trains backbone + head + classifier. Either can have 0
+epochs (Table I's Net1 / Net2). Whole episodes are held out for evaluation (`holdout`). A checkpoint
+is written after every epoch and a rerun with the same config and data continues after the last
+finished epoch. All randomness of an epoch (order, aux partners, mixing weights, views) comes from a
+generator seeded by (seed, stage, epoch), so a resumed run reproduces the uninterrupted one.
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.nn.functional as F
+from accelerate import Accelerator
+from accelerate.utils import set_seed
 from torch import nn
 from tqdm.auto import tqdm
 
@@ -33,17 +36,20 @@ from ucmr_policy.encoders.data import EncoderTrainingSet
 from ucmr_policy.encoders.evaluate import (
     classifier_predictions,
     heldout_accuracy,
+    heldout_accuracy_by_performer,
     linear_probe_predictions,
     to_model_tensor,
 )
 from ucmr_policy.encoders.mixup import MixupConfig, TaskPerformerMixup
 from ucmr_policy.encoders.simsiam import simsiam_loss
-from ucmr_policy.encoders.synthetic import SyntheticConfig, make_synthetic_training_set
-from ucmr_policy.encoders.ucmr import UCMR, UCMRConfig
+from ucmr_policy.encoders.ucmr import UCMREncoder, UCMREncoderConfig
 
 logger = logging.getLogger(__name__)
 STAGES = ("con", "crom")
 LR_SCHEDULES = ("cosine", "constant")
+MIXED_PRECISION = ("no", "fp16", "bf16")
+# config sections a resumed run must share with its checkpoint (besides the training data itself)
+RESUME_KEYS = ("model", "holdout", "seed", "lr", "lr_schedule")
 
 
 @dataclass
@@ -53,19 +59,15 @@ class StageConfig:
 
 
 @dataclass
-class DatasetConfig:
-    root: str | None = None  # local LeRobot dataset root, read by EncoderTrainingSet.from_lerobot
-    repo_id: str | None = None  # or a Hub dataset repo id
-    synthetic: bool = False  # cartoon demo data (ucmr_policy.encoders.synthetic); smoke runs only
-    synthetic_cfg: SyntheticConfig = field(default_factory=SyntheticConfig)
-    holdout_fraction: float = 0.2  # share of episodes (per performer) held out for evaluation
-    split_seed: int = 0
+class HoldoutConfig:
+    fraction: float = 0.2  # share of episodes (per performer) held out for evaluation
+    seed: int = 0  # seeds the split only: every training seed sees the same held-out episodes
 
 
 @dataclass
 class EncoderTrainConfig:
-    model: UCMRConfig = field(default_factory=UCMRConfig)
-    dataset: DatasetConfig = field(default_factory=DatasetConfig)
+    model: UCMREncoderConfig = field(default_factory=UCMREncoderConfig)
+    holdout: HoldoutConfig = field(default_factory=HoldoutConfig)
     mixup: MixupConfig = field(default_factory=MixupConfig)
     con: StageConfig = field(default_factory=lambda: StageConfig(epochs=100, batch_size=64))  # §4.1.1
     crom: StageConfig = field(default_factory=lambda: StageConfig(epochs=400, batch_size=32))  # §4.1.1
@@ -87,27 +89,34 @@ class EncoderTrainConfig:
     progress: bool = True  # tqdm bars
 
     def __post_init__(self):
-        stage_lr(self.lr, self.lr_schedule, 1, 1)  # an unknown schedule fails at parse time, not mid-run
+        """Fail at parse time, not mid-run: one error listing every bad field."""
+        problems = []
+        if self.lr_schedule not in LR_SCHEDULES:
+            problems.append(f"lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
+        if self.mixed_precision not in MIXED_PRECISION:
+            problems.append(f"mixed_precision must be one of {MIXED_PRECISION}, got {self.mixed_precision!r}")
+        if not 0.0 < self.holdout.fraction < 1.0:
+            problems.append(f"holdout.fraction must be in (0, 1), got {self.holdout.fraction}")
+        for stage in STAGES:
+            sc = getattr(self, stage)
+            if sc.epochs < 0 or sc.batch_size < 1:
+                problems.append(f"{stage} needs epochs >= 0 and batch_size >= 1, got {sc}")
+        if self.eval_every < 0:
+            problems.append(f"eval_every must be >= 0, got {self.eval_every}")
+        if problems:
+            raise ValueError("invalid encoder training config: " + "; ".join(problems))
 
 
 @dataclass
 class TrainResult:
-    model: UCMR
+    model: UCMREncoder
     metrics: dict
     epochs_run: list[tuple[str, int]]  # (stage, epoch) pairs trained in this call, 1-based
     history: list[dict]
     is_main_process: bool = True  # metrics and files come from the main process only
 
 
-def load_training_set(cfg: DatasetConfig) -> EncoderTrainingSet:
-    if cfg.synthetic:
-        return make_synthetic_training_set(cfg.synthetic_cfg)
-    if cfg.root is None and cfg.repo_id is None:
-        raise ValueError("no dataset: give --dataset.root or --dataset.repo_id (or --dataset.synthetic=true)")
-    return EncoderTrainingSet.from_lerobot(root=cfg.root, repo_id=cfg.repo_id)
-
-
-def set_stage(model: UCMR, stage: str) -> list[nn.Parameter]:
+def set_stage(model: UCMREncoder, stage: str) -> list[nn.Parameter]:
     """Freeze the head the stage does not use (so DDP sees no unused parameters); return trainables."""
     model.simsiam_head.requires_grad_(stage == "con")
     model.classifier.requires_grad_(stage == "crom")
@@ -119,7 +128,7 @@ def set_stage(model: UCMR, stage: str) -> list[nn.Parameter]:
 class _ConStep(nn.Module):
     """Eq. 2: two augmented views of each mixed image, symmetric negative cosine with stop-grad."""
 
-    def __init__(self, model: UCMR, aug: AugmentConfig):
+    def __init__(self, model: UCMREncoder, aug: AugmentConfig):
         super().__init__()
         self.model, self.aug = model, aug
 
@@ -133,7 +142,7 @@ class _ConStep(nn.Module):
 class _CroMStep(nn.Module):
     """Eq. 3: cross-entropy between the classifier's 3 logits and the audio label of the mixed image."""
 
-    def __init__(self, model: UCMR, aug: AugmentConfig):
+    def __init__(self, model: UCMREncoder, aug: AugmentConfig):
         super().__init__()
         self.model, self.aug = model, aug
 
@@ -158,15 +167,13 @@ def _epoch_seed(seed: int, stage: str, epoch: int) -> int:
 class Trainer:
     """Holds the tensors, the accelerator and the checkpoints for one training run."""
 
-    def __init__(self, cfg: EncoderTrainConfig, data: EncoderTrainingSet | None = None):
-        from accelerate import Accelerator
-        from accelerate.utils import set_seed
-
+    def __init__(self, cfg: EncoderTrainConfig, data: EncoderTrainingSet):
         self.cfg = cfg
         if cfg.num_threads:
             torch.set_num_threads(cfg.num_threads)
-        data = (data if data is not None else load_training_set(cfg.dataset)).validate()
-        self.train_set, self.held_set = data.split_by_episode(cfg.dataset.holdout_fraction, cfg.dataset.split_seed)
+        data = data.validate()
+        self.data_fingerprint = data.fingerprint()
+        self.train_set, self.held_set = data.split_by_episode(cfg.holdout.fraction, cfg.holdout.seed)
         self.acc = Accelerator(cpu=cfg.cpu, mixed_precision=cfg.mixed_precision)
         self.device = self.acc.device
         for stage in STAGES:
@@ -174,7 +181,7 @@ class Trainer:
             if bs % self.acc.num_processes:
                 raise ValueError(f"{stage}.batch_size={bs} is not divisible by {self.acc.num_processes} processes")
         set_seed(cfg.seed)
-        self.model = UCMR(cfg.model)
+        self.model = UCMREncoder(cfg.model)
         if self.acc.num_processes > 1 and self.device.type == "cuda":
             self.model = nn.SyncBatchNorm.convert_sync_batchnorm(self.model)  # SimSiam uses SyncBN
         self.model.to(self.device)
@@ -192,6 +199,7 @@ class Trainer:
 
     # -- checkpoints -------------------------------------------------------------------------------
     def _resume_point(self) -> tuple[str, int] | None:
+        """(stage, epochs finished in it) of the checkpoint to continue, after checking it is this run's."""
         found = self.ckpt.find()
         if found is None:
             return None
@@ -203,14 +211,17 @@ class Trainer:
         state = self.ckpt.load_state(found)
         saved = state["config"]
         now = json.loads(json.dumps(dataclasses.asdict(self.cfg), default=str))
-        for key in ("model", "dataset", "seed", "lr", "lr_schedule"):
-            if saved.get(key) != now.get(key):
-                raise ValueError(
-                    f"checkpoint in {self.out} was trained with a different `{key}` config; "
-                    "use another --output_dir or the original config"
-                )
+        different = [f"`{key}` config" for key in RESUME_KEYS if saved.get(key) != now.get(key)]
+        if state.get("data_fingerprint") != self.data_fingerprint:
+            different.append("training data")
+        if different:
+            raise ValueError(
+                f"checkpoint in {self.out} was trained with a different {', '.join(different)}; "
+                "use another --output_dir or the original config and data"
+            )
         self.ckpt.load_model(found, self.model)
         self.history = state.get("history", [])
+        logger.info("resuming after %s epoch %d", state["stage"], state["epoch"])
         return state["stage"], state["epoch"]
 
     def _save(self, stage: str, epoch: int, optimizer) -> None:
@@ -220,6 +231,7 @@ class Trainer:
                 "stage": stage,
                 "epoch": epoch,
                 "config": dataclasses.asdict(self.cfg),
+                "data_fingerprint": self.data_fingerprint,
                 "history": self.history,
             }
             self.ckpt.save(self.model, optimizer, state)
@@ -243,7 +255,10 @@ class Trainer:
 
     def evaluate(self, probe: bool = False) -> dict:
         """Held-out-episode accuracy on mixed and unmixed frames (see `heldout_predictions`)."""
-        return heldout_accuracy(self.heldout_predictions(probe), self.held_set.audio_label)
+        predictions, labels = self.heldout_predictions(probe), self.held_set.audio_label
+        return heldout_accuracy(predictions, labels) | heldout_accuracy_by_performer(
+            predictions, labels, self.held_set.performer
+        )
 
     # -- training ----------------------------------------------------------------------------------
     def make_stage(self, stage: str):
@@ -264,6 +279,7 @@ class Trainer:
         return loss.detach()
 
     def _run_epoch(self, step_module, optimizer, stage: str, epoch: int) -> float:
+        """Mean loss of one pass over this process's share of the frames, in the epoch's seeded order."""
         cfg, acc = self.cfg, self.acc
         seed = _epoch_seed(cfg.seed, stage, epoch)
         order = torch.randperm(len(self.images), generator=torch.Generator().manual_seed(seed))
@@ -286,57 +302,65 @@ class Trainer:
                 bar.set_postfix(loss=f"{loss.item():.4f}")
         return float(torch.stack(losses).mean())
 
-    def fit(self, on_epoch_end: Callable[[str, int], None] | None = None) -> TrainResult:
-        cfg = self.cfg
-        resume = self._resume_point()
-        done_stage, done_epoch = resume if resume else (STAGES[0], 0)
-        epochs_run = []
-        if resume:
-            logger.info("resuming after %s epoch %d", done_stage, done_epoch)
-        for stage in STAGES:
-            n_epochs = getattr(cfg, stage).epochs
-            if STAGES.index(stage) < STAGES.index(done_stage):
-                continue
-            start = done_epoch if stage == done_stage else 0
-            if start >= n_epochs:
-                continue
-            step_module, optimizer = self.make_stage(stage)
-            if start > 0:
-                self.ckpt.load_optimizer(self.ckpt.find(), optimizer)
-            step_module, optimizer = self.acc.prepare(step_module, optimizer)
-            self.model.train()
-            for epoch in range(start + 1, n_epochs + 1):
-                t0 = time.perf_counter()
-                lr = stage_lr(cfg.lr, cfg.lr_schedule, epoch, n_epochs)
-                for group in optimizer.param_groups:
-                    group["lr"] = lr
-                loss = self._run_epoch(step_module, optimizer, stage, epoch)
-                row = {"stage": stage, "epoch": epoch, "lr": lr, "loss": loss, "seconds": time.perf_counter() - t0}
-                periodic = stage == "crom" and cfg.eval_every and epoch % cfg.eval_every == 0
-                if periodic and epoch < n_epochs and self.acc.is_main_process:
-                    row.update(self.evaluate())
-                self.history.append(row)
-                if self.acc.is_main_process:
-                    logger.info("%s", json.dumps(row))
-                self._save(stage, epoch, optimizer)
-                epochs_run.append((stage, epoch))
-                if on_epoch_end is not None:
-                    on_epoch_end(stage, epoch)
-            del step_module, optimizer
-            self.acc.free_memory()  # drop the stage's DDP wrapper before the next stage re-wraps the model
-        # rank 0's weights are the ones saved (BN running stats are per process without SyncBN)
-        metrics = self.evaluate() if cfg.crom.epochs > 0 and self.acc.is_main_process else {}
+    def _train_epoch(self, step_module, optimizer, stage: str, epoch: int) -> None:
+        """Set the epoch's rate, train, log a history row (with a periodic eval), write the checkpoint."""
+        cfg, n_epochs = self.cfg, getattr(self.cfg, stage).epochs
+        t0 = time.perf_counter()
+        lr = stage_lr(cfg.lr, cfg.lr_schedule, epoch, n_epochs)
+        for group in optimizer.param_groups:
+            group["lr"] = lr
+        loss = self._run_epoch(step_module, optimizer, stage, epoch)
+        row = {"stage": stage, "epoch": epoch, "lr": lr, "loss": loss, "seconds": time.perf_counter() - t0}
+        periodic = stage == "crom" and cfg.eval_every and epoch % cfg.eval_every == 0
+        if periodic and epoch < n_epochs and self.acc.is_main_process:
+            row.update(self.evaluate())
+        self.history.append(row)
         if self.acc.is_main_process:
+            logger.info("%s", json.dumps(row))
+        self._save(stage, epoch, optimizer)
+
+    def _train_stage(self, stage: str, start: int, on_epoch_end) -> list[tuple[str, int]]:
+        """Epochs start+1 .. n of a stage (the optimizer state of a resumed stage comes from the checkpoint)."""
+        step_module, optimizer = self.make_stage(stage)
+        if start > 0:
+            self.ckpt.load_optimizer(self.ckpt.find(), optimizer)
+        step_module, optimizer = self.acc.prepare(step_module, optimizer)
+        self.model.train()
+        done = []
+        for epoch in range(start + 1, getattr(self.cfg, stage).epochs + 1):
+            self._train_epoch(step_module, optimizer, stage, epoch)
+            done.append((stage, epoch))
+            if on_epoch_end is not None:
+                on_epoch_end(stage, epoch)
+        del step_module, optimizer
+        self.acc.free_memory()  # drop the stage's DDP wrapper before the next stage re-wraps the model
+        return done
+
+    def fit(self, on_epoch_end: Callable[[str, int], None] | None = None) -> TrainResult:
+        """Train the stages from where the checkpoint (if any) left off; evaluate; save the encoder."""
+        done_stage, done_epoch = self._resume_point() or (STAGES[0], 0)
+        epochs_run = []
+        for stage in STAGES[STAGES.index(done_stage) :]:  # stages before the checkpoint's are finished
+            start = done_epoch if stage == done_stage else 0
+            if start < getattr(self.cfg, stage).epochs:
+                epochs_run += self._train_stage(stage, start, on_epoch_end)
+        return self._finish(epochs_run)
+
+    def _finish(self, epochs_run: list[tuple[str, int]]) -> TrainResult:
+        # rank 0's weights are the ones saved (BN running stats are per process without SyncBN)
+        main = self.acc.is_main_process
+        metrics = self.evaluate() if self.cfg.crom.epochs > 0 and main else {}
+        if main:
             self.model.save_pretrained(self.out / "encoder")
             (self.out / "metrics.json").write_text(json.dumps(metrics, indent=2))
             (self.out / "history.json").write_text(json.dumps(self.history, indent=2))
-        return TrainResult(self.model, metrics, epochs_run, self.history, self.acc.is_main_process)
+        return TrainResult(self.model, metrics, epochs_run, self.history, main)
 
 
 def train(
     cfg: EncoderTrainConfig,
-    data: EncoderTrainingSet | None = None,
+    data: EncoderTrainingSet,
     on_epoch_end: Callable[[str, int], None] | None = None,
 ) -> TrainResult:
-    """Train (or continue training) a UCMR encoder; see the module docstring."""
+    """Train (or continue training) a UCMR encoder on `data`; see the module docstring."""
     return Trainer(cfg, data).fit(on_epoch_end)

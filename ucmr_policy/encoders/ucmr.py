@@ -5,7 +5,8 @@
                                              |-> classifier (3 logits)    (CroMLoss, Eq. 3)
 
 `save_pretrained(dir)` writes model.safetensors + config.json; `from_pretrained(dir_or_repo_id)`
-reads them back (safetensors only, strict key matching; no pickle).
+reads them back (safetensors only, strict key matching; no pickle). config.json holds the config's
+fields only, no class name, so a saved directory loads whatever the classes are called.
 """
 
 from __future__ import annotations
@@ -18,27 +19,28 @@ import torch
 from huggingface_hub import PyTorchModelHubMixin, constants, hf_hub_download
 from torch import nn
 
+from ucmr_policy.constants import ENCODER_FEATURE_DIM, NUM_CLASSES
 from ucmr_policy.encoders.backbones import build_trunk, weights_from_checkpoint
-from ucmr_policy.encoders.base import ImageEncoder, register_encoder
+from ucmr_policy.encoders.base import ImageEncoder
 from ucmr_policy.encoders.simsiam import SimSiamHead
 
 
 @dataclass
-class UCMRConfig:
+class UCMREncoderConfig:
     backbone: str = "resnet50"  # paper §4.1.1
     image_size: int = 244  # paper §4.1.1: "input images are resized to 244 x 244"
-    feature_dim: int = 512  # paper §4.1.2: the policy takes the 512-d UCMR feature
+    feature_dim: int = ENCODER_FEATURE_DIM  # paper §4.1.2: the policy takes the 512-d UCMR feature
     proj_dim: int = 2048  # SimSiam builder default (dim)
     pred_dim: int = 512  # SimSiam builder default (pred_dim)
-    num_classes: int = 3  # noise / pour in / pour out (§3.1)
+    num_classes: int = NUM_CLASSES  # noise / pour in / pour out (§3.1)
     pretrained_path: str | None = None  # optional local ImageNet weights for the backbone at init
 
 
-class UCMR(ImageEncoder, PyTorchModelHubMixin, library_name="ucmr_policy", tags=["ucmr", "image-encoder"]):
-    def __init__(self, config: UCMRConfig | None = None):
+class UCMREncoder(ImageEncoder, PyTorchModelHubMixin, library_name="ucmr_policy", tags=["ucmr", "image-encoder"]):
+    def __init__(self, config: UCMREncoderConfig | None = None):
         super().__init__()
-        self.config = config = config or UCMRConfig()
-        self._hub_mixin_config = config  # so save_pretrained writes config.json even for UCMR()
+        self.config = config = config or UCMREncoderConfig()
+        self._hub_mixin_config = config  # so save_pretrained writes config.json even for UCMREncoder()
         trunk = build_trunk(config.backbone, config.pretrained_path)
         self.backbone, self._cam_name = trunk.net, trunk.cam_layer
         self.head = (
@@ -79,8 +81,9 @@ class UCMR(ImageEncoder, PyTorchModelHubMixin, library_name="ucmr_policy", tags=
     ):
         # The weights come from the checkpoint, so never re-read the ImageNet file named at training time.
         if isinstance(config, dict):
-            config = UCMRConfig(**{k: v for k, v in config.items() if k in UCMRConfig.__dataclass_fields__})
-        config = dataclasses.replace(config or UCMRConfig(), pretrained_path=None)
+            fields = UCMREncoderConfig.__dataclass_fields__
+            config = UCMREncoderConfig(**{k: v for k, v in config.items() if k in fields})
+        config = dataclasses.replace(config or UCMREncoderConfig(), pretrained_path=None)
         with weights_from_checkpoint():
             model = cls(config)
         if os.path.isdir(model_id):
@@ -98,11 +101,10 @@ class UCMR(ImageEncoder, PyTorchModelHubMixin, library_name="ucmr_policy", tags=
         return cls._load_as_safetensor(model, model_file, map_location, strict)
 
 
-@register_encoder("ucmr")
-def make_ucmr(path: str | None = None, **config_kwargs) -> UCMR:
-    """A trained UCMR from a local dir / Hub repo id (`path`), or a fresh one from UCMRConfig fields."""
+def make_ucmr_encoder(path: str | None = None, **config_kwargs) -> UCMREncoder:
+    """A trained UCMR from a local dir / Hub repo id (`path`), or a fresh one from UCMREncoderConfig fields."""
     if path is not None:
         if config_kwargs:
             raise ValueError("pass either a pretrained path or config fields, not both")
-        return UCMR.from_pretrained(path)
-    return UCMR(UCMRConfig(**config_kwargs))
+        return UCMREncoder.from_pretrained(path)
+    return UCMREncoder(UCMREncoderConfig(**config_kwargs))

@@ -4,11 +4,9 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-ENV_IDS = {
-    "ucmr_policy/PourWater-v0": "water",
-    "ucmr_policy/PourQuantitative-v0": "quantitative",
-    "ucmr_policy/PourSand-v0": "sand",
-}
+from ucmr_policy.constants import ENV_NAMESPACE, ENV_TASKS
+
+ENV_IDS = {f"{ENV_NAMESPACE}/{name}": task for name, task in ENV_TASKS.items()}  # gymnasium id -> task
 
 
 def register_envs() -> None:

@@ -17,11 +17,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ucmr_policy.constants import OUTCOMES, TICK_S
 from ucmr_policy.envs import flow
 from ucmr_policy.envs.kinematics import tilt_rotation
-from ucmr_policy.envs.pouring_env import TICK_S, PouringEnv
+from ucmr_policy.envs.pouring_env import PouringEnv
 
-OUTCOMES = ("success", "spill", "overpour")
 GRIPPER_PROTRUSION_M = 0.02  # a finger sticks out of the container's lower wall by this
 TABLE_CLEARANCE_M = 0.015  # the tilted container's lowest edge stays this far above the table
 
@@ -114,65 +114,86 @@ class ScriptedPourer:
         return np.array([xy[0], xy[1], z])
 
     def act(self) -> np.ndarray:
-        env = self.env
-        vol = env.volumes
-        tilt = env.tool_tilt
-        if self.phase == "approach":
-            # Centre such that the lip sits over the aim point just before the flow begins;
-            # come in from above so the container never sweeps through the cup.
-            start_tilt = self._start_tilt
-            pos = self._lip_target(start_tilt) - lip_offset(env, start_tilt)
-            above = pos + np.array([0.0, 0.0, 0.04])
-            horizontal_gap = np.linalg.norm(pos[:2] - env.tool_pos[:2])
-            goal = above if horizontal_gap > 0.01 else pos
-            action = action_towards(env, goal, start_tilt)
-            if np.linalg.norm(pos - env.tool_pos) < 2e-3 and abs(start_tilt - tilt) < 1e-3:
-                self.phase = "pour"
-        elif self.phase == "pour":
-            # A careful pourer counts what reached the cup; the failing ones count all poured.
-            poured = vol.in_target if self.outcome == "success" else vol.in_target + vol.spilled
-            remaining_goal = self.goal_ml - poured
-            # Slow down near the goal so tilting back stops the stream within a millilitre.
-            wanted = float(np.clip(remaining_goal * 1.2, 3.0, self.style.flow_ml_s))
-            flow_now = env._stream_flow_ml_s
-            if remaining_goal <= flow_now * TICK_S * 1.5 or vol.remaining < 1.0:
-                self.phase = "return"
-                return self.act()
-            stream = env._stream
-            if stream is not None:  # steer the stream's rim crossing onto the aim point
-                aim = env.cup_center[:2] + self.style.aim_offset
-                self._drift = np.clip(self._drift + 0.5 * (stream.rim_point[:2] - aim), -0.06, 0.06)
-            rate = np.radians(self.style.slow_tilt_deg_s) * TICK_S
-            if flow_now < wanted:
-                new_tilt = tilt + rate
-            elif flow_now > 1.5 * wanted:
-                new_tilt = tilt - 0.3 * rate
-            else:
-                new_tilt = tilt
-            new_tilt = min(new_tilt, np.radians(130.0))
-            pos = self._lip_target(self._start_tilt) - lip_offset(env, new_tilt)
-            action = action_towards(env, pos, new_tilt)
-        elif self.phase == "return":
-            # Tilt back at full speed, rising first wherever the swinging bottom would hit the cup.
-            next_tilt = max(tilt - np.radians(env.config.max_tilt_speed_deg_s) * TICK_S, 0.0)
-            needed_z = self._clear_of_cup_z(next_tilt)
-            if env.tool_pos[2] < needed_z - 1e-3:
-                action = action_towards(env, np.array([*env.tool_pos[:2], needed_z]), tilt)
-                if env.volumes.remaining > 0:  # still pouring while rising: keep the stream short
-                    action[3] = -0.3
-            else:
-                action = action_towards(env, env.tool_pos, 0.0)
-                action[3] = -1.0
-            if tilt <= 1e-3:
-                self.phase = "retreat"
-                self._retreat_goal = env.tool_pos + np.array([-0.05, 0.0, 0.03])
-        else:  # retreat, then hold still until the last drops have landed
-            action = action_towards(env, self._retreat_goal, 0.0)
-            if np.linalg.norm(self._retreat_goal - env.tool_pos) < 2e-3:
-                self._hold_ticks += 1
-                self.done = self._hold_ticks >= 4
+        """The next continuous action: the current phase's move plus the pourer's action noise."""
+        if self.phase == "pour" and self._pour_is_over():
+            self.phase = "return"
+        move = {"approach": self._approach, "pour": self._pour, "return": self._return, "retreat": self._retreat}
+        action = move[self.phase]()
         noise = self.rng.normal(0.0, self.style.action_noise, 4)
         return np.clip(action + noise, -1.0, 1.0).astype(np.float32)
+
+    def _approach(self) -> np.ndarray:
+        """Centre such that the lip sits over the aim point just before the flow begins; come in
+        from above so the container never sweeps through the cup."""
+        env = self.env
+        start_tilt = self._start_tilt
+        pos = self._lip_target(start_tilt) - lip_offset(env, start_tilt)
+        above = pos + np.array([0.0, 0.0, 0.04])
+        horizontal_gap = np.linalg.norm(pos[:2] - env.tool_pos[:2])
+        action = action_towards(env, above if horizontal_gap > 0.01 else pos, start_tilt)
+        if np.linalg.norm(pos - env.tool_pos) < 2e-3 and abs(start_tilt - env.tool_tilt) < 1e-3:
+            self.phase = "pour"
+        return action
+
+    def _poured_ml(self) -> float:
+        """A careful pourer counts what reached the cup; the failing ones count all poured."""
+        vol = self.env.volumes
+        return vol.in_target if self.outcome == "success" else vol.in_target + vol.spilled
+
+    def _pour_is_over(self) -> bool:
+        """Time to tilt back: what is still on its way would reach the goal, or the source is empty."""
+        env = self.env
+        remaining_goal = self.goal_ml - self._poured_ml()
+        return remaining_goal <= env.stream_flow_ml_s * TICK_S * 1.5 or env.volumes.remaining < 1.0
+
+    def _pour(self) -> np.ndarray:
+        """Tilt about the lip to hold the flow near the preferred rate, slowing down near the goal
+        so tilting back stops the stream within a millilitre; steer the stream onto the aim point."""
+        env = self.env
+        tilt = env.tool_tilt
+        wanted = float(np.clip((self.goal_ml - self._poured_ml()) * 1.2, 3.0, self.style.flow_ml_s))
+        flow_now = env.stream_flow_ml_s
+        stream = env.stream
+        if stream is not None:  # steer the stream's rim crossing onto the aim point
+            aim = env.cup_center[:2] + self.style.aim_offset
+            self._drift = np.clip(self._drift + 0.5 * (stream.rim_point[:2] - aim), -0.06, 0.06)
+        rate = np.radians(self.style.slow_tilt_deg_s) * TICK_S
+        if flow_now < wanted:
+            new_tilt = tilt + rate
+        elif flow_now > 1.5 * wanted:
+            new_tilt = tilt - 0.3 * rate
+        else:
+            new_tilt = tilt
+        new_tilt = min(new_tilt, np.radians(130.0))
+        pos = self._lip_target(self._start_tilt) - lip_offset(env, new_tilt)
+        return action_towards(env, pos, new_tilt)
+
+    def _return(self) -> np.ndarray:
+        """Tilt back at full speed, rising first wherever the swinging bottom would hit the cup."""
+        env = self.env
+        tilt = env.tool_tilt
+        next_tilt = max(tilt - np.radians(env.config.max_tilt_speed_deg_s) * TICK_S, 0.0)
+        needed_z = self._clear_of_cup_z(next_tilt)
+        if env.tool_pos[2] < needed_z - 1e-3:
+            action = action_towards(env, np.array([*env.tool_pos[:2], needed_z]), tilt)
+            if env.volumes.remaining > 0:  # still pouring while rising: keep the stream short
+                action[3] = -0.3
+        else:
+            action = action_towards(env, env.tool_pos, 0.0)
+            action[3] = -1.0
+        if tilt <= 1e-3:
+            self.phase = "retreat"
+            self._retreat_goal = env.tool_pos + np.array([-0.05, 0.0, 0.03])
+        return action
+
+    def _retreat(self) -> np.ndarray:
+        """Back off, then hold still until the last drops have landed."""
+        env = self.env
+        action = action_towards(env, self._retreat_goal, 0.0)
+        if np.linalg.norm(self._retreat_goal - env.tool_pos) < 2e-3:
+            self._hold_ticks += 1
+            self.done = self._hold_ticks >= 4
+        return action
 
     def _clear_of_cup_z(self, tilt: float) -> float:
         """Lowest container-centre height at which the tilted container clears the cup rim."""

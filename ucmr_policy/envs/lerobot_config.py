@@ -11,30 +11,48 @@ from dataclasses import dataclass, field
 from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 
-from ucmr_policy.envs import ENV_IDS
-from ucmr_policy.envs.pouring_env import JOINT_OBS_DIM, MACRO_ACTIONS, TICK_S
+from ucmr_policy.constants import (
+    ACTION_KEY,
+    AUDIO_KEY,
+    CONTINUOUS_ACTION_DIM,
+    DEFAULT_CUP,
+    DEFAULT_IMAGE_SIZE,
+    DEFAULT_SAMPLE_RATE,
+    ENV_NAMESPACE,
+    ENV_TASKS,
+    FPS,
+    IMAGE_KEY,
+    MACRO_DURATION_S,
+    N_MACRO_ACTIONS,
+    OBS_AGENT_POS,
+    OBS_AUDIO,
+    OBS_PIXELS,
+    STATE_DIM,
+    STATE_KEY,
+    window_samples,
+)
 
-TASK_IDS = tuple(env_id.split("/", 1)[1] for env_id in ENV_IDS)
+TASK_IDS = tuple(ENV_TASKS)
 
 
 @EnvConfig.register_subclass("ucmr")
 @dataclass
 class UCMRPourEnvConfig(EnvConfig):
     task: str | None = "PourWater-v0"
-    fps: int = 1  # one macro action per second (discrete mode)
+    fps: int = round(1 / MACRO_DURATION_S)  # env steps per second: one macro action each (discrete mode)
     performer: str = "robot"
-    cup: str = "white_200ml"
-    image_size: int = 96
-    sample_rate: int = 48_000
+    cup: str = DEFAULT_CUP
+    image_size: int = DEFAULT_IMAGE_SIZE
+    sample_rate: int = DEFAULT_SAMPLE_RATE
     action_mode: str = "discrete_onehot"
     episode_length: int | None = None
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(
         default_factory=lambda: {
-            "action": "action",
-            "pixels": "observation.image",
-            "agent_pos": "observation.state",
-            "audio": "observation.audio",
+            ACTION_KEY: ACTION_KEY,
+            OBS_PIXELS: IMAGE_KEY,
+            OBS_AGENT_POS: STATE_KEY,
+            OBS_AUDIO: AUDIO_KEY,
         }
     )
 
@@ -47,14 +65,13 @@ class UCMRPourEnvConfig(EnvConfig):
                 f"(LeRobot needs a Box action), got {self.action_mode!r}"
             )
         if self.action_mode == "continuous":
-            self.fps = int(round(1 / TICK_S))
-        window = int(round(TICK_S * self.sample_rate))
-        action_dim = len(MACRO_ACTIONS) if self.action_mode == "discrete_onehot" else 4
+            self.fps = FPS
+        action_dim = N_MACRO_ACTIONS if self.action_mode == "discrete_onehot" else CONTINUOUS_ACTION_DIM
         self.features = {
-            "action": PolicyFeature(type=FeatureType.ACTION, shape=(action_dim,)),
-            "pixels": PolicyFeature(type=FeatureType.VISUAL, shape=(self.image_size, self.image_size, 3)),
-            "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(JOINT_OBS_DIM,)),
-            "audio": PolicyFeature(type=FeatureType.STATE, shape=(window,)),
+            ACTION_KEY: PolicyFeature(type=FeatureType.ACTION, shape=(action_dim,)),
+            OBS_PIXELS: PolicyFeature(type=FeatureType.VISUAL, shape=(self.image_size, self.image_size, 3)),
+            OBS_AGENT_POS: PolicyFeature(type=FeatureType.STATE, shape=(STATE_DIM,)),
+            OBS_AUDIO: PolicyFeature(type=FeatureType.STATE, shape=(window_samples(self.sample_rate),)),
         }
 
     @property
@@ -63,7 +80,7 @@ class UCMRPourEnvConfig(EnvConfig):
 
     @property
     def gym_id(self) -> str:
-        return f"ucmr_policy/{self.task}"
+        return f"{ENV_NAMESPACE}/{self.task}"
 
     @property
     def gym_kwargs(self) -> dict:

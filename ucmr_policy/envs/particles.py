@@ -4,7 +4,7 @@ The simulator itself uses the reduced-order flow model (envs/flow.py) because pa
 and noisy. This module exists to validate that model: it builds the source cup of `SourceSpec`
 (16 box staves plus a bottom) on a hinge through its lip, fills it with a few hundred spheres,
 tilts it slowly about world y with a position actuator, and counts particles that leave over the
-rim. Choices that keep it stable (docs/simulation.md, "My particle benchmark"):
+rim. Choices that keep it stable:
 
 * 3 slide joints per sphere, not a free joint: tiny free spheres' rotations diverge.
 * Hinge armature 1: without it the cup/particle coupling explodes.

@@ -1,13 +1,18 @@
 """Gymnasium environment: a UR5 or a human arm pours water or sand into a cup, with sound.
 
-One control tick is 50 ms (the paper's 20 Hz frames and 50 ms audio windows). In the paper's
+One control tick is `TICK_S` (the paper's 20 Hz frames and 50 ms audio windows). In the paper's
 default `discrete` mode an action is a macro move (+-x towards the cup, +-z, +-tilt) held for
 `macro_duration_s` while the flow goes on; `continuous` mode takes an end-effector velocity per
-tick. Each tick: IK -> position servos -> MuJoCo -> flow model -> acoustics.
+tick. Each tick: IK -> position servos -> MuJoCo -> flow model (`flow.Pour`) -> acoustics. A step
+renders one frame at its end; its observation holds that frame, the last tick's audio window and
+the joint positions, and `info` the simulator's truth (for evaluation, never a policy input).
+
+The reward is sparse: 1 when an episode ends in success, else 0 (`PouringEnv.reward`).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import gymnasium as gym
@@ -15,28 +20,48 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from ucmr_policy.audio.labels import LABEL_NAMES, label_from_flows
+from ucmr_policy.audio.labels import FLOW_LABEL_THRESHOLD_ML_S, label_from_flows
 from ucmr_policy.audio.synthesis import AudioConfig, PouringSynth, TickAcoustics
+from ucmr_policy.constants import (
+    ACTION_MODES,
+    CONTINUOUS_ACTION_DIM,
+    CONTINUOUS_EPISODE_TICKS,
+    DEFAULT_CUP,
+    DEFAULT_IMAGE_SIZE,
+    DEFAULT_SAMPLE_RATE,
+    EPISODE_MACRO_STEPS,
+    FPS,
+    LABEL_NAMES,
+    MACRO_ACTIONS,
+    MACRO_DURATION_S,
+    N_MACRO_ACTIONS,
+    OBS_AGENT_POS,
+    OBS_AUDIO,
+    OBS_PIXELS,
+    PERFORMERS,
+    STATE_DIM,
+    TICK_S,
+    window_samples,
+)
 from ucmr_policy.envs import flow
-from ucmr_policy.envs.kinematics import DampedLeastSquaresIK, tilt_rotation
+from ucmr_policy.envs.kinematics import DampedLeastSquaresIK, tilt_quat
 from ucmr_policy.envs.render import MaterialView, draw_material
 from ucmr_policy.envs.scene import (
+    CAMERA_NAME,
     CUP_POS,
     HIDDEN_GROUP,
     TABLE_Z,
+    PerformerHandles,
     build_scene_xml,
     performer_handles,
 )
 from ucmr_policy.envs.specs import MATERIALS, CupSpec, SourceSpec, resolve_cup, resolve_task
 from ucmr_policy.physics import air_column_m, fill_height_m
 
-PERFORMERS = ("robot", "human")
-ACTION_MODES = ("discrete", "discrete_onehot", "continuous")
-MODES = ("pour", "wave")
-# Discrete macro actions (paper §4.1.2: a six-way action); "x" points from the start towards the cup.
-MACRO_ACTIONS = ("+x", "-x", "+z", "-z", "+tilt", "-tilt")
-TICK_S = 0.05
-JOINT_OBS_DIM = 7  # UR5: 6 joints + gripper opening; human: 7 joints
+MODES = ("pour", "wave")  # holding the container, or empty-handed (auxiliary images)
+RESET_OPTIONS = ("performer", "mode", "target_fraction", "start_pos")
+# lerobot-eval marks each new rollout with this reset option; it means nothing to the simulator.
+IGNORED_RESET_OPTIONS = ("lerobot_new_rollout",)
 
 # Relaxed postures (found once by IK from the start pose); also the IK warm start.
 REST_QPOS = {
@@ -45,6 +70,8 @@ REST_QPOS = {
 }
 GRIPPER_CLOSED = 0.0  # finger slide position when holding the container
 GRIPPER_OPEN = 0.03
+START_IK_ITERATIONS = 200  # reset solves from the rest posture, far from the start pose
+START_REACH_TOLERANCE_M = 1e-3
 
 
 @dataclass(frozen=True)
@@ -61,7 +88,7 @@ class Workspace:
 class PouringConfig:
     """Every tunable of the environment, so presets are data, not code edits."""
 
-    macro_duration_s: float = 1.0  # how long a discrete action is held
+    macro_duration_s: float = MACRO_DURATION_S  # how long a discrete action is held
     macro_move_m: float = 0.05
     macro_tilt_deg: float = 15.0
     max_speed_m_s: float = 0.2  # continuous action +-1 maps to this ...
@@ -75,17 +102,17 @@ class PouringConfig:
 class PouringEnv(gym.Env):
     """Pour from a held container into a target cup; observations are image, sound and joints."""
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": FPS}
 
     def __init__(
         self,
         task: str = "water",
         performer: str = "robot",
-        cup: str | CupSpec = "white_200ml",
-        image_size: int = 96,
+        cup: str | CupSpec = DEFAULT_CUP,
+        image_size: int = DEFAULT_IMAGE_SIZE,
         action_mode: str = "discrete",
         render_mode: str | None = "rgb_array",
-        sample_rate: int = 48_000,
+        sample_rate: int = DEFAULT_SAMPLE_RATE,
         max_episode_steps: int | None = None,
         target_fraction: float | None = None,
         source: SourceSpec | None = None,
@@ -96,22 +123,9 @@ class PouringEnv(gym.Env):
         self.material = MATERIALS[self.task.material]
         self.cup = resolve_cup(cup)
         self.source = source or SourceSpec()
-        if performer not in PERFORMERS:
-            raise ValueError(f"performer must be one of {PERFORMERS}, got {performer!r}")
-        if action_mode not in ACTION_MODES:
-            raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be 'rgb_array' or None, got {render_mode!r}")
-        if not isinstance(image_size, (int, np.integer)) or not 16 <= image_size <= 512:
-            raise ValueError(f"image_size must be an int in [16, 512], got {image_size!r}")
-        if not isinstance(sample_rate, (int, np.integer)) or not 8_000 <= sample_rate <= 192_000:
-            raise ValueError(f"sample_rate must be an int in [8000, 192000], got {sample_rate!r}")
         self.config = config or PouringConfig()
+        self._check_arguments(performer, action_mode, render_mode, image_size, sample_rate, max_episode_steps)
         self.workspace = Workspace()
-        if self.config.macro_duration_s < TICK_S:
-            raise ValueError(f"config.macro_duration_s must be >= {TICK_S}")
-        if max_episode_steps is not None and max_episode_steps <= 0:
-            raise ValueError(f"max_episode_steps must be positive, got {max_episode_steps!r}")
         self.default_performer = performer
         self.action_mode = action_mode
         self.render_mode = render_mode
@@ -119,12 +133,22 @@ class PouringEnv(gym.Env):
         # Without pixels (state/audio-only RL, fast tests) the image observation stays black.
         self.observe_pixels = bool(observe_pixels)
         self.sample_rate = int(sample_rate)
-        self.window_samples = int(round(TICK_S * self.sample_rate))
-        self._max_episode_steps = max_episode_steps or (10 if action_mode != "continuous" else 300)
+        self.window_samples = window_samples(self.sample_rate)
+        default_steps = CONTINUOUS_EPISODE_TICKS if action_mode == "continuous" else EPISODE_MACRO_STEPS
+        self._max_episode_steps = max_episode_steps or default_steps
         self.max_episode_steps = self._max_episode_steps
         self.task_description = f"pour {self.material.name} into the cup"
+        self._build_scene()
+        self.synth = PouringSynth(AudioConfig(sample_rate=self.sample_rate), np.random.default_rng(0))
+        self._make_spaces()
+        self._max_tilt_speed_rad_s = math.radians(self.config.max_tilt_speed_deg_s)
+        self._workspace_low = self.workspace.low.tolist()
+        self._workspace_high = self.workspace.high.tolist()
+        self._reset_state()
 
-        self.model = mujoco.MjModel.from_xml_string(build_scene_xml(self.cup, self.source, image_size))
+    def _build_scene(self) -> None:
+        """The MuJoCo model with both performers, their IK solvers, and what visibility and contacts need."""
+        self.model = mujoco.MjModel.from_xml_string(build_scene_xml(self.cup, self.source, self.image_size))
         self.data = mujoco.MjData(self.model)
         self.handles = {p: performer_handles(self.model, p) for p in PERFORMERS}
         self.ik = {p: DampedLeastSquaresIK(self.model, self.handles[p], REST_QPOS[p]) for p in PERFORMERS}
@@ -139,54 +163,94 @@ class PouringEnv(gym.Env):
         self._renderer: mujoco.Renderer | None = None
         self._scene_option = mujoco.MjvOption()
         self._scene_option.geomgroup[HIDDEN_GROUP] = 0
-        self.synth = PouringSynth(AudioConfig(sample_rate=self.sample_rate), np.random.default_rng(0))
+        self._black_frame = np.zeros((self.image_size, self.image_size, 3), np.uint8)
 
+    def _make_spaces(self) -> None:
+        size = self.image_size
         self.observation_space = spaces.Dict(
             {
-                "pixels": spaces.Box(0, 255, (image_size, image_size, 3), np.uint8),
-                "audio": spaces.Box(-1.0, 1.0, (self.window_samples,), np.float32),
-                "agent_pos": spaces.Box(-2 * np.pi, 2 * np.pi, (JOINT_OBS_DIM,), np.float32),
+                OBS_PIXELS: spaces.Box(0, 255, (size, size, 3), np.uint8),
+                OBS_AUDIO: spaces.Box(-1.0, 1.0, (self.window_samples,), np.float32),
+                OBS_AGENT_POS: spaces.Box(-2 * np.pi, 2 * np.pi, (STATE_DIM,), np.float32),
             }
         )
-        if action_mode == "discrete":
-            self.action_space = spaces.Discrete(len(MACRO_ACTIONS))
-        elif action_mode == "discrete_onehot":  # LeRobot passes (B, action_dim) float arrays
-            self.action_space = spaces.Box(0.0, 1.0, (len(MACRO_ACTIONS),), np.float32)
+        if self.action_mode == "discrete":
+            self.action_space = spaces.Discrete(N_MACRO_ACTIONS)
+            self._action_low = self._action_high = []
+            return
+        if self.action_mode == "discrete_onehot":  # LeRobot passes (B, action_dim) float arrays
+            self.action_space = spaces.Box(0.0, 1.0, (N_MACRO_ACTIONS,), np.float32)
         else:  # (dx, dy, dz, dtilt) as fractions of the maximum speeds
-            self.action_space = spaces.Box(-1.0, 1.0, (4,), np.float32)
-        self._reset_state()
+            self.action_space = spaces.Box(-1.0, 1.0, (CONTINUOUS_ACTION_DIM,), np.float32)
+        self._action_low = self.action_space.low.tolist()
+        self._action_high = self.action_space.high.tolist()
+
+    def _check_arguments(self, performer, action_mode, render_mode, image_size, sample_rate, max_episode_steps):
+        """One ValueError naming the first bad constructor argument, before anything is built."""
+        if performer not in PERFORMERS:
+            raise ValueError(f"performer must be one of {PERFORMERS}, got {performer!r}")
+        if action_mode not in ACTION_MODES:
+            raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be 'rgb_array' or None, got {render_mode!r}")
+        if not isinstance(image_size, (int, np.integer)) or not 16 <= image_size <= 512:
+            raise ValueError(f"image_size must be an int in [16, 512], got {image_size!r}")
+        if not isinstance(sample_rate, (int, np.integer)) or not 8_000 <= sample_rate <= 192_000:
+            raise ValueError(f"sample_rate must be an int in [8000, 192000], got {sample_rate!r}")
+        if self.config.macro_duration_s < TICK_S:
+            raise ValueError(f"config.macro_duration_s must be >= {TICK_S}")
+        if max_episode_steps is not None and max_episode_steps <= 0:
+            raise ValueError(f"max_episode_steps must be positive, got {max_episode_steps!r}")
 
     # ------------------------------------------------------------------ state
     def _reset_state(self) -> None:
         self.performer = self.default_performer
         self.mode = "pour"
-        self.volumes = flow.Volumes(self.task.initial_ml, self.task.initial_ml)
         self.target_ml = self.task.target_ml(self.cup)
         self.tool_pos = np.zeros(3)
         self.tool_tilt = 0.0
         self.steps = 0
         self.collided = False
         self._q_cmd = REST_QPOS[self.performer].copy()
-        self._last_lip = None
-        self._stream: flow.StreamPath | None = None
-        self._stream_flow_ml_s = 0.0
-        self._puddle_sum = np.zeros(3)
+        self.pour = self._new_pour(self.task.initial_ml, (0.0, 0.0, 0.0), 0.0)
         self._last_frame: np.ndarray | None = None
-        self._last_window = np.zeros(self.window_samples, np.float32)
-        self._last_label = 0
+        self._window = np.zeros(self.window_samples, np.float32)
+        self._label = label_from_flows(0.0, 0.0)
+
+    def _new_pour(self, initial_ml: float, lip: tuple[float, float, float], tilt_rad: float) -> flow.Pour:
+        return flow.Pour(self.source, self.material, self.cup, self.cup_center, TABLE_Z, initial_ml, lip, tilt_rad)
 
     @property
-    def h(self):
+    def h(self) -> PerformerHandles:
+        """Model indices of the active performer."""
         return self.handles[self.performer]
+
+    @property
+    def volumes(self) -> flow.Volumes:
+        """Where the material is (ml): remaining in the source, in the cup, spilled."""
+        return self.pour.volumes
+
+    @property
+    def stream(self) -> flow.StreamPath | None:
+        """The last tick's stream (None when nothing left the source)."""
+        return self.pour.stream
+
+    @property
+    def stream_flow_ml_s(self) -> float:
+        """What left the source during the last tick (ml/s), wherever it landed."""
+        return self.pour.outflow_ml_s
+
+    @property
+    def scene_option(self) -> mujoco.MjvOption:
+        """The render options of the observed frame (the inactive performer's geoms hidden)."""
+        return self._scene_option
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         options = dict(options or {})
-        unknown = set(options) - {"performer", "mode", "target_fraction", "start_pos"}
+        unknown = set(options) - set(RESET_OPTIONS) - set(IGNORED_RESET_OPTIONS)
         if unknown:
-            raise ValueError(
-                f"unknown reset option(s) {sorted(unknown)}; expected performer, mode, target_fraction, start_pos"
-            )
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; expected {', '.join(RESET_OPTIONS)}")
         self._reset_state()
         if "target_fraction" in options:
             self.task = resolve_task(self.task.name, options["target_fraction"])
@@ -197,30 +261,39 @@ class PouringEnv(gym.Env):
         self.mode = options.get("mode", "pour")
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
-        if self.mode == "wave":  # empty-handed: nothing to pour
-            self.volumes = flow.Volumes(0.0, 0.0)
         self._apply_visibility()
-
-        if "start_pos" in options:
-            start = np.asarray(options["start_pos"], dtype=float)
-            if start.shape != (3,) or not np.all(np.isfinite(start)):
-                raise ValueError(f"start_pos must be 3 finite numbers, got {options['start_pos']!r}")
-        else:
-            rim = self.cup_center + [0.0, 0.0, self.cup.height_m]
-            jitter = self.np_random.uniform(-1, 1, 3) * self.config.start_jitter_m
-            start = rim + np.asarray(self.config.start_offset) + jitter
         ws = self.workspace
-        self.tool_pos = np.clip(start, ws.low, ws.high)
+        self.tool_pos = np.clip(self._start_position(options.get("start_pos")), ws.low, ws.high)
         self.tool_tilt = 0.0
+        self._place_performers()
+        lip, _, tilt = self._lip_pose()
+        initial_ml = self.task.initial_ml if self.mode == "pour" else 0.0  # empty-handed: nothing to pour
+        self.pour = self._new_pour(initial_ml, lip, tilt)
+        self.synth.reset(np.random.default_rng(self.np_random.integers(2**63)))
+        self._render_frame()
+        return self._observation(), self._info(np.zeros(self.chunk_samples, np.float32))
 
+    def _start_position(self, start_pos) -> np.ndarray:
+        """The commanded container position at reset: given, or jittered around the configured offset."""
+        if start_pos is not None:
+            start = np.asarray(start_pos, dtype=float)
+            if start.shape != (3,) or not np.all(np.isfinite(start)):
+                raise ValueError(f"start_pos must be 3 finite numbers, got {start_pos!r}")
+            return start
+        rim = self.cup_center + [0.0, 0.0, self.cup.height_m]
+        jitter = self.np_random.uniform(-1, 1, 3) * self.config.start_jitter_m
+        return rim + np.asarray(self.config.start_offset) + jitter
+
+    def _place_performers(self) -> None:
+        """Park every performer at rest, then put the active one's container at the start pose."""
         mujoco.mj_resetData(self.model, self.data)
-        for p in PERFORMERS:  # park the other performer at its rest posture
+        for p in PERFORMERS:
             self.data.qpos[self.handles[p].qpos_adr] = REST_QPOS[p]
             self.data.ctrl[self.handles[p].actuator_ids] = REST_QPOS[p]
         q, err = self.ik[self.performer].solve(
-            REST_QPOS[self.performer], self.tool_pos, tilt_rotation(0.0), iterations=200
+            REST_QPOS[self.performer], self.tool_pos, tilt_quat(0.0), iterations=START_IK_ITERATIONS
         )
-        if err > 1e-3:
+        if err > START_REACH_TOLERANCE_M:
             raise ValueError(f"start_pos {self.tool_pos.tolist()} is out of the {self.performer}'s reach")
         self._q_cmd = q
         self.data.qpos[self.h.qpos_adr] = q
@@ -229,10 +302,6 @@ class PouringEnv(gym.Env):
         self.data.qpos[self.h.extra_qpos_adr] = grip
         self.data.ctrl[self.h.extra_actuator_ids] = grip
         mujoco.mj_forward(self.model, self.data)
-        self._last_lip, _, self._last_tilt = self._lip_and_direction()
-        self.synth.reset(np.random.default_rng(self.np_random.integers(2**63)))
-        self._render_frame()
-        return self._observation(), self._info(np.zeros(0, np.float32))
 
     def _apply_visibility(self) -> None:
         """Show and collide only the active performer (and its container when pouring)."""
@@ -252,27 +321,30 @@ class PouringEnv(gym.Env):
             m.geom_conaffinity[hidden] = 0
 
     # ------------------------------------------------------------------ stepping
-    def _validate_action(self, action) -> np.ndarray | int:
+    def _validate_action(self, action) -> int | list[float]:
+        """A discrete action's index, or the continuous action as floats (clipped within a 1e-6 tolerance)."""
         if self.action_mode == "discrete":
             arr = np.asarray(action)
             if arr.size != 1 or not np.issubdtype(arr.dtype, np.number):
-                raise ValueError(f"action must be one integer in [0, {len(MACRO_ACTIONS)}), got {action!r}")
+                raise ValueError(f"action must be one integer in [0, {N_MACRO_ACTIONS}), got {action!r}")
             value = float(arr.reshape(()))
-            if not np.isfinite(value) or value != int(value) or not 0 <= value < len(MACRO_ACTIONS):
-                raise ValueError(f"action must be one integer in [0, {len(MACRO_ACTIONS)}), got {action!r}")
+            if not np.isfinite(value) or value != int(value) or not 0 <= value < N_MACRO_ACTIONS:
+                raise ValueError(f"action must be one integer in [0, {N_MACRO_ACTIONS}), got {action!r}")
             return int(value)
         shape = self.action_space.shape
         arr = np.asarray(action, dtype=np.float64)
         if arr.shape != shape:
             raise ValueError(f"action must have shape {shape}, got {arr.shape}")
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"action must be finite, got {arr.tolist()}")
-        low, high = self.action_space.low, self.action_space.high
-        if np.any(arr < low - 1e-6) or np.any(arr > high + 1e-6):
-            raise ValueError(f"action out of range [{low.min()}, {high.max()}]: {arr.tolist()}")
+        values = arr.tolist()
+        low, high = self._action_low, self._action_high
+        # One pass on Python floats; NaN fails both comparisons, so it lands in the error branch.
+        if not all(lo - 1e-6 <= v <= hi + 1e-6 for v, lo, hi in zip(values, low, high)):
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"action must be finite, got {values}")
+            raise ValueError(f"action out of range [{min(low)}, {max(high)}]: {values}")
         if self.action_mode == "discrete_onehot":
             return int(np.argmax(arr))
-        return np.clip(arr, low, high)
+        return [min(max(v, lo), hi) for v, lo, hi in zip(values, low, high)]
 
     def _macro_plan(self, index: int) -> list[tuple[np.ndarray, float]]:
         """Per-tick (position, tilt) targets that move linearly over the macro duration."""
@@ -302,10 +374,11 @@ class PouringEnv(gym.Env):
         if isinstance(act, int):
             plan = self._macro_plan(act)
         else:
-            cfg = self.config
-            pos = self.tool_pos + act[:3] * cfg.max_speed_m_s * TICK_S
-            tilt = self.tool_tilt + act[3] * np.radians(cfg.max_tilt_speed_deg_s) * TICK_S
-            plan = [(pos, tilt)]
+            dx, dy, dz, dtilt = act
+            speed = self.config.max_speed_m_s
+            x, y, z = self.tool_pos.tolist()
+            pos = (x + dx * speed * TICK_S, y + dy * speed * TICK_S, z + dz * speed * TICK_S)
+            plan = [(pos, self.tool_tilt + dtilt * self._max_tilt_speed_rad_s * TICK_S)]
         chunks = []
         for pos, tilt in plan:
             chunks.append(self._tick(pos, tilt))
@@ -313,28 +386,52 @@ class PouringEnv(gym.Env):
                 break
         self.steps += 1
         self._render_frame()
-        audio = np.concatenate(chunks) if chunks else np.zeros(0, np.float32)
-        info = self._info(audio)
+        info = self._info(self._fixed_length(chunks))
         terminated = bool(self.collided or (self.mode == "pour" and self.volumes.remaining <= 1e-9))
         truncated = bool(not terminated and self.steps >= self._max_episode_steps)
-        reward = 1.0 if info["is_success"] and (terminated or truncated) else 0.0
+        reward = self.reward(info["is_success"], terminated or truncated)
         return self._observation(), reward, terminated, truncated, info
 
-    def _tick(self, pos: np.ndarray, tilt: float) -> np.ndarray:
-        """One 50 ms control tick; returns its audio samples."""
+    @property
+    def chunk_samples(self) -> int:
+        """Length of `info["audio_chunk"]`: one action's ticks of audio (20 windows for a macro action).
+
+        Fixed, so that vector envs can stack it: an action cut short by a collision is padded with
+        silence, and reset returns silence (nothing was heard yet).
+        """
+        ticks = 1 if self.action_mode == "continuous" else int(round(self.config.macro_duration_s / TICK_S))
+        return ticks * self.window_samples
+
+    def _fixed_length(self, chunks: list[np.ndarray]) -> np.ndarray:
+        audio = chunks[0] if len(chunks) == 1 else np.concatenate(chunks)
+        missing = self.chunk_samples - len(audio)
+        return audio if missing == 0 else np.concatenate([audio, np.zeros(missing, np.float32)])
+
+    @staticmethod
+    def reward(success: bool, episode_over: bool) -> float:
+        """Sparse task reward: 1 for a step that ends the episode in success, else 0."""
+        return 1.0 if success and episode_over else 0.0
+
+    def _tick(self, pos, tilt: float) -> np.ndarray:
+        """One 50 ms control tick to the commanded container pose (clipped to the workspace); returns its audio."""
         ws = self.workspace
-        self.tool_pos = np.clip(pos, ws.low, ws.high)
-        self.tool_tilt = float(np.clip(tilt, ws.tilt_low, ws.tilt_high))
+        bounds = zip(pos, self._workspace_low, self._workspace_high)
+        self.tool_pos = np.array([min(max(p, lo), hi) for p, lo, hi in bounds])
+        self.tool_tilt = min(max(float(tilt), ws.tilt_low), ws.tilt_high)
+        h = self.h
         q, _ = self.ik[self.performer].solve(
-            self._q_cmd, self.tool_pos, tilt_rotation(self.tool_tilt), iterations=self.config.ik_iterations
+            self._q_cmd, self.tool_pos, tilt_quat(self.tool_tilt), iterations=self.config.ik_iterations
         )
         self._q_cmd = q
-        self.data.ctrl[self.h.actuator_ids] = q
+        self.data.ctrl[h.actuator_index] = q
         mujoco.mj_step(self.model, self.data, nstep=self.config.physics_substeps)
-        if not np.all(np.isfinite(self.data.qpos)):
+        if not np.isfinite(self.data.qpos).all():
             raise RuntimeError("simulation diverged (non-finite qpos); please report this as a bug")
         self.collided = self.collided or self._performer_touches_world()
-        return self._flow_and_sound()
+        lip, direction, tilt_rad = self._lip_pose()
+        in_target_before = self.volumes.in_target
+        self.pour.advance(lip, direction, tilt_rad, TICK_S)
+        return self._sound(in_target_before)
 
     def _performer_touches_world(self) -> bool:
         geoms = self._performer_geom_sets[self.performer]
@@ -345,116 +442,98 @@ class PouringEnv(gym.Env):
                 return True
         return False
 
-    def _lip_and_direction(self) -> tuple[np.ndarray, np.ndarray, float]:
-        """Lowest rim point of the held container, horizontal pour direction, and tilt angle."""
-        d, h = self.data, self.h
-        mat = d.site_xmat[h.center_site].reshape(3, 3)
-        axis = mat[:, 2]
-        tilt = float(np.arccos(np.clip(axis[2], -1.0, 1.0)))
-        down = np.array([0.0, 0.0, -1.0]) - (-axis[2]) * axis  # -z projected on the rim plane
-        norm = np.linalg.norm(down)
-        radial = down / norm if norm > 1e-9 else mat[:, 0]
-        rim_center = d.site_xpos[h.center_site] + axis * self.source.height_m / 2
-        lip = rim_center + radial * (self.source.radius_m + self.source.wall_m)
-        horizontal = np.array([radial[0], radial[1], 0.0])
-        hn = np.linalg.norm(horizontal)
-        return lip, (horizontal / hn if hn > 1e-9 else np.zeros(3)), tilt
+    def _lip_pose(self) -> tuple[tuple[float, float, float], tuple[float, float], float]:
+        """Lowest rim point of the held container, horizontal pour direction (x, y), and tilt angle.
 
-    def _flow_and_sound(self) -> np.ndarray:
-        lip, direction, tilt = self._lip_and_direction()
-        self._last_tilt = tilt
-        lip_velocity = (lip - self._last_lip) / TICK_S
-        self._last_lip = lip
-        out_ml, head = (0.0, 0.0)
-        if self.mode == "pour":
-            out_ml, head = flow.outflow_ml(self.source, self.material, self.volumes.remaining, tilt, TICK_S)
-        air_before = air_column_m(self.volumes.in_target, self.cup.radius_m, self.cup.height_m)
-        flow_in = flow_out = 0.0
-        impact = 0.0
-        self._stream = None
-        if out_ml > 0.0:
-            velocity = lip_velocity + direction * flow.exit_speed_m_s(self.material, head)
-            level = fill_height_m(self.volumes.in_target, self.cup.radius_m)
-            self._stream = flow.stream_path(lip, velocity, self.cup_center, self.cup, level, TABLE_Z)
-            kept, spilled = self.volumes.transfer(out_ml, self._stream.lands_in_cup, self.cup.capacity_ml)
-            flow_in, flow_out = kept / TICK_S, spilled / TICK_S
-            impact = self._stream.impact_speed_m_s
-            if spilled > 0:
-                landing = (
-                    self._stream.points[-1]
-                    if not self._stream.lands_in_cup
-                    else (self.cup_center + [self.cup.radius_m + 0.02, 0, 0])
-                )
-                self._puddle_sum += spilled * landing
-        self._stream_flow_ml_s = out_ml / TICK_S
-        air_after = air_column_m(self.volumes.in_target, self.cup.radius_m, self.cup.height_m)
-        joint_speed = float(np.linalg.norm(self.data.qvel[self.h.dof_adr]))
+        Nine matrix entries and a few scalars: Python floats, not numpy calls (this runs every tick).
+        """
+        d, h, src = self.data, self.h, self.source
+        m00, _, m02, m10, _, m12, m20, _, m22 = d.site_xmat[h.center_site].tolist()
+        cx, cy, cz = d.site_xpos[h.center_site].tolist()
+        tilt = math.acos(min(max(m22, -1.0), 1.0))
+        # -z projected on the rim plane (axis = third column) points from the axis to the lip.
+        dx, dy, dz = m22 * m02, m22 * m12, -1.0 + m22 * m22
+        norm = math.sqrt(dx * dx + dy * dy + dz * dz)
+        rx, ry, rz = (dx / norm, dy / norm, dz / norm) if norm > 1e-9 else (m00, m10, m20)
+        half_height, rim_radius = src.height_m / 2, src.radius_m + src.wall_m
+        lip = (
+            cx + m02 * half_height + rx * rim_radius,
+            cy + m12 * half_height + ry * rim_radius,
+            cz + m22 * half_height + rz * rim_radius,
+        )
+        horizontal = math.hypot(rx, ry)
+        direction = (rx / horizontal, ry / horizontal) if horizontal > 1e-9 else (0.0, 0.0)
+        return lip, direction, tilt
+
+    def _sound(self, in_target_before_ml: float) -> np.ndarray:
+        """The tick's audio from what the pour did; keeps its last window and ground-truth label."""
+        pour, cup = self.pour, self.cup
+        qvel = self.data.qvel[self.h.dof_index]
         tick = TickAcoustics(
             duration_s=TICK_S,
             material=self.material.name,
-            flow_in_ml_s=flow_in,
-            flow_out_ml_s=flow_out,
-            impact_speed_m_s=impact,
-            air_column_start_m=air_before,
-            air_column_end_m=air_after,
-            cup_radius_m=self.cup.radius_m,
-            joint_speed_rad_s=joint_speed,
+            flow_in_ml_s=pour.flow_in_ml_s,
+            flow_out_ml_s=pour.flow_out_ml_s,
+            impact_speed_m_s=pour.impact_speed_m_s,
+            air_column_start_m=air_column_m(in_target_before_ml, cup.radius_m, cup.height_m),
+            air_column_end_m=air_column_m(pour.volumes.in_target, cup.radius_m, cup.height_m),
+            cup_radius_m=cup.radius_m,
+            joint_speed_rad_s=math.sqrt(qvel.dot(qvel)),
         )
         samples = self.synth.render(tick)
-        self._last_window = samples[-self.window_samples :].astype(np.float32)
-        self._last_label = label_from_flows(flow_in, flow_out)
+        self._window = samples[-self.window_samples :]
+        self._label = label_from_flows(pour.flow_in_ml_s, pour.flow_out_ml_s)
         return samples
 
     # ------------------------------------------------------------------ observation
     def _render_frame(self) -> None:
         if not self.observe_pixels:
-            self._last_frame = np.zeros((self.image_size, self.image_size, 3), np.uint8)
+            self._last_frame = self._black_frame
             return
         if self._renderer is None:
             self._renderer = mujoco.Renderer(self.model, self.image_size, self.image_size)
         r = self._renderer
-        r.update_scene(self.data, camera="main", scene_option=self._scene_option)
+        r.update_scene(self.data, camera=CAMERA_NAME, scene_option=self._scene_option)
         draw_material(r.scene, self.material_view())
         self._last_frame = r.render()
 
     def material_view(self) -> MaterialView:
-        spilled = self.volumes.spilled
-        puddle_r = np.sqrt(spilled / 1e6 / (np.pi * 0.003)) if spilled > 0 else 0.0
-        stream = self._stream
+        pour = self.pour
+        stream = pour.stream
         return MaterialView(
             rgba=np.array(self.material.rgba),
             cup_center=self.cup_center,
             cup_radius_m=self.cup.radius_m,
-            cup_level_m=fill_height_m(self.volumes.in_target, self.cup.radius_m),
+            cup_level_m=fill_height_m(pour.volumes.in_target, self.cup.radius_m),
             source_center=self.data.site_xpos[self.h.center_site].copy(),
             source_axis_mat=self.data.site_xmat[self.h.center_site].reshape(3, 3).copy(),
             source_radius_m=self.source.radius_m,
             source_height_m=self.source.height_m,
-            source_volume_ml=self.volumes.remaining,
+            source_volume_ml=pour.volumes.remaining,
             stream_points=stream.points if stream is not None else None,
-            stream_radius_m=float(np.clip(0.0015 + 0.0004 * np.sqrt(self._stream_flow_ml_s), 0.0015, 0.006)),
-            puddle_center=(self._puddle_sum / spilled) if spilled > 0 else None,
-            puddle_radius_m=float(min(puddle_r, 0.12)),
+            stream_radius_m=min(max(0.0015 + 0.0004 * math.sqrt(pour.outflow_ml_s), 0.0015), 0.006),
+            puddle_center=pour.puddle_center,
+            puddle_radius_m=pour.puddle_radius_m,
         )
 
     def _joint_obs(self) -> np.ndarray:
-        obs = np.zeros(JOINT_OBS_DIM, np.float32)
-        q = self.data.qpos[self.h.qpos_adr]
-        obs[: len(q)] = q
-        if len(q) < JOINT_OBS_DIM:  # the UR5's 7th entry is the gripper opening
-            obs[len(q)] = self.data.qpos[self.h.extra_qpos_adr].sum()
-        return obs
+        h, qpos = self.h, self.data.qpos
+        state = qpos[h.qpos_index].tolist()
+        if len(state) < STATE_DIM:  # the UR5's 7th entry is the gripper opening
+            state.append(sum(qpos[h.extra_qpos_adr].tolist()))
+        return np.array(state + [0.0] * (STATE_DIM - len(state)), np.float32)
 
     def _observation(self) -> dict:
         return {
-            "pixels": self._last_frame.copy(),
-            "audio": np.clip(self._last_window, -1.0, 1.0).astype(np.float32),
-            "agent_pos": self._joint_obs(),
+            OBS_PIXELS: self._last_frame.copy(),
+            OBS_AUDIO: self._window.copy(),  # float32 and within [-1, 1]: the synthesiser's contract
+            OBS_AGENT_POS: self._joint_obs(),
         }
 
     def _info(self, audio_chunk: np.ndarray) -> dict:
-        v = self.volumes
-        flowing = self._stream_flow_ml_s >= 0.5
+        pour = self.pour
+        v = pour.volumes
+        flowing = pour.outflow_ml_s >= FLOW_LABEL_THRESHOLD_ML_S
         success = (
             self.mode == "pour"
             and not self.collided
@@ -467,14 +546,14 @@ class PouringEnv(gym.Env):
             "remaining_ml": float(v.remaining),
             "initial_ml": float(v.initial),
             "target_ml": float(self.target_ml),
-            "audio_label": int(self._last_label),  # physics ground truth: for evaluating labelers only
-            "audio_label_name": LABEL_NAMES[self._last_label],
+            "audio_label": int(self._label),  # physics ground truth: for evaluating labelers only
+            "audio_label_name": LABEL_NAMES[self._label],
             "audio_chunk": audio_chunk,
             "is_success": bool(success),
             "collision": bool(self.collided),
-            "tilt_deg": float(np.degrees(self._last_tilt)),
-            "lip_pos": self._last_lip.copy(),
-            "flow_ml_s": float(self._stream_flow_ml_s),
+            "tilt_deg": math.degrees(pour.tilt_rad),
+            "lip_pos": pour.lip,
+            "flow_ml_s": float(pour.outflow_ml_s),
             "performer": self.performer,
             "mode": self.mode,
         }

@@ -54,6 +54,18 @@ def _add_geom(scene: mujoco.MjvScene, geom_type: int, size, pos, mat, rgba) -> m
 _IDENTITY = np.eye(3)
 
 
+def _add_segment_box(scene: mujoco.MjvScene, start: np.ndarray, end: np.ndarray, half_width: float, rgba) -> None:
+    """A box of square section 2 x half_width from `start` to `end` (its local z along the segment)."""
+    axis = end - start
+    length = float(np.linalg.norm(axis))
+    if length < 1e-9:
+        return
+    quat, mat = np.zeros(4), np.zeros(9)
+    mujoco.mju_quatZ2Vec(quat, axis / length)
+    mujoco.mju_quat2Mat(mat, quat)
+    _add_geom(scene, mujoco.mjtGeom.mjGEOM_BOX, [half_width, half_width, length / 2], (start + end) / 2, mat, rgba)
+
+
 def draw_material(scene: mujoco.MjvScene, view: MaterialView) -> None:
     cyl = mujoco.mjtGeom.mjGEOM_CYLINDER
     if view.cup_level_m > 5e-4:
@@ -78,11 +90,10 @@ def draw_material(scene: mujoco.MjvScene, view: MaterialView) -> None:
         )
     if view.stream_points is not None:
         pts = view.stream_points
-        # Cylinder segments: capsules cost llvmpipe ~0.2 ms each at 96 px, cylinders a fraction.
+        # Square-section box segments: the stream is 1-2 px wide at 96 px, and llvmpipe draws a box
+        # (12 triangles) in ~35 us against ~90 us for a tessellated cylinder and ~0.2 ms for a capsule.
         for a, b in zip(pts[:-1], pts[1:]):
-            geom = _add_geom(scene, mujoco.mjtGeom.mjGEOM_CYLINDER, [0, 0, 0], a, _IDENTITY, view.rgba)
-            if geom is not None:
-                mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_CYLINDER, view.stream_radius_m, a, b)
+            _add_segment_box(scene, a, b, view.stream_radius_m, view.rgba)
     if view.puddle_center is not None and view.puddle_radius_m > 1e-3:
         _add_geom(
             scene, cyl, [view.puddle_radius_m, 0.0015, 0], view.puddle_center + [0, 0, 0.0015], _IDENTITY, view.rgba

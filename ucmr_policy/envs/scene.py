@@ -33,6 +33,7 @@ CAMERA_POS = np.array([0.47, -0.42, 0.27])
 CAMERA_TARGET = np.array([0.47, 0.1, 0.11])
 TOOL_LENGTH_M = 0.115  # flange to container axis
 HIDDEN_GROUP = 5  # geoms of the inactive performer / put-away container are drawn in no view
+CAMERA_NAME = "main"  # the one camera: what the env observes
 
 # contype/conaffinity: performer parts (2/1) touch only the world (1/2), never each other.
 PERFORMER_COLLISION = 'contype="2" conaffinity="1"'
@@ -262,7 +263,7 @@ def build_scene_xml(cup: CupSpec, source: SourceSpec, image_size: int) -> str:
           material="table_mat" {WORLD_COLLISION}/>
     <geom name="wall" type="box" size="1.5 0.01 0.8" pos="0.45 0.95 0.3" rgba="0.8 0.82 0.85 1"
           contype="0" conaffinity="0"/>
-    <camera name="main" pos="{_fmt(CAMERA_POS)}" xyaxes="{_fmt(xyaxes)}" fovy="52"/>
+    <camera name="{CAMERA_NAME}" pos="{_fmt(CAMERA_POS)}" xyaxes="{_fmt(xyaxes)}" fovy="52"/>
     <site name="microphone" pos="{_fmt(MIC_POS)}" size="0.01" rgba="0.1 0.1 0.1 1"/>
     {_cup_xml(cup)}
     {_ur5_xml(source)}
@@ -308,6 +309,17 @@ class PerformerHandles:
     container_geom_ids: np.ndarray
     extra_qpos_adr: np.ndarray  # gripper fingers (robot only)
     extra_actuator_ids: np.ndarray
+    # qpos_adr, dof_adr and actuator_ids as slices where contiguous: indexing with them is cheaper.
+    qpos_index: slice | np.ndarray
+    dof_index: slice | np.ndarray
+    actuator_index: slice | np.ndarray
+
+
+def _index(addresses: np.ndarray) -> slice | np.ndarray:
+    """A slice for contiguous ascending addresses (a view, and cheaper to index with), else the array."""
+    if addresses.size and np.array_equal(addresses, np.arange(addresses[0], addresses[0] + addresses.size)):
+        return slice(int(addresses[0]), int(addresses[0]) + addresses.size)
+    return addresses
 
 
 def _subtree_bodies(model: mujoco.MjModel, root: int) -> list[int]:
@@ -337,11 +349,14 @@ def performer_handles(model: mujoco.MjModel, name: str) -> PerformerHandles:
     fj = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in finger_names]
     fa = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, f"act_{j}") for j in finger_names]
     site = lambda s: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, s)  # noqa: E731
+    qpos_adr = np.array([model.jnt_qposadr[j] for j in jids])
+    dof_adr = np.array([model.jnt_dofadr[j] for j in jids])
+    actuator_ids = np.array(aids)
     return PerformerHandles(
         name=name,
-        qpos_adr=np.array([model.jnt_qposadr[j] for j in jids]),
-        dof_adr=np.array([model.jnt_dofadr[j] for j in jids]),
-        actuator_ids=np.array(aids),
+        qpos_adr=qpos_adr,
+        dof_adr=dof_adr,
+        actuator_ids=actuator_ids,
         joint_ranges=np.array([model.jnt_range[j] for j in jids]),
         tcp_site=site(f"{prefix}_tcp"),
         center_site=site(f"{prefix}_center"),
@@ -350,4 +365,7 @@ def performer_handles(model: mujoco.MjModel, name: str) -> PerformerHandles:
         container_geom_ids=np.array([g for g in geoms if int(model.geom_bodyid[g]) == container]),
         extra_qpos_adr=np.array([model.jnt_qposadr[j] for j in fj], dtype=int),
         extra_actuator_ids=np.array(fa, dtype=int),
+        qpos_index=_index(qpos_adr),
+        dof_index=_index(dof_adr),
+        actuator_index=_index(actuator_ids),
     )

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ucmr_policy.constants import CUP_NAMES, DEFAULT_CUP, MATERIAL_NAMES, TASK_NAMES
 from ucmr_policy.physics import cylinder_capacity_ml
 
 
@@ -66,12 +67,10 @@ class SourceSpec:
         return cylinder_capacity_ml(self.radius_m, self.height_m)
 
 
-# The paper's target cup holds 200 ml (§4.4) with a 3.5 cm radius; the other two are for the
-# generalization experiment (train on one cup, test on two others, Table II).
+# The paper's target cup (DEFAULT_CUP) holds 200 ml (§4.4) with a 3.5 cm radius; the other two are
+# for the generalization experiment (train on one cup, test on two others, Table II).
 CUPS: dict[str, CupSpec] = {
-    "white_200ml": CupSpec(
-        "white_200ml", 0.035, 200e-6 / (np.pi * 0.035**2), rgba=(0.92, 0.92, 0.94, 1.0), texture="flat"
-    ),
+    DEFAULT_CUP: CupSpec(DEFAULT_CUP, 0.035, 200e-6 / (np.pi * 0.035**2), rgba=(0.92, 0.92, 0.94, 1.0), texture="flat"),
     "blue_tall": CupSpec(
         "blue_tall", 0.030, 0.075, rgba=(0.2, 0.35, 0.85, 1.0), texture="stripes", texture_rgb2=(0.9, 0.9, 0.95)
     ),
@@ -79,7 +78,6 @@ CUPS: dict[str, CupSpec] = {
         "green_wide", 0.042, 0.042, rgba=(0.2, 0.7, 0.3, 1.0), texture="checker", texture_rgb2=(0.1, 0.35, 0.15)
     ),
 }
-TRAIN_CUP = "white_200ml"
 
 
 @dataclass(frozen=True)
@@ -142,13 +140,22 @@ class TaskSpec:
         return in_target_ml >= self.target_ml(cup)
 
 
-QUANTITATIVE_FRACTIONS = (0.1, 0.5, 1.0)
-
 TASKS: dict[str, TaskSpec] = {
     "water": TaskSpec("water", "water"),
     "quantitative": TaskSpec("quantitative", "water", min_fill_fraction=None, target_fraction=0.5, quantitative=True),
     "sand": TaskSpec("sand", "sand"),
 }
+
+
+def _check_names(kind: str, table: dict, names: tuple[str, ...]) -> None:
+    """The tables here must define exactly the names `constants.py` promises to every consumer."""
+    if tuple(table) != names:
+        raise RuntimeError(f"specs.{kind} defines {tuple(table)}, constants.py names {names}")
+
+
+_check_names("CUPS", CUPS, CUP_NAMES)
+_check_names("MATERIALS", MATERIALS, MATERIAL_NAMES)
+_check_names("TASKS", TASKS, TASK_NAMES)
 
 
 def resolve_cup(cup: str | CupSpec) -> CupSpec:

@@ -1,7 +1,7 @@
-"""SYNTHETIC DEMO / TEST DATA ONLY: a 2-D cartoon of the pouring scene for tests and smoke runs.
+"""SYNTHETIC TEST DATA ONLY: a 2-D cartoon of the pouring scene, for tests and smoke runs.
 
-It stands in for the simulator dataset until that exists; no result on it says anything about the
-real task. Each frame shows a table, a cup, two irrelevant objects (a "camera" box and a
+It stands in for a simulator dataset where rendering one would be too slow; no result on it says
+anything about the real task. Each frame shows a table, a cup, two irrelevant objects (a "camera" box and a
 "microphone"), a kettle (an orange bar) held by a performer, and, once the kettle tilts past
 `POUR_ANGLE`, a blue stream from its spout. The label is decided by task pixels only:
   noise    - kettle tilted less than POUR_ANGLE, no stream;
@@ -22,9 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ucmr_policy.audio.labels import NOISE, POUR_IN, POUR_OUT
+from ucmr_policy.constants import HUMAN, NOISE, POUR_IN, POUR_OUT, ROBOT
 from ucmr_policy.encoders.data import EncoderTrainingSet
-from ucmr_policy.encoders.mixup import HUMAN, ROBOT
 
 POUR_ANGLE = math.radians(35.0)
 KETTLE = (235, 110, 30)
@@ -35,7 +34,7 @@ CUP_COLOURS = ((240, 240, 240), (200, 40, 60), (40, 160, 80), (230, 200, 40), (1
 
 
 @dataclass
-class SyntheticConfig:
+class SyntheticEncoderDataConfig:
     image_size: int = 64
     episodes_per_performer: int = 30
     frames_per_episode: int = 16
@@ -124,9 +123,9 @@ class _Painter:
         return tuple(int(v) for v in self.rng.integers(-r, r + 1, size=2)) if r else (0, 0)
 
 
-def make_synthetic_training_set(cfg: SyntheticConfig | None = None) -> EncoderTrainingSet:
+def make_synthetic_training_set(cfg: SyntheticEncoderDataConfig | None = None) -> EncoderTrainingSet:
     """A seeded EncoderTrainingSet of the cartoon scene (see module docstring)."""
-    cfg = cfg or SyntheticConfig()
+    cfg = cfg or SyntheticEncoderDataConfig()
     rng = np.random.default_rng(cfg.seed)
     s, t_len = cfg.image_size, cfg.frames_per_episode
     paint = _Painter(s, rng)
@@ -166,7 +165,7 @@ def make_synthetic_training_set(cfg: SyntheticConfig | None = None) -> EncoderTr
             paint.arm(img, performer, (rng.uniform(0.1, 0.8) * s, rng.uniform(0.15, 0.5) * s))
             aux.append(paint.finish(img, cfg.pixel_noise, paint.camera_shift(cfg.camera_jitter)))
             aux_perf.append(performer)
-    as64 = lambda x: np.asarray(x, dtype=np.int64)  # noqa: E731
+    as64 = lambda x: np.asarray(x, dtype=np.int64)
     return EncoderTrainingSet(
         np.stack(images), as64(labels), as64(performers), as64(episodes), np.stack(aux), as64(aux_perf)
     )
