@@ -1,8 +1,9 @@
-"""LeRobot plugin entry: importing this registers the `ucmr` env type (and, later, policies).
+"""LeRobot plugin entry: importing this registers the `ucmr` env type and the `ucmr` policy type.
 
-LeRobot's `register_third_party_plugins()` imports every installed distribution whose name
-starts with `lerobot_policy_`; the real code lives in `ucmr_policy`.
+LeRobot's `register_third_party_plugins()` imports every installed distribution whose name starts
+with `lerobot_policy_`; the real code lives in `ucmr_policy`. This module only registers.
 """
 
 import ucmr_policy  # noqa: F401  (registers the gymnasium ids)
 from ucmr_policy.envs.lerobot_config import UCMRPourEnvConfig  # noqa: F401
+from ucmr_policy.policies.ucmr import UCMRConfig, UCMRPolicy, make_ucmr_pre_post_processors  # noqa: F401

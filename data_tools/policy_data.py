@@ -1,0 +1,67 @@
+"""ucmr datasets -> the successful human demonstrations the multimodal reward compares the robot with.
+
+Which demos count as successful comes from the outcome recorded with each episode (`success` in
+`meta/ucmr_episodes.jsonl`: what the simulator judged when a demo was collected, or what the person
+said with `ucmr-convert --success` for a real recording), never from volumes at reward time. Each demo
+contributes its frames, encoded once by the caller's encoder, and the formants stored per frame.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from data_tools.dataset import iter_episode_frames, resolve_root, validate_dataset
+from data_tools.finalize import read_columns
+from data_tools.schema import FORMANTS_KEY, SchemaError, read_episode_records, sample_rate_of
+from ucmr_policy.rewards.multimodal import DemoBank
+
+
+def successful_demo_indices(root: str | Path) -> list[int]:
+    """Episode indices of the human demonstrations recorded as successful."""
+    records = read_episode_records(root)
+    return sorted(r.episode_index for r in records if r.kind == "demo" and r.performer == "human" and r.success)
+
+
+def load_demo_bank(
+    root: str | Path | None = None,
+    repo_id: str | None = None,
+    *,
+    encode: Callable[[np.ndarray], np.ndarray],
+    image_size: int | None = None,
+    sample_rate: int | None = None,
+) -> DemoBank:
+    """The `DemoBank` of a dataset's successful human demos; `encode` maps (T, H, W, 3) uint8 -> (T, D)."""
+    path = resolve_root(root) if root is not None else resolve_root(repo_id=repo_id)
+    info = validate_dataset(path, min_label_classes=1)
+    from lerobot.datasets import LeRobotDatasetMetadata
+
+    features = LeRobotDatasetMetadata(f"local/{path.name}", root=path).features
+    problems = []
+    if FORMANTS_KEY not in features:
+        problems.append(f"{path} has no {FORMANTS_KEY!r} feature: the audio reward needs the demos' formants")
+    elif sample_rate is not None and sample_rate_of(features) != sample_rate:
+        problems.append(
+            f"{path} was recorded at {sample_rate_of(features)} Hz but the robot hears {sample_rate} Hz: "
+            "formants of different rates are not comparable"
+        )
+    wanted = successful_demo_indices(path)
+    if not wanted:
+        problems.append(
+            f"{path} has no human demonstration recorded as successful (meta episodes: "
+            f"{info.get('episodes', '?')}); record outcomes with ucmr-convert --success or collect successful demos"
+        )
+    if problems:
+        raise SchemaError("; ".join(problems))
+    cols = read_columns(path, ["episode_index", "frame_index", FORMANTS_KEY])
+    image_features, formants = [], []
+    for ep, frames in iter_episode_frames(path, image_size):
+        if ep not in wanted:
+            continue
+        sel = np.flatnonzero(cols["episode_index"] == ep)
+        order = sel[np.argsort(cols["frame_index"][sel])]
+        image_features.append(np.asarray(encode(frames), np.float32))
+        formants.append(np.asarray(cols[FORMANTS_KEY][order], np.float32))
+    return DemoBank(image_features=image_features, formants=formants)

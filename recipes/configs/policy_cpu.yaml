@@ -1,0 +1,35 @@
+# Self-BC PPO at CPU scale: the paper's algorithm and hyperparameters, a smaller episode budget.
+# One run (one seed) takes about 20 min on one core; the 5-seed x {with, without Self-BC} result runs
+# two at a time on the 2 cores of the dev machine.
+#   ucmr-train-policy --config_path recipes/configs/policy_cpu.yaml \
+#       --encoder_path outputs/encoder_cpu/encoder --dataset.root outputs/datasets/cpu/water
+env:
+  task: water
+  cup: white_200ml
+  image_size: 64             # data_cpu.yaml renders 64 x 64 frames, what encoder_cpu.yaml trains on
+  num_envs: 8
+  vector: sync
+reward:
+  variant: multimodal
+  gamma_audio: 0.5
+  gamma_image: 0.5
+  alignment: progress
+  combine: max
+ppo:
+  gamma: 0.99                # paper §4.1.3
+  lr: 0.0001                 # paper §4.1.3 (Adam)
+self_bc:
+  enabled: true
+  mode: step                 # Alg. 1, lines 11-12
+  start_episode: 1000        # paper: 5,000 of 10,000 episodes; here half of the budget too
+  min_pool: 1000             # paper §4.1.3
+  epochs: 5
+  batch_size: 32
+  lr: 0.0004
+episodes: 2000               # paper: 10,000
+rounds_per_iteration: 2      # 16 episodes per PPO update
+eval:
+  every_episodes: 250
+  episodes: 32
+  seed_start: 500000
+output_dir: outputs/policy_cpu/seed0

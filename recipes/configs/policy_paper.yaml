@@ -1,0 +1,34 @@
+# Self-BC PPO at the paper's scale (§4.1.3, §4.2): 10,000 episodes, Self-BC after 5,000, ResNet50
+# UCMR features from 244 px frames. Meant for a machine with a GPU and many cores.
+#   ucmr-train-policy --config_path recipes/configs/policy_paper.yaml \
+#       --encoder_path outputs/encoder_paper/encoder --dataset.root outputs/datasets/paper/water
+env:
+  task: water
+  cup: white_200ml
+  image_size: 244            # paper §4.1.1
+  num_envs: 20
+  vector: async
+reward:
+  variant: multimodal
+  gamma_audio: 0.5
+  gamma_image: 0.5
+  alignment: progress
+  combine: max
+ppo:
+  gamma: 0.99
+  lr: 0.0001
+self_bc:
+  enabled: true
+  mode: step
+  start_episode: 5000
+  min_pool: 1000
+  epochs: 5
+  batch_size: 32
+  lr: 0.0004
+episodes: 10000
+rounds_per_iteration: 1      # 20 episodes (200 transitions) per PPO update
+eval:
+  every_episodes: 500
+  episodes: 100
+  seed_start: 500000
+output_dir: outputs/policy_paper/seed0

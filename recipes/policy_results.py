@@ -1,0 +1,279 @@
+"""The Self-BC ablation on PourWater-v0 (paper Table II, Fig. 6) at one scale, from one command.
+
+    python -m recipes.policy_results --config_path recipes/configs/policy_results_cpu.yaml \
+        --encoder_path outputs/encoder_cpu/encoder --dataset.root outputs/datasets/cpu/water
+
+Trains every (variant, seed) with `ucmr-train-policy` (`parallel` at a time, each resumable: rerun
+the command after a kill), then evaluates each *final* policy on `n_test_episodes` fresh seeds from
+1000 (the test split; training and validation use other seeds), and writes
+`<out>.json`, `<out>.md` and `<out>.png` (validation success over training, mean +- std over seeds).
+The headline is the final policy's test success, mean +- std over training seeds; the best validation
+success during training (what the paper reports) and the episodes needed to reach 80 % are beside it.
+A random policy and the scripted robot demonstrator on the same test seeds are the floor and ceiling.
+One final policy is also run through `lerobot-eval` to check that both evaluations agree.
+"""
+
+from __future__ import annotations
+
+from data_tools import cli
+
+# isort: split
+
+import json
+import shlex
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ucmr_policy.rl.train import CHECKPOINT_DIR, POLICY_DIR
+
+PAPER_BEST = {"self_bc": 86.73, "no_self_bc": 69.39}  # Table II, pouring water, UCMR
+VARIANTS = {"self_bc": "true", "no_self_bc": "false"}
+
+
+@dataclass
+class PolicyResultsConfig:
+    train_config: str = "recipes/configs/policy_cpu.yaml"
+    encoder_path: str | None = None
+    dataset_root: str | None = None
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])
+    variants: list[str] = field(default_factory=lambda: list(VARIANTS))
+    train_overrides: list[str] = field(default_factory=list)  # extra ucmr-train-policy flags, e.g. --ppo.lr=3e-4
+    runs_dir: str = "outputs/policy_cpu/results"
+    parallel: int = 2
+    n_test_episodes: int = 100
+    test_seed_start: int = 1000
+    success_goal: float = 0.8  # "episodes needed to reach 80 %" (validation success)
+    lerobot_eval_check: bool = True
+    out: str = "results/policy_cpu_water"
+
+    def __post_init__(self) -> None:
+        problems = []
+        if not self.encoder_path or not self.dataset_root:
+            problems.append("--encoder_path and --dataset_root are required")
+        bad = [v for v in self.variants if v not in VARIANTS]
+        if bad:
+            problems.append(f"variants must be a subset of {list(VARIANTS)}, got {bad}")
+        if self.parallel < 1 or self.n_test_episodes < 1 or not self.seeds:
+            problems.append("parallel and n_test_episodes must be >= 1 and seeds non-empty")
+        if problems:
+            raise ValueError("; ".join(problems))
+
+
+def run_dir(cfg: PolicyResultsConfig, variant: str, seed: int) -> Path:
+    return Path(cfg.runs_dir) / variant / f"seed{seed}"
+
+
+def train_command(cfg: PolicyResultsConfig, variant: str, seed: int) -> list[str]:
+    return [
+        str(Path(sys.executable).parent / "ucmr-train-policy"),
+        f"--config_path={cfg.train_config}",
+        f"--encoder_path={cfg.encoder_path}",
+        f"--dataset.root={cfg.dataset_root}",
+        f"--seed={seed}",
+        f"--self_bc.enabled={VARIANTS[variant]}",
+        f"--output_dir={run_dir(cfg, variant, seed)}",
+        "--progress=false",
+        *cfg.train_overrides,
+    ]
+
+
+def train_all(cfg: PolicyResultsConfig) -> None:
+    """Every run, `parallel` at a time; a finished run returns at once when rerun (it resumes at the end)."""
+    jobs = [(v, s) for s in cfg.seeds for v in cfg.variants]
+    running: list[tuple[tuple[str, int], subprocess.Popen]] = []
+    failed = []
+    while jobs or running:
+        while jobs and len(running) < cfg.parallel:
+            v, s = jobs.pop(0)
+            log = run_dir(cfg, v, s).with_suffix(".log")
+            log.parent.mkdir(parents=True, exist_ok=True)
+            with open(log, "a") as fh:
+                running.append(
+                    ((v, s), subprocess.Popen(train_command(cfg, v, s), stdout=fh, stderr=subprocess.STDOUT))
+                )
+            print(f"training {v} seed {s} (log {log})", flush=True)
+        for item in list(running):
+            (v, s), proc = item
+            if proc.poll() is not None:
+                running.remove(item)
+                if proc.returncode != 0:
+                    failed.append(f"{v} seed {s} (rc {proc.returncode}, see {run_dir(cfg, v, s).with_suffix('.log')})")
+        if running:
+            time.sleep(2)
+    if failed:
+        raise RuntimeError("training failed: " + "; ".join(failed))
+
+
+def history_of(path: Path) -> list[dict]:
+    return json.loads((path / CHECKPOINT_DIR / "state.json").read_text())["history"]
+
+
+def episodes_to_reach(history: list[dict], goal: float) -> int | None:
+    return next((h["episodes"] for h in history if h["success_rate"] >= goal), None)
+
+
+def evaluate_runs(cfg: PolicyResultsConfig) -> dict:
+    from recipes.eval_policy import EvalPolicyConfig, PolicyPath
+    from recipes.eval_policy import run as run_eval
+    from recipes.train_policy import PolicyTrainConfig
+
+    env = cli.parse_config(PolicyTrainConfig, [f"--config_path={cfg.train_config}", *cfg.train_overrides]).env
+    runs: dict[str, list[dict]] = {}
+    for v in cfg.variants:
+        for s in cfg.seeds:
+            path = run_dir(cfg, v, s)
+            out = path / "test_eval"
+            if out.with_suffix(".json").exists():
+                report = json.loads(out.with_suffix(".json").read_text())
+            else:
+                ecfg = EvalPolicyConfig(
+                    policy=PolicyPath(str(path / CHECKPOINT_DIR / POLICY_DIR)),
+                    env=env,
+                    n_episodes=cfg.n_test_episodes,
+                    seed_start=cfg.test_seed_start,
+                    rows=["policy"],
+                    out=str(out),
+                )
+                report = run_eval(ecfg)
+            hist = history_of(path)
+            runs.setdefault(v, []).append(
+                {
+                    "seed": s,
+                    "test": {k: report["rows"]["policy"][k] for k in ("success_rate", "in_target_ml", "spilled_ml")},
+                    "best_val_success": max((h["success_rate"] for h in hist), default=float("nan")),
+                    "final_val_success": hist[-1]["success_rate"] if hist else float("nan"),
+                    "episodes_to_goal": episodes_to_reach(hist, cfg.success_goal),
+                    "history": hist,
+                }
+            )
+    floor_cfg = EvalPolicyConfig(
+        env=env, n_episodes=cfg.n_test_episodes, seed_start=cfg.test_seed_start, rows=["random", "scripted"],
+        out=str(Path(cfg.runs_dir) / "floor_ceiling"),
+    )  # fmt: skip
+    return {"runs": runs, "floor_ceiling": {k: _summary(r) for k, r in run_eval(floor_cfg)["rows"].items()}}
+
+
+def _summary(row: dict) -> dict:
+    return {k: row[k] for k in ("success_rate", "in_target_ml", "spilled_ml")}
+
+
+def lerobot_eval_check(cfg: PolicyResultsConfig, ours: dict) -> dict:
+    """The first run's final policy through `lerobot-eval` on the same seeds: success rates must agree."""
+    from recipes.eval_policy import lerobot_eval_command, lerobot_eval_successes
+    from recipes.train_policy import PolicyTrainConfig
+
+    env = cli.parse_config(PolicyTrainConfig, [f"--config_path={cfg.train_config}", *cfg.train_overrides]).env
+    v, s = cfg.variants[0], cfg.seeds[0]
+    path = run_dir(cfg, v, s)
+    out = path / "lerobot_eval"
+    cmd = lerobot_eval_command(path / CHECKPOINT_DIR / POLICY_DIR, env, cfg.n_test_episodes, out, cfg.test_seed_start)
+    if not (out / "eval_info.json").exists():
+        subprocess.run(cmd, check=True, capture_output=True)
+    theirs = lerobot_eval_successes(out)
+    mine = json.loads((path / "test_eval.json").read_text())["rows"]["policy"]["per_episode"]
+    agree = sum(a == b["success"] for a, b in zip(theirs, mine, strict=True))
+    return {
+        "run": f"{v}/seed{s}",
+        "command": shlex.join(cmd),
+        "lerobot_eval_success_rate": float(np.mean(theirs)),
+        "ucmr_eval_success_rate": float(np.mean([e["success"] for e in mine])),
+        "episodes_agreeing": f"{agree}/{len(mine)}",
+    }
+
+
+def _pm(values: list[float], scale: float = 100.0) -> str:
+    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], float) * scale
+    return "n/a" if not len(v) else f"{v.mean():.1f} ± {v.std():.1f}"
+
+
+def write(cfg: PolicyResultsConfig, results: dict, argv: list[str]) -> None:
+    out = Path(cfg.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    results = {"command": "python -m recipes.policy_results " + shlex.join(argv), **results}
+    out.with_suffix(".json").write_text(json.dumps(results, indent=1))
+    lines = [
+        "# Self-BC ablation, PourWater-v0, default cup",
+        "",
+        f"`{results['command']}`",
+        "",
+        f"Final policy: success on {cfg.n_test_episodes} test episodes (seeds {cfg.test_seed_start}+), mean ± std over "
+        f"training seeds {cfg.seeds}. Best: the best validation success seen during training (what the paper reports).",
+        "",
+        "| variant | final success % (test) | in target ml | spilled ml | best val success % | episodes to 80 % "
+        "| paper best % |",
+        "|---|--:|--:|--:|--:|--:|--:|",
+    ]
+    for v, runs in results["runs"].items():
+        reached = [r["episodes_to_goal"] for r in runs]
+        reach = f"{sum(x is not None for x in reached)}/{len(runs)} runs"
+        if any(x is not None for x in reached):
+            reach += f", median {int(np.median([x for x in reached if x is not None]))}"
+        test = [r["test"] for r in runs]
+        lines.append(
+            f"| {v} | {_pm([t['success_rate'] for t in test])} | {_pm([t['in_target_ml'] for t in test], 1)} | "
+            f"{_pm([t['spilled_ml'] for t in test], 1)} | {_pm([r['best_val_success'] for r in runs])} | {reach} "
+            f"| {PAPER_BEST[v]} |"
+        )
+    for name, row in results["floor_ceiling"].items():
+        lines.append(
+            f"| {name} | {100 * row['success_rate']:.1f} | {row['in_target_ml']:.1f} | {row['spilled_ml']:.1f} | | | |"
+        )
+    if "lerobot_eval" in results:
+        c = results["lerobot_eval"]
+        lines += [
+            "",
+            f"lerobot-eval on {c['run']}: {100 * c['lerobot_eval_success_rate']:.1f} % vs ucmr-eval-policy "
+            f"{100 * c['ucmr_eval_success_rate']:.1f} % ({c['episodes_agreeing']} episodes agree).",
+        ]
+    out.with_suffix(".md").write_text("\n".join(lines) + "\n")
+    plot_curves(results, out.with_suffix(".png"))
+
+
+def plot_curves(results: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for v, runs in results["runs"].items():
+        episodes = [h["episodes"] for h in runs[0]["history"]]
+        curves = np.array(
+            [[h["success_rate"] for h in r["history"]] for r in runs if len(r["history"]) == len(episodes)]
+        )
+        if not len(curves):
+            continue
+        mean, std = 100 * curves.mean(0), 100 * curves.std(0)
+        ax.plot(episodes, mean, label=f"{v} ({len(curves)} seeds)")
+        ax.fill_between(episodes, mean - std, mean + std, alpha=0.2)
+    ax.set_xlabel("training episodes")
+    ax.set_ylabel("validation success %")
+    ax.set_ylim(-2, 102)
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def run(cfg: PolicyResultsConfig, argv: list[str] | None = None) -> dict:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    train_all(cfg)
+    results = evaluate_runs(cfg)
+    if cfg.lerobot_eval_check:
+        results["lerobot_eval"] = lerobot_eval_check(cfg, results)
+    write(cfg, results, argv)
+    return results
+
+
+def main(argv: list[str] | None = None) -> int:
+    return cli.run_cli(PolicyResultsConfig, lambda cfg: run(cfg, argv), argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

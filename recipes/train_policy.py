@@ -1,0 +1,141 @@
+"""Train the UCMR policy: Self-BC PPO with the multimodal reward against successful human demos.
+
+    ucmr-train-policy --config_path recipes/configs/policy_cpu.yaml \
+        --encoder_path outputs/encoder_cpu/encoder --dataset.root outputs/datasets/cpu/water
+    ucmr-train-policy --config_path recipes/configs/policy_paper.yaml --encoder_path ... --dataset.root ...
+
+Rerunning the same command resumes from `<output_dir>/checkpoint` (a changed config is refused).
+The trained policy is a LeRobot folder, `<output_dir>/checkpoint/policy`, that
+`lerobot-eval --policy.path=... --env.type=ucmr` and `ucmr-eval-policy` load.
+"""
+
+from __future__ import annotations
+
+from data_tools import cli
+
+# isort: split
+
+import json
+import logging
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from ucmr_policy.constants import ENV_NAMESPACE, ENV_TASKS
+from ucmr_policy.rewards.multimodal import MultimodalReward
+from ucmr_policy.rl.train import PolicyTrainConfig, PolicyTrainer
+
+logger = logging.getLogger("ucmr-train-policy")
+TASK_ENV_IDS = {task: f"{ENV_NAMESPACE}/{name}" for name, task in ENV_TASKS.items()}
+
+
+def make_vector_env(cfg: PolicyTrainConfig, action_mode: str = "discrete", wrappers=()):
+    """The training envs: robot performer, same-step autoreset (see `ucmr_policy.rl.rollout`)."""
+    from gymnasium.vector import AutoresetMode
+
+    kwargs = {
+        "performer": "robot",
+        "cup": cfg.env.cup,
+        "image_size": cfg.env.image_size,
+        "sample_rate": cfg.env.sample_rate,
+        "action_mode": action_mode,
+        "render_mode": "rgb_array",
+        "max_episode_steps": cfg.max_steps,
+    }
+    if cfg.env.target_fraction is not None:
+        kwargs["target_fraction"] = cfg.env.target_fraction
+    env_id = TASK_ENV_IDS[cfg.env.task]
+
+    def one():
+        env = gym.make(env_id, disable_env_checker=True, **kwargs)
+        for wrap in wrappers:
+            env = wrap(env)
+        return env
+
+    fns = [one for _ in range(cfg.env.num_envs)]
+    if cfg.env.vector == "async":
+        return gym.vector.AsyncVectorEnv(fns, autoreset_mode=AutoresetMode.SAME_STEP, context="forkserver")
+    return gym.vector.SyncVectorEnv(fns, autoreset_mode=AutoresetMode.SAME_STEP)
+
+
+def build_policy(encoder_path: str):
+    """A fresh UCMR policy around the saved encoder (architecture from its config, weights copied in)."""
+    from ucmr_policy.encoders import make_encoder
+    from ucmr_policy.policies.ucmr import UCMRConfig, UCMRPolicy
+
+    encoder = make_encoder("ucmr", path=encoder_path)
+    ec = encoder.config
+    config = UCMRConfig(
+        encoder_type="ucmr",
+        encoder_backbone=ec.backbone,
+        encoder_image_size=ec.image_size,
+        encoder_feature_dim=ec.feature_dim,
+        encoder_proj_dim=ec.proj_dim,
+        encoder_pred_dim=ec.pred_dim,
+        encoder_source=str(encoder_path),
+        device="cpu",
+    )
+    config.default_features((3, ec.image_size, ec.image_size))
+    policy = UCMRPolicy(config)
+    policy.load_encoder_weights(encoder)
+    policy.eval()
+    return policy
+
+
+def encode_frames(policy, batch_size: int = 256):
+    def encode(frames: np.ndarray) -> np.ndarray:
+        out = []
+        for i in range(0, len(frames), batch_size):
+            images = torch.as_tensor(frames[i : i + batch_size]).permute(0, 3, 1, 2).contiguous()
+            out.append(policy.features(images).numpy())
+        return np.concatenate(out)
+
+    return encode
+
+
+def build_reward(cfg: PolicyTrainConfig, policy) -> MultimodalReward:
+    from data_tools.policy_data import load_demo_bank
+
+    bank = load_demo_bank(
+        cfg.dataset.root,
+        cfg.dataset.repo_id,
+        encode=encode_frames(policy),
+        image_size=cfg.env.image_size,
+        sample_rate=cfg.env.sample_rate,
+    )
+    logger.info("reward against %d successful human demos", len(bank.image_features))
+    return MultimodalReward(bank, cfg.reward)
+
+
+def check_inputs(cfg: PolicyTrainConfig) -> None:
+    problems = []
+    if not cfg.encoder_path:
+        problems.append("--encoder_path is required (a saved UCMR encoder)")
+    elif not Path(cfg.encoder_path).exists():
+        problems.append(f"encoder_path {cfg.encoder_path} does not exist")
+    if not (cfg.dataset.root or cfg.dataset.repo_id):
+        problems.append("--dataset.root (or --dataset.repo_id) is required: the human demonstrations")
+    if problems:
+        raise cli.ConfigError("; ".join(problems))
+
+
+def train(cfg: PolicyTrainConfig, wrappers=()) -> dict:
+    check_inputs(cfg)
+    torch.set_num_threads(1)
+    torch.manual_seed(cfg.seed)  # the actor's and critic's initial weights
+    policy = build_policy(cfg.encoder_path)
+    reward = build_reward(cfg, policy)
+    trainer = PolicyTrainer(cfg, policy, reward, lambda: make_vector_env(cfg, wrappers=wrappers))
+    result = trainer.run()
+    logger.info("%s", json.dumps({k: v for k, v in result.items() if k != "history"}))
+    return result
+
+
+def main() -> int:
+    return cli.run_cli(PolicyTrainConfig, train)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,277 @@
+"""The UCMR policy and its Self-BC PPO training loop, end to end on tiny simulated data.
+
+Everything here runs the real env (32 px frames, 16 kHz audio), a random-init small encoder and a
+tiny dataset of scripted demos, so each test takes seconds; the learning itself is tested on a toy
+task in test_ppo.py.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from data_tools.collect import CollectConfig, collect_task
+from data_tools.schema import SchemaError
+from recipes import train_policy
+from recipes.eval_policy import EvalPolicyConfig, PolicyPath, lerobot_eval_command, lerobot_eval_successes
+from recipes.eval_policy import run as run_eval
+from ucmr_policy.constants import EPISODE_MACRO_STEPS, TRUTH_INFO_KEYS
+from ucmr_policy.encoders import make_encoder
+from ucmr_policy.policies.ucmr import UCMRPolicy
+from ucmr_policy.rl.rollout import collect_episodes, images_of
+from ucmr_policy.rl.self_bc import SelfBCConfig
+from ucmr_policy.rl.train import (
+    CHECKPOINT_DIR,
+    POLICY_DIR,
+    DemoDatasetConfig,
+    PolicyEnvConfig,
+    PolicyTrainConfig,
+    ValidationConfig,
+)
+
+SAMPLE_RATE = 16_000
+IMAGE_SIZE = 32
+REPO = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.filterwarnings("ignore:Cannot enable progress bars")
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory) -> Path:
+    """A water dataset whose three demos are one success, one spill and one overpour."""
+    root = tmp_path_factory.mktemp("policy_data")
+    cfg = CollectConfig(
+        root=str(root), demos=3, explore_episodes=1, aux_episodes=1, image_size=IMAGE_SIZE, explore_steps=12,
+        aux_steps=8, sample_rate=SAMPLE_RATE, progress=False,
+    )  # fmt: skip
+    return Path(collect_task(cfg, "water")["root"])
+
+
+@pytest.fixture(scope="module")
+def encoder_dir(tmp_path_factory) -> Path:
+    torch.manual_seed(0)
+    enc = make_encoder("ucmr", backbone="resnet_small", image_size=IMAGE_SIZE, feature_dim=32, proj_dim=32, pred_dim=8)
+    path = tmp_path_factory.mktemp("encoder") / "encoder"
+    enc.save_pretrained(path)
+    return path
+
+
+def tiny_config(encoder_dir: Path, demos: Path, out: Path, **kw) -> PolicyTrainConfig:
+    base = dict(
+        encoder_path=str(encoder_dir),
+        dataset=DemoDatasetConfig(root=str(demos)),
+        env=PolicyEnvConfig(image_size=IMAGE_SIZE, sample_rate=SAMPLE_RATE, num_envs=2),
+        eval=ValidationConfig(every_episodes=4, episodes=2),
+        self_bc=SelfBCConfig(start_episode=0, min_pool=4),  # Self-BC runs in the tiny run too
+        episodes=8,
+        rounds_per_iteration=2,
+        output_dir=str(out),
+        progress=False,
+        tensorboard=False,
+    )
+    return PolicyTrainConfig(**{**base, **kw})
+
+
+def final_state(out: Path) -> dict[str, torch.Tensor]:
+    return load_file(str(out / CHECKPOINT_DIR / "state.safetensors"))
+
+
+def assert_same_state(a: dict, b: dict) -> None:
+    assert sorted(a) == sorted(b)
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+
+
+def test_training_stopped_and_resumed_ends_with_the_same_weights(encoder_dir, demos, tmp_path, one_torch_thread):
+    train_policy.train(tiny_config(encoder_dir, demos, tmp_path / "straight"))
+    resumed = tiny_config(encoder_dir, demos, tmp_path / "resumed", stop_after_iterations=1)
+    first = train_policy.train(resumed)
+    assert first["iteration"] == 1
+    second = train_policy.train(dataclasses.replace(resumed, stop_after_iterations=None))
+    assert second["iteration"] == 2 and second["episodes"] == 8
+    a, b = final_state(tmp_path / "straight"), final_state(tmp_path / "resumed")
+    assert_same_state(a, b)  # policy, optimizer moments, Self-BC pool and RNG state
+    assert any(k.startswith("optimizer.") for k in a) and "generator" in a
+    metrics = [json.loads(line) for line in (tmp_path / "resumed" / "metrics.jsonl").read_text().splitlines()]
+    assert [m["iteration"] for m in metrics] == [1, 2]
+    assert "self_bc_loss" in metrics[-1] or "self_bc_loss" in metrics[0]  # Self-BC trained at least once
+    assert "val_success_rate" in metrics[0]
+
+
+class WithoutTruth(gym.Wrapper):
+    """Deletes the simulator's truth from every info and poisons the env's own reward."""
+
+    def reset(self, **kw):
+        obs, info = self.env.reset(**kw)
+        return obs, {k: v for k, v in info.items() if k not in TRUTH_INFO_KEYS}
+
+    def step(self, action):
+        obs, _, term, trunc, info = self.env.step(action)
+        return obs, float("nan"), term, trunc, {k: v for k, v in info.items() if k not in TRUTH_INFO_KEYS}
+
+
+def test_training_never_reads_the_simulators_truth(encoder_dir, demos, tmp_path, one_torch_thread):
+    """Same weights with the truth keys removed (and the env reward NaN): nothing in training reads them.
+
+    Validation reads `is_success` by design (evaluation), so it is off in both runs.
+    """
+    runs = {}
+    for name, wrappers in (("with", ()), ("without", (WithoutTruth,))):
+        cfg = tiny_config(encoder_dir, demos, tmp_path / name, eval=ValidationConfig(episodes=0))
+        train_policy.train(cfg, wrappers=wrappers)
+        runs[name] = final_state(tmp_path / name)
+    assert_same_state(runs["with"], runs["without"])
+
+
+def test_same_step_autoreset_leaves_no_junk_transitions(encoder_dir, demos, tmp_path, one_torch_thread):
+    """Every recorded step is a real step of its episode; the last reward sees the episode's last frame."""
+    cfg = tiny_config(encoder_dir, demos, tmp_path / "unused")
+    policy = train_policy.build_policy(str(encoder_dir))
+    seen = []
+
+    def reward_fn(features, audio, step):
+        seen.append((features.clone(), audio.copy(), step.copy()))
+        return torch.zeros(len(step)), {}
+
+    envs = train_policy.make_vector_env(cfg)
+    batch = collect_episodes(envs, policy, reward_fn, [11, 12], EPISODE_MACRO_STEPS, torch.Generator().manual_seed(0))
+    envs.close()
+    assert batch.valid.sum() == 2 * EPISODE_MACRO_STEPS and batch.dones.sum() == 2
+    assert torch.equal(batch.dones[-1], torch.ones(2))
+    # Replay env 0's episode in a plain env: the same frames and sounds, step for step.
+    env = gym.make(train_policy.TASK_ENV_IDS["water"], **_env_kwargs(cfg))
+    obs, _ = env.reset(seed=11)
+
+    def same(a, b):  # one image vs a batch of two: equal up to float summation order
+        return torch.allclose(a, b, rtol=1e-4, atol=1e-6)
+
+    assert same(policy.features(images_of({"pixels": obs["pixels"][None]}))[0], batch.features[0, 0])
+    for t in range(EPISODE_MACRO_STEPS):
+        obs, _, term, trunc, info = env.step(int(batch.actions[t, 0]))
+        assert same(policy.features(images_of({"pixels": obs["pixels"][None]}))[0], seen[t][0][0])
+        assert np.array_equal(info["audio_chunk"], seen[t][1][0])
+    assert term or trunc
+    env.close()
+
+
+def _env_kwargs(cfg: PolicyTrainConfig) -> dict:
+    return dict(
+        performer="robot", image_size=cfg.env.image_size, sample_rate=cfg.env.sample_rate, action_mode="discrete"
+    )
+
+
+def test_a_vector_env_without_same_step_autoreset_is_refused(encoder_dir, demos, tmp_path):
+    policy = train_policy.build_policy(str(encoder_dir))
+    cfg = tiny_config(encoder_dir, demos, tmp_path / "unused")
+    envs = gym.vector.SyncVectorEnv([lambda: gym.make(train_policy.TASK_ENV_IDS["water"], **_env_kwargs(cfg))])
+    with pytest.raises(RuntimeError, match="SAME_STEP"):
+        collect_episodes(envs, policy, lambda f, a, s: (torch.zeros(len(s)), {}), [0], 10, torch.Generator())
+    envs.close()
+
+
+@pytest.fixture(scope="module")
+def saved_policy(encoder_dir, tmp_path_factory) -> Path:
+    policy = train_policy.build_policy(str(encoder_dir))
+    torch.manual_seed(1)
+    for p in policy.actor.parameters():  # a policy whose choice depends on the image
+        p.data.normal_()
+    path = tmp_path_factory.mktemp("saved") / POLICY_DIR
+    policy.save_folder(path)
+    return path
+
+
+def test_save_pretrained_then_from_pretrained_gives_identical_actions(encoder_dir, saved_policy):
+    original = train_policy.build_policy(str(encoder_dir))
+    original.load_state_dict(UCMRPolicy.from_pretrained(saved_policy).state_dict())
+    loaded = UCMRPolicy.from_pretrained(saved_policy)
+    images = torch.rand(16, 3, IMAGE_SIZE, IMAGE_SIZE)
+    batch = {"observation.image": images}
+    a, b = original.select_action(batch), loaded.select_action(batch)
+    assert torch.equal(a, b) and a.shape == (16, 6) and torch.all(a.sum(-1) == 1)
+    assert len(set(a.argmax(-1).tolist())) > 1  # not a constant policy, so equality means something
+    assert (saved_policy / "policy_preprocessor.json").exists()
+
+
+def test_lerobot_eval_runs_a_saved_policy_and_agrees_with_our_evaluation(saved_policy, tmp_path):
+    """lerobot-eval loads the folder with no other flag than the env's sizes and runs its episodes.
+
+    An untrained policy succeeds in neither evaluation, so the agreement here is weak; the trained
+    policies of the committed CPU result are evaluated both ways on 100 episodes.
+    """
+    out = tmp_path / "lerobot_eval"
+    env_cfg = PolicyEnvConfig(image_size=IMAGE_SIZE, sample_rate=SAMPLE_RATE, num_envs=2)
+    cmd = lerobot_eval_command(saved_policy, env_cfg, 2, out)
+    env = {**os.environ, "MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1"}
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    theirs = lerobot_eval_successes(out)
+    ours_cfg = EvalPolicyConfig(
+        policy=PolicyPath(str(saved_policy)),
+        env=env_cfg,
+        n_episodes=2,
+        rows=["policy"],
+        out=str(tmp_path / "ours"),
+    )
+    ours = run_eval(ours_cfg)["rows"]["policy"]["per_episode"]
+    assert [e["seed"] for e in ours] == [1000, 1001]  # lerobot-eval's default seeds, 1000 + episode
+    assert theirs == [e["success"] for e in ours]
+
+
+def test_bad_inputs_fail_before_training_and_touch_nothing(encoder_dir, demos, tmp_path, one_torch_thread):
+    out = tmp_path / "run"
+    train_policy.train(tiny_config(encoder_dir, demos, out, episodes=4))
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    with pytest.raises(ValueError, match="another config"):
+        train_policy.train(tiny_config(encoder_dir, demos, out, episodes=4, seed=1))
+    assert before == {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+
+    with pytest.raises(ValueError, match="reward.variant"):
+        tiny_config(encoder_dir, demos, out, reward=dataclasses.replace(PolicyTrainConfig().reward, variant="x"))
+
+    no_success = tmp_path / "no_success"
+    cfg = CollectConfig(
+        root=str(no_success), demos=1, success_fraction=0.0, failure_outcomes=["spill"], explore_episodes=1,
+        aux_episodes=1, image_size=IMAGE_SIZE, explore_steps=12, aux_steps=8, sample_rate=SAMPLE_RATE, progress=False,
+    )  # fmt: skip
+    root = Path(collect_task(cfg, "water")["root"])
+    with pytest.raises(SchemaError, match="no human demonstration recorded as successful"):
+        train_policy.train(tiny_config(encoder_dir, root, tmp_path / "x"))
+
+    wrong_rate = tiny_config(encoder_dir, demos, tmp_path / "y", env=PolicyEnvConfig(image_size=IMAGE_SIZE, num_envs=2))
+    with pytest.raises(SchemaError, match="16000 Hz but the robot hears 48000 Hz"):
+        train_policy.train(wrong_rate)
+
+    cfg = tiny_config(encoder_dir, demos, tmp_path / "z")
+    policy = train_policy.build_policy(str(encoder_dir))
+    reward = train_policy.build_reward(cfg, policy)
+    reward.feature_dim = 16
+    with pytest.raises(ValueError, match="16-d but the policy's encoder gives 32-d"):
+        train_policy.PolicyTrainer(cfg, policy, reward, lambda: None)
+    assert not (tmp_path / "x").exists() and not (tmp_path / "z").exists()
+
+
+def test_the_cli_rejects_an_unknown_key_in_one_line(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "recipes.train_policy", "--no_such_key=1"],
+        capture_output=True, text=True, cwd=REPO, timeout=300,
+    )  # fmt: skip
+    assert proc.returncode == 2 and "no_such_key" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_policy_config_files_parse(tmp_path):
+    from data_tools.cli import parse_config
+
+    for scale in ("cpu", "paper"):
+        cfg = parse_config(PolicyTrainConfig, ["--config_path", str(REPO / f"recipes/configs/policy_{scale}.yaml")])
+        assert cfg.ppo.gamma == 0.99 and cfg.ppo.lr == 1e-4  # the paper's values at both scales
+    paper = parse_config(PolicyTrainConfig, ["--config_path", str(REPO / "recipes/configs/policy_paper.yaml")])
+    assert paper.episodes == 10_000 and paper.self_bc.start_episode == 5000 and paper.self_bc.min_pool == 1000

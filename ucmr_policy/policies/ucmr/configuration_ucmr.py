@@ -1,0 +1,104 @@
+"""Configuration of the UCMR policy: which frozen encoder it looks through, and the actor / critic shapes.
+
+The saved `config.json` holds the encoder's architecture and `model.safetensors` its weights next to
+the actor's and the critic's, so a saved policy acts from a raw observation with nothing else.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from lerobot.configs.policies import PreTrainedConfig
+from lerobot.configs.types import FeatureType, NormalizationMode, PolicyFeature
+from lerobot.optim.optimizers import AdamConfig
+
+from ucmr_policy.constants import ACTION_KEY, ENCODER_FEATURE_DIM, IMAGE_KEY, N_MACRO_ACTIONS
+
+
+@PreTrainedConfig.register_subclass("ucmr")
+@dataclass
+class UCMRConfig(PreTrainedConfig):
+    # The frozen image encoder (a `make_encoder` name and the architecture of its saved weights).
+    encoder_type: str = "ucmr"
+    encoder_backbone: str = "resnet50"  # paper §4.1.1
+    encoder_image_size: int = 244  # paper §4.1.1
+    encoder_feature_dim: int = ENCODER_FEATURE_DIM  # paper §4.1.3: the actor's input is 512-d
+    encoder_proj_dim: int = 2048
+    encoder_pred_dim: int = 512
+    encoder_source: str | None = None  # where the encoder weights came from (provenance only)
+    # Actor [512x256] -> [256x64] -> [64x6] (paper §4.1.3); the critic has the same trunk and one output.
+    hidden_dims: list[int] = field(default_factory=lambda: [256, 64])
+    n_actions: int = N_MACRO_ACTIONS
+    deterministic: bool = True  # select_action: the most likely action (evaluation); False samples
+    image_key: str = IMAGE_KEY
+    normalization_mapping: dict[str, NormalizationMode] = field(
+        default_factory=lambda: {
+            "VISUAL": NormalizationMode.IDENTITY,  # the encoder normalises its own input
+            "STATE": NormalizationMode.IDENTITY,
+            "ACTION": NormalizationMode.IDENTITY,  # one-hot macro actions
+        }
+    )
+    # The BC loss `forward` offers lerobot-train (Adam, as the paper's RL optimiser).
+    optimizer_lr: float = 1e-4
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        problems = []
+        if self.encoder_image_size < 16:
+            problems.append(f"encoder_image_size must be >= 16, got {self.encoder_image_size}")
+        if self.encoder_feature_dim < 1:
+            problems.append(f"encoder_feature_dim must be >= 1, got {self.encoder_feature_dim}")
+        if not self.hidden_dims or any(h < 1 for h in self.hidden_dims):
+            problems.append(f"hidden_dims must be positive sizes, got {self.hidden_dims}")
+        if self.n_actions < 2:
+            problems.append(f"n_actions must be >= 2, got {self.n_actions}")
+        if problems:
+            raise ValueError("invalid UCMRConfig: " + "; ".join(problems))
+
+    def encoder_kwargs(self) -> dict:
+        """Keyword arguments of `make_encoder(encoder_type, ...)` that rebuild the encoder's architecture."""
+        if self.encoder_type == "ucmr":
+            return {
+                "backbone": self.encoder_backbone,
+                "image_size": self.encoder_image_size,
+                "feature_dim": self.encoder_feature_dim,
+                "proj_dim": self.encoder_proj_dim,
+                "pred_dim": self.encoder_pred_dim,
+            }
+        return {"image_size": self.encoder_image_size, "feature_dim": self.encoder_feature_dim}
+
+    def validate_features(self) -> None:
+        if self.input_features and self.image_key not in self.input_features:
+            raise ValueError(
+                f"the UCMR policy needs the image feature {self.image_key!r}; got {list(self.input_features)}"
+            )
+        if self.output_features:
+            action = self.output_features.get(ACTION_KEY)
+            if action is None or tuple(action.shape) != (self.n_actions,):
+                raise ValueError(
+                    f"the UCMR policy outputs a one-hot {ACTION_KEY!r} of shape ({self.n_actions},); "
+                    f"got {self.output_features}"
+                )
+
+    def default_features(self, image_shape: tuple[int, int, int]) -> None:
+        """Fill input/output features for an env whose camera gives (C, H, W) images (when not set by LeRobot)."""
+        self.input_features = {self.image_key: PolicyFeature(type=FeatureType.VISUAL, shape=tuple(image_shape))}
+        self.output_features = {ACTION_KEY: PolicyFeature(type=FeatureType.ACTION, shape=(self.n_actions,))}
+
+    def get_optimizer_preset(self) -> AdamConfig:
+        return AdamConfig(lr=self.optimizer_lr)
+
+    def get_scheduler_preset(self):
+        return None
+
+    @property
+    def observation_delta_indices(self) -> None:
+        return None
+
+    @property
+    def action_delta_indices(self) -> None:
+        return None
+
+    @property
+    def reward_delta_indices(self) -> None:
+        return None

@@ -1,0 +1,130 @@
+"""The UCMR policy: a frozen image encoder, a PPO actor over the six macro actions, and a critic.
+
+`select_action(batch)` maps a LeRobot observation batch to one-hot macro actions (B, 6): what the env
+plugin (`--env.type=ucmr`, `discrete_onehot`) takes. Training (PPO + Self-BC) lives in
+`ucmr_policy.rl` and works on `features()` of the images, computed once per observation; `forward`
+is the behavioural-cloning cross-entropy on one-hot actions, what `lerobot-train` can optimise offline.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+from lerobot.policies.pretrained import PreTrainedPolicy
+from torch import nn
+from torch.distributions import Categorical
+
+from ucmr_policy.constants import ACTION_KEY
+from ucmr_policy.encoders import make_encoder
+from ucmr_policy.policies.ucmr.configuration_ucmr import UCMRConfig
+from ucmr_policy.policies.ucmr.processor_ucmr import make_ucmr_pre_post_processors
+from ucmr_policy.rl.ppo import layer_init
+
+
+def mlp(in_dim: int, hidden: list[int], out_dim: int, head_std: float) -> nn.Sequential:
+    """Tanh MLP with CleanRL's orthogonal init (head gain 0.01 for the actor, 1.0 for the critic)."""
+    layers: list[nn.Module] = []
+    for h in hidden:
+        layers += [layer_init(nn.Linear(in_dim, h)), nn.Tanh()]
+        in_dim = h
+    layers.append(layer_init(nn.Linear(in_dim, out_dim), std=head_std))
+    return nn.Sequential(*layers)
+
+
+class FeatureStandardizer(nn.Module):
+    """(x - mean) / std with fixed buffers: the encoder's features vary little around a large offset,
+    which would saturate the actor's tanh units. Identity until `set_stats`; saved with the weights."""
+
+    def __init__(self, dim: int):
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(dim))
+        self.register_buffer("std", torch.ones(dim))
+
+    def set_stats(self, features: torch.Tensor) -> None:
+        self.mean.copy_(features.mean(0))
+        self.std.copy_(features.std(0).clamp_min(1e-3))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return (x - self.mean) / self.std
+
+
+class UCMRPolicy(PreTrainedPolicy):
+    config_class = UCMRConfig
+    name = "ucmr"
+
+    def __init__(self, config: UCMRConfig, **kwargs):
+        super().__init__(config)
+        config.validate_features()
+        self.config = config
+        self.encoder = make_encoder(config.encoder_type, **config.encoder_kwargs())
+        self.encoder.requires_grad_(False)
+        self.encoder.eval()
+        dim = config.encoder_feature_dim
+        if self.encoder.feature_dim != dim:
+            raise ValueError(f"encoder gives {self.encoder.feature_dim}-d features, config says {dim}")
+        # One standardiser in front of both heads (shared, so the actor and critic see the same inputs).
+        self.standardizer = FeatureStandardizer(dim)
+        self.actor = nn.Sequential(self.standardizer, mlp(dim, config.hidden_dims, config.n_actions, head_std=0.01))
+        self.critic = nn.Sequential(self.standardizer, mlp(dim, config.hidden_dims, 1, head_std=1.0))
+
+    def train(self, mode: bool = True):
+        super().train(mode)
+        self.encoder.eval()  # frozen: its BatchNorm statistics never move
+        return self
+
+    def load_encoder_weights(self, encoder: nn.Module) -> None:
+        """Copy a trained encoder's weights in (architectures must match: one clear error if not)."""
+        missing, unexpected = self.encoder.load_state_dict(encoder.state_dict(), strict=False)
+        if missing or unexpected:
+            raise ValueError(
+                f"encoder weights do not fit the policy's {self.config.encoder_type} encoder: "
+                f"missing {missing[:5]}, unexpected {unexpected[:5]}"
+            )
+
+    def save_folder(self, directory: str | Path) -> None:
+        """A complete LeRobot pretrained-policy folder: config, weights and the two processors."""
+        self.save_pretrained(directory)
+        pre, post = make_ucmr_pre_post_processors(self.config)
+        pre.save_pretrained(directory)
+        post.save_pretrained(directory)
+
+    def set_feature_stats(self, features: torch.Tensor) -> None:
+        """Standardise the heads' inputs with the mean / std of these (robot) features."""
+        self.standardizer.set_stats(features)
+
+    def get_optim_params(self):
+        return list(self.actor.parameters()) + list(self.critic.parameters())
+
+    def reset(self) -> None:
+        """Nothing to reset: the policy is reactive (one image in, one action out)."""
+
+    @torch.no_grad()
+    def features(self, images: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) uint8 or [0, 1] float images -> (B, D) frozen encoder features."""
+        return self.encoder(images.to(next(self.actor.parameters()).device))
+
+    def distribution(self, features: torch.Tensor) -> Categorical:
+        return Categorical(logits=self.actor(features))
+
+    def value(self, features: torch.Tensor) -> torch.Tensor:
+        return self.critic(features).squeeze(-1)
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, torch.Tensor], **kwargs) -> torch.Tensor:
+        dist = self.distribution(self.features(batch[self.config.image_key]))
+        index = dist.probs.argmax(-1) if self.config.deterministic else dist.sample()
+        return F.one_hot(index, self.config.n_actions).float()
+
+    def predict_action_chunk(self, batch: dict[str, torch.Tensor], **kwargs) -> torch.Tensor:
+        return self.select_action(batch)[:, None]
+
+    def forward(self, batch: dict[str, torch.Tensor], reduction: str = "mean"):
+        """Behavioural cloning: cross-entropy of the actor against the one-hot `action` of each frame."""
+        logits = self.actor(self.features(batch[self.config.image_key]))
+        target = batch[ACTION_KEY].reshape(len(logits), -1).argmax(-1)
+        loss = F.cross_entropy(logits, target, reduction="none")
+        if reduction == "none":
+            return loss, {"bc_loss": float(loss.mean())}
+        return loss.mean(), {"bc_loss": float(loss.mean())}

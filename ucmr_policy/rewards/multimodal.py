@@ -1,0 +1,178 @@
+"""The multimodal imitation reward (paper Eq. 4), against the successful human demonstrations.
+
+    r_k = gamma_audio * cos(formants of the robot's step k, formants of the demo at step k)
+        + gamma_image * cos(UCMR(robot image after step k), UCMR(demo image at step k))
+
+Protocol. A `DemoBank` holds, per successful demonstration, the encoder features of every frame and
+the formant vector of every 50 ms window (what a dataset stores). `MultimodalReward(bank, config)`
+precomputes one target per robot macro step k = 1..K and demo:
+  * alignment "progress" (default): robot step k of K is compared with the demo at fraction k/K of
+    its length, so a demo that pours in 7 s and one that pours in 9 s both end where the robot's
+    10-step episode ends; "time": the demo at k * macro_duration_s (clipped to its last frame).
+  * image target: the demo frame at that point; audio target: the mean of the standardised formant
+    vectors of the demo windows between the points of steps k-1 and k (standardised with the mean
+    and std of all demo windows, so Hz-sized formants do not swamp energy and bandwidths in the
+    cosine). The robot side is the mean of the standardised formants of its step's audio windows.
+  * several demos are combined per step by "max" (the nearest demo, default: a robot that follows
+    any one demo is rewarded fully) or "mean".
+Variants "image" and "audio" keep one term (the single-modality ablation of Table III). The reward
+reads only what a robot perceives (its camera frame and microphone); never the simulator's truth.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from ucmr_policy.audio.formants import FORMANT_FEATURE_NAMES, formant_features_batch
+from ucmr_policy.constants import EPISODE_MACRO_STEPS, FPS, MACRO_DURATION_S, window_samples
+
+REWARD_VARIANTS = ("multimodal", "image", "audio")
+ALIGNMENTS = ("progress", "time")
+COMBINES = ("max", "mean")
+
+
+@dataclass
+class MultimodalRewardConfig:
+    variant: str = "multimodal"  # "image" / "audio": single-modality ablation (Table III)
+    gamma_audio: float = 0.5  # gamma_1 of Eq. 4 (the paper gives no value)
+    gamma_image: float = 0.5  # gamma_2 of Eq. 4
+    alignment: str = "progress"
+    combine: str = "max"
+    episode_steps: int = EPISODE_MACRO_STEPS
+    macro_duration_s: float = MACRO_DURATION_S
+
+    def problems(self) -> list[str]:
+        out = []
+        for name, allowed in (("variant", REWARD_VARIANTS), ("alignment", ALIGNMENTS), ("combine", COMBINES)):
+            if getattr(self, name) not in allowed:
+                out.append(f"reward.{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        for name in ("gamma_audio", "gamma_image"):
+            if getattr(self, name) < 0:
+                out.append(f"reward.{name} must be >= 0, got {getattr(self, name)}")
+        if self.episode_steps < 1:
+            out.append(f"reward.episode_steps must be >= 1, got {self.episode_steps}")
+        if not self.macro_duration_s > 0:
+            out.append(f"reward.macro_duration_s must be > 0, got {self.macro_duration_s}")
+        return out
+
+    @property
+    def weights(self) -> tuple[float, float]:
+        """(audio, image) weights after the variant switch."""
+        if self.variant == "image":
+            return 0.0, self.gamma_image
+        if self.variant == "audio":
+            return self.gamma_audio, 0.0
+        return self.gamma_audio, self.gamma_image
+
+
+class RewardError(ValueError):
+    """Demonstrations or robot observations the reward cannot use; the message names the problem."""
+
+
+@dataclass
+class DemoBank:
+    """Per successful demo: frame features (T_i, D) and window formants (T_i, F), frame-aligned."""
+
+    image_features: list[np.ndarray]
+    formants: list[np.ndarray]
+
+    def __post_init__(self) -> None:
+        problems = []
+        if not self.image_features:
+            problems.append("no successful demonstration: the reward needs at least one")
+        if len(self.image_features) != len(self.formants):
+            problems.append(f"{len(self.image_features)} feature sequences but {len(self.formants)} formant ones")
+        for i, (f, a) in enumerate(zip(self.image_features, self.formants, strict=False)):
+            if f.ndim != 2 or a.ndim != 2 or len(f) != len(a) or len(f) < 2:
+                problems.append(f"demo {i}: features {f.shape} and formants {a.shape} must be (T, D), (T, F), T >= 2")
+            elif a.shape[1] != len(FORMANT_FEATURE_NAMES):
+                problems.append(f"demo {i}: {a.shape[1]} formant features, expected {len(FORMANT_FEATURE_NAMES)}")
+        if problems:
+            raise RewardError("; ".join(problems))
+
+    @property
+    def feature_dim(self) -> int:
+        return int(self.image_features[0].shape[1])
+
+    def formant_stats(self) -> tuple[np.ndarray, np.ndarray]:
+        allf = np.concatenate(self.formants).astype(np.float64)
+        return allf.mean(0), np.maximum(allf.std(0), 1e-6)
+
+
+def _step_points(length: int, cfg: MultimodalRewardConfig) -> np.ndarray:
+    """Demo frame index at the end of each robot step 0..K (index 0 = the start)."""
+    k = np.arange(cfg.episode_steps + 1)
+    if cfg.alignment == "progress":
+        points = np.round(k / cfg.episode_steps * (length - 1))
+    else:
+        points = np.minimum(np.round(k * cfg.macro_duration_s * FPS), length - 1)
+    return points.astype(int)
+
+
+def _window_means(z: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Mean of rows (a, b] for consecutive points a, b; the row at b when a demo is shorter than K steps."""
+    pairs = zip(points[:-1], points[1:], strict=True)
+    return np.stack([z[a + 1 : b + 1].mean(0) if b > a else z[b] for a, b in pairs])
+
+
+class MultimodalReward:
+    """Eq. 4 against a `DemoBank`; call with robot features, step formants and the step number."""
+
+    def __init__(self, bank: DemoBank, cfg: MultimodalRewardConfig | None = None):
+        self.cfg = cfg = cfg or MultimodalRewardConfig()
+        problems = cfg.problems()
+        if problems:
+            raise RewardError("; ".join(problems))
+        self.mean, self.std = bank.formant_stats()
+        image_targets, audio_targets = [], []
+        for feats, formants in zip(bank.image_features, bank.formants, strict=True):
+            pts = _step_points(len(feats), cfg)
+            z = (formants - self.mean) / self.std
+            image_targets.append(feats[pts[1:]])
+            audio_targets.append(_window_means(z, pts))
+        # (K, M, D) and (K, M, F): step-major so a batch of step numbers indexes them directly.
+        self.image_targets = torch.as_tensor(np.stack(image_targets, 1), dtype=torch.float32)
+        self.audio_targets = torch.as_tensor(np.stack(audio_targets, 1), dtype=torch.float32)
+        self.feature_dim = bank.feature_dim
+
+    @property
+    def num_demos(self) -> int:
+        return int(self.image_targets.shape[1])
+
+    def standardise(self, formants: np.ndarray) -> np.ndarray:
+        return (np.asarray(formants, np.float64) - self.mean) / self.std
+
+    def __call__(
+        self, image_features: torch.Tensor, step_formants: np.ndarray, step: np.ndarray
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """Rewards (B,) for robot features (B, D), formants of each step's windows (B, W, F), steps in 1..K."""
+        step = np.asarray(step, dtype=int)
+        if image_features.ndim != 2 or image_features.shape[1] != self.feature_dim:
+            raise RewardError(f"robot features must be (B, {self.feature_dim}), got {tuple(image_features.shape)}")
+        if step.min() < 1 or step.max() > self.cfg.episode_steps:
+            raise RewardError(f"step numbers must be in 1..{self.cfg.episode_steps}, got {step.tolist()}")
+        k = torch.as_tensor(step - 1)
+        robot_audio = torch.as_tensor(self.standardise(step_formants).mean(1), dtype=torch.float32)  # (B, F)
+        image_sim = F.cosine_similarity(image_features.float()[:, None, :], self.image_targets[k], dim=-1)
+        audio_sim = F.cosine_similarity(robot_audio[:, None, :], self.audio_targets[k], dim=-1)
+        w_audio, w_image = self.cfg.weights
+        total = w_audio * audio_sim + w_image * image_sim  # (B, M)
+        reward = total.max(1).values if self.cfg.combine == "max" else total.mean(1)
+        best = total.argmax(1)
+        rows = torch.arange(len(best))
+        return reward, {"audio_sim": audio_sim[rows, best], "image_sim": image_sim[rows, best]}
+
+
+def step_formants(audio_chunks: np.ndarray, sample_rate: int) -> np.ndarray:
+    """(B, S) audio of one macro step each -> (B, W, F) formants of its W consecutive 50 ms windows."""
+    audio_chunks = np.asarray(audio_chunks, np.float32)
+    n = window_samples(sample_rate)
+    if audio_chunks.ndim != 2 or audio_chunks.shape[1] < n or audio_chunks.shape[1] % n:
+        raise RewardError(f"audio chunks must be (B, W * {n}) samples at {sample_rate} Hz, got {audio_chunks.shape}")
+    b, s = audio_chunks.shape
+    windows = audio_chunks.reshape(b * (s // n), n)
+    return formant_features_batch(windows, sample_rate).reshape(b, s // n, -1)

@@ -1,0 +1,144 @@
+"""Whole-episode rollouts from a gymnasium vector env with same-step autoreset.
+
+Protocol. Every env starts an episode from an explicit seed (`envs.reset(seed=seeds)`), and the
+rollout runs until each has ended once. Gymnasium 1.x vector envs autoreset by default on the *next*
+step, which would slip one junk transition (reset observation, ignored action) into every 10-step
+episode; these envs must use `AutoresetMode.SAME_STEP`: the step that ends an episode returns the
+*reset* observation and puts the episode's true last observation in `info["final_obs"]` and its info
+in `info["final_info"]`. The rollout takes the robot's view after each step from there, and an env
+that has finished is masked (`valid`) until every env has. Nothing is carried over between calls, so
+a training run can be checkpointed between rollouts without any env state.
+
+What is read from the env: the camera image and the step's audio (`info["audio_chunk"]`) - what a
+robot perceives. The env's own reward and its truth keys (volumes, labels, success) are not read.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from ucmr_policy.constants import OBS_PIXELS
+
+AUDIO_CHUNK_KEY = "audio_chunk"
+
+
+@dataclass
+class EpisodeBatch:
+    """(T, N) tensors of one rollout; `valid` masks the steps after an env's episode ended."""
+
+    features: torch.Tensor  # (T, N, D) features of the observation the action was chosen on
+    actions: torch.Tensor  # (T, N) long
+    logprobs: torch.Tensor
+    values: torch.Tensor
+    rewards: torch.Tensor
+    dones: torch.Tensor  # 1.0 at the last step of each episode
+    valid: torch.Tensor  # bool
+    parts: dict[str, torch.Tensor]  # reward components per step, for logging
+
+    @property
+    def num_episodes(self) -> int:
+        return int(self.valid.shape[1])
+
+    def flat(self, name: str) -> torch.Tensor:
+        return getattr(self, name)[self.valid]
+
+    def episode_ids(self, first_id: int = 0) -> np.ndarray:
+        """Episode id of every valid step (flattened in the same order as `flat`)."""
+        ids = torch.arange(self.num_episodes).expand_as(self.valid) + first_id
+        return ids[self.valid].numpy()
+
+    def episode_returns(self) -> torch.Tensor:
+        return (self.rewards * self.valid).sum(0)
+
+
+def images_of(observations: dict) -> torch.Tensor:
+    """(N, H, W, 3) uint8 camera frames of a vector observation -> (N, 3, H, W) uint8 tensor."""
+    return torch.as_tensor(np.asarray(observations[OBS_PIXELS])).permute(0, 3, 1, 2).contiguous()
+
+
+def final_view(next_obs: dict, info: dict, done: np.ndarray) -> tuple[torch.Tensor, np.ndarray]:
+    """The robot's image and audio at the end of this step, for every env (final ones where it ended)."""
+    images = np.array(next_obs[OBS_PIXELS], copy=True)
+    audio = np.array(info[AUDIO_CHUNK_KEY], dtype=np.float32, copy=True)
+    if done.any():
+        final_obs, final_info = info.get("final_obs"), info.get("final_info")
+        if final_obs is None or final_info is None:
+            raise RuntimeError(
+                "an episode ended but the vector env gave no final_obs/final_info: "
+                "make it with autoreset_mode=AutoresetMode.SAME_STEP"
+            )
+        for i in np.flatnonzero(done):
+            images[i] = final_obs[i][OBS_PIXELS]
+            audio[i] = final_info[AUDIO_CHUNK_KEY][i]
+    return torch.as_tensor(images).permute(0, 3, 1, 2).contiguous(), audio
+
+
+def collect_episodes(
+    envs,
+    policy,
+    reward_fn: Callable[[torch.Tensor, np.ndarray, np.ndarray], tuple[torch.Tensor, dict[str, torch.Tensor]]],
+    seeds: list[int],
+    max_steps: int,
+    generator: torch.Generator,
+) -> EpisodeBatch:
+    """Run one episode per env, sampling actions from `policy`; reward each step with `reward_fn`.
+
+    `policy` needs `features(images)`, `distribution(features)` and `value(features)`;
+    `reward_fn(features_after, audio_after, step_number)` returns (rewards, parts).
+    """
+    n = envs.num_envs
+    if len(seeds) != n:
+        raise ValueError(f"need one seed per env ({n}), got {len(seeds)}")
+    obs, _ = envs.reset(seed=list(seeds))
+    features = policy.features(images_of(obs))
+    rows: dict[str, list[torch.Tensor]] = {k: [] for k in ("features", "actions", "logprobs", "values", "rewards")}
+    dones, valid, parts = [], [], {}
+    alive = np.ones(n, bool)
+    with torch.no_grad():
+        for t in range(max_steps):
+            dist = policy.distribution(features)
+            actions = torch.multinomial(dist.probs, 1, generator=generator).squeeze(-1)
+            values = policy.value(features)
+            next_obs, _, terminated, truncated, info = envs.step(_env_actions(envs, actions))
+            done = np.asarray(terminated) | np.asarray(truncated)
+            images_after, audio_after = final_view(next_obs, info, done)
+            features_after = policy.features(images_after)
+            rewards, step_parts = reward_fn(features_after, audio_after, np.full(n, t + 1))
+            rows["features"].append(features)
+            rows["actions"].append(actions)
+            rows["logprobs"].append(dist.log_prob(actions))
+            rows["values"].append(values)
+            rows["rewards"].append(rewards.float())
+            for k, v in step_parts.items():
+                parts.setdefault(k, []).append(v.float())
+            valid.append(torch.as_tensor(alive.copy()))
+            dones.append(torch.as_tensor(done & alive, dtype=torch.float32))
+            alive &= ~done
+            # Envs that ended were reset by the vector env; their rows are masked until all have ended.
+            features = features_after
+            if not alive.any():
+                break
+    if alive.any():
+        raise RuntimeError(f"{int(alive.sum())} episodes did not end within {max_steps} steps")
+    stack = {k: torch.stack(v) for k, v in rows.items()}
+    return EpisodeBatch(
+        **stack,
+        dones=torch.stack(dones),
+        valid=torch.stack(valid),
+        parts={k: torch.stack(v) for k, v in parts.items()},
+    )
+
+
+def _env_actions(envs, actions: torch.Tensor) -> np.ndarray:
+    """Action indices in the form the env's action space takes (indices, or one-hot for a Box)."""
+    space = envs.single_action_space
+    idx = actions.numpy()
+    if getattr(space, "shape", ()) and len(space.shape) == 1 and space.shape[0] > 1:
+        onehot = np.zeros((len(idx), space.shape[0]), np.float32)
+        onehot[np.arange(len(idx)), idx] = 1.0
+        return onehot
+    return idx
