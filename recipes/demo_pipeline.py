@@ -15,6 +15,8 @@ from data_tools import cli
 
 import argparse
 import json
+import shlex
+import sys
 from pathlib import Path
 
 ENCODER_ARGS = ["--con.epochs=2", "--crom.epochs=4", "--progress=false", "--num_threads=2"]
@@ -58,7 +60,7 @@ def main(argv: list[str] | None = None) -> dict:
         n_episodes=args.test_episodes,
         out=str(args.out / "eval"),
     )
-    report = run_eval(eval_cfg)
+    report = run_eval(eval_cfg, command="python -m recipes.demo_pipeline " + shlex.join(argv or sys.argv[1:]))
     print((args.out / "eval.md").read_text())
     result = {
         "encoder_heldout_acc": encoder_metrics.get("heldout_acc_unmixed"),

@@ -86,7 +86,8 @@ def scripted_episodes(cfg: EvalPolicyConfig, seeds: list[int]) -> list[dict]:
     return out
 
 
-def run(cfg: EvalPolicyConfig) -> dict:
+def run(cfg: EvalPolicyConfig, command: str | None = None) -> dict:
+    """Evaluate the configured rows; `command` is what the report says produced it (default: this CLI)."""
     from recipes.train_policy import make_vector_env
 
     seeds = list(range(cfg.seed_start, cfg.seed_start + cfg.n_episodes))
@@ -109,7 +110,7 @@ def run(cfg: EvalPolicyConfig) -> dict:
     if "scripted" in cfg.rows:
         results["scripted"] = _row(scripted_episodes(cfg, seeds))
     report = {
-        "command": "ucmr-eval-policy " + shlex.join(sys.argv[1:]),
+        "command": command or "ucmr-eval-policy " + shlex.join(sys.argv[1:]),
         "policy_path": cfg.policy.path,
         "task": cfg.env.task,
         "cup": cfg.env.cup,

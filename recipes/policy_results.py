@@ -139,7 +139,7 @@ def evaluate_runs(cfg: PolicyResultsConfig) -> dict:
                     rows=["policy"],
                     out=str(out),
                 )
-                report = run_eval(ecfg)
+                report = run_eval(ecfg, command="python -m recipes.policy_results (final-policy test)")
             hist = history_of(path)
             runs.setdefault(v, []).append(
                 {
@@ -155,7 +155,8 @@ def evaluate_runs(cfg: PolicyResultsConfig) -> dict:
         env=env, n_episodes=cfg.n_test_episodes, seed_start=cfg.test_seed_start, rows=["random", "scripted"],
         out=str(Path(cfg.runs_dir) / "floor_ceiling"),
     )  # fmt: skip
-    return {"runs": runs, "floor_ceiling": {k: _summary(r) for k, r in run_eval(floor_cfg)["rows"].items()}}
+    floor = run_eval(floor_cfg, command="python -m recipes.policy_results (floor and ceiling rows)")
+    return {"runs": runs, "floor_ceiling": {k: _summary(r) for k, r in floor["rows"].items()}}
 
 
 def _summary(row: dict) -> dict:

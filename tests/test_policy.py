@@ -275,3 +275,35 @@ def test_policy_config_files_parse(tmp_path):
         assert cfg.ppo.gamma == 0.99 and cfg.ppo.lr == 1e-4  # the paper's values at both scales
     paper = parse_config(PolicyTrainConfig, ["--config_path", str(REPO / "recipes/configs/policy_paper.yaml")])
     assert paper.episodes == 10_000 and paper.self_bc.start_episode == 5000 and paper.self_bc.min_pool == 1000
+
+
+def test_policy_results_recipe_trains_evaluates_and_writes_table_and_curve(encoder_dir, demos, tmp_path):
+    """The one-command Self-BC ablation at a tiny scale: every run trained, tested, tabulated, plotted."""
+    from recipes.policy_results import PolicyResultsConfig
+    from recipes.policy_results import run as run_results
+
+    tiny = [
+        "--episodes=8", "--rounds_per_iteration=2", "--env.num_envs=2", f"--env.image_size={IMAGE_SIZE}",
+        f"--env.sample_rate={SAMPLE_RATE}", "--eval.every_episodes=4", "--eval.episodes=2", "--warmup_episodes=2",
+        "--self_bc.start_episode=0", "--self_bc.min_pool=4", "--tensorboard=false",
+    ]  # fmt: skip
+    cfg = PolicyResultsConfig(
+        encoder_path=str(encoder_dir),
+        dataset_root=str(demos),
+        seeds=[0],
+        train_overrides=tiny,
+        runs_dir=str(tmp_path / "runs"),
+        n_test_episodes=2,
+        out=str(tmp_path / "results" / "ablation"),
+    )
+    results = run_results(cfg, argv=["--seeds=[0]"])
+    assert set(results["runs"]) == {"self_bc", "no_self_bc"}
+    for runs in results["runs"].values():
+        assert len(runs) == 1 and len(runs[0]["history"]) == 2  # validation at 4 and 8 episodes
+    assert set(results["floor_ceiling"]) == {"random", "scripted"}
+    assert results["lerobot_eval"]["episodes_agreeing"] == "2/2"
+    table = (tmp_path / "results" / "ablation.md").read_text()
+    assert "| self_bc |" in table and "| scripted | 100.0 |" in table and "86.73" in table
+    assert (tmp_path / "results" / "ablation.png").stat().st_size > 1000
+    again = run_results(cfg, argv=["--seeds=[0]"])  # rerun: nothing retrained, the same numbers back
+    assert again["runs"]["self_bc"][0]["test"] == results["runs"]["self_bc"][0]["test"]
