@@ -13,7 +13,7 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from ucmr_policy.rl.rollout import _env_actions, images_of
+from ucmr_policy.rl.rollout import env_actions, images_of
 
 
 def evaluate(
@@ -76,7 +76,7 @@ def greedy_actions(policy, envs) -> Callable[[dict], np.ndarray]:
     def act(obs: dict) -> np.ndarray:
         with torch.no_grad():
             index = policy.actor(policy.features(images_of(obs))).argmax(-1)
-        return _env_actions(envs, index)
+        return env_actions(envs, index)
 
     return act
 
@@ -87,6 +87,6 @@ def random_actions(envs, seed: int) -> Callable[[dict], np.ndarray]:
     n_actions = int(getattr(envs.single_action_space, "n", 0) or envs.single_action_space.shape[0])
 
     def act(obs: dict) -> np.ndarray:
-        return _env_actions(envs, torch.as_tensor(rng.integers(n_actions, size=envs.num_envs)))
+        return env_actions(envs, torch.as_tensor(rng.integers(n_actions, size=envs.num_envs)))
 
     return act

@@ -103,7 +103,7 @@ def collect_episodes(
             dist = policy.distribution(features)
             actions = torch.multinomial(dist.probs, 1, generator=generator).squeeze(-1)
             values = policy.value(features)
-            next_obs, _, terminated, truncated, info = envs.step(_env_actions(envs, actions))
+            next_obs, _, terminated, truncated, info = envs.step(env_actions(envs, actions))
             done = np.asarray(terminated) | np.asarray(truncated)
             images_after, audio_after = final_view(next_obs, info, done)
             features_after = policy.features(images_after)
@@ -133,7 +133,7 @@ def collect_episodes(
     )
 
 
-def _env_actions(envs, actions: torch.Tensor) -> np.ndarray:
+def env_actions(envs, actions: torch.Tensor) -> np.ndarray:
     """Action indices in the form the env's action space takes (indices, or one-hot for a Box)."""
     space = envs.single_action_space
     idx = actions.numpy()
