@@ -299,7 +299,7 @@ def test_policy_results_recipe_trains_evaluates_and_writes_table_and_curve(encod
     results = run_results(cfg, argv=["--seeds=[0]"])
     assert set(results["runs"]) == {"self_bc", "no_self_bc"}
     for runs in results["runs"].values():
-        assert len(runs) == 1 and len(runs[0]["history"]) == 2  # validation at 4 and 8 episodes
+        assert len(runs) == 1 and [h["episodes"] for h in runs[0]["history"]] == [4, 8]  # validation points
     assert set(results["floor_ceiling"]) == {"random", "scripted"}
     assert results["lerobot_eval"]["episodes_agreeing"] == "2/2"
     table = (tmp_path / "results" / "ablation.md").read_text()

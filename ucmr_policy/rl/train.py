@@ -275,7 +275,8 @@ class PolicyTrainer:
     def validate(self, envs) -> dict:
         seeds = list(range(self.cfg.eval.seed_start, self.cfg.eval.seed_start + self.cfg.eval.episodes))
         summary = summarise(evaluate(envs, greedy_actions(self.policy, envs), seeds, self.cfg.max_steps))
-        self.history.append({"episodes": self.episodes_done, **summary})
+        # "episodes" is the training episodes so far (the x of the curve), not the evaluation's count
+        self.history.append({**summary, "eval_episodes": summary["episodes"], "episodes": self.episodes_done})
         return {f"val_{k}": v for k, v in summary.items() if k != "episodes"}
 
     def _last_val(self) -> str:
