@@ -54,7 +54,7 @@ def build(num_envs: int, tmp: str):
         [rng.normal(size=(180, len(FORMANT_FEATURE_NAMES))).astype(np.float32) for _ in range(10)],
     )
     trainer = PolicyTrainer(cfg, policy, MultimodalReward(bank, cfg.reward), lambda: None)
-    return cfg, trainer, make_vector_env(cfg)
+    return cfg, trainer, make_vector_env(cfg.env, cfg.max_steps)
 
 
 def main() -> None:

@@ -25,7 +25,7 @@ import numpy as np
 
 from ucmr_policy.constants import CUP_NAMES, ENV_TASKS, EPISODE_MACRO_STEPS
 from ucmr_policy.rl.evaluate import evaluate, greedy_actions, random_actions, summarise
-from ucmr_policy.rl.train import PolicyEnvConfig, PolicyTrainConfig
+from ucmr_policy.rl.train import PolicyEnvConfig
 
 logger = logging.getLogger("ucmr-eval-policy")
 ROWS = ("policy", "random", "scripted")
@@ -91,14 +91,11 @@ def run(cfg: EvalPolicyConfig, command: str | None = None) -> dict:
     from recipes.train_policy import make_vector_env
 
     seeds = list(range(cfg.seed_start, cfg.seed_start + cfg.n_episodes))
-    train_like = PolicyTrainConfig(
-        env=cfg.env, max_steps=EPISODE_MACRO_STEPS, episodes=cfg.env.num_envs, rounds_per_iteration=1
-    )
     results: dict[str, dict] = {}
     envs = None
     try:
         if "policy" in cfg.rows or "random" in cfg.rows:
-            envs = make_vector_env(train_like)
+            envs = make_vector_env(cfg.env)
         if "policy" in cfg.rows:
             policy = load_policy(cfg.policy.path)
             results["policy"] = _row(evaluate(envs, greedy_actions(policy, envs), seeds, EPISODE_MACRO_STEPS))

@@ -98,7 +98,7 @@ def run(cfg: RewardLandscapeConfig, argv: list[str] | None = None) -> dict:
     )
     policy = build_policy(cfg.encoder_path)
     reward = build_reward(tcfg, policy)
-    envs = make_vector_env(tcfg)
+    envs = make_vector_env(tcfg.env, tcfg.max_steps)
     rng = np.random.default_rng(cfg.seed)
     probs = np.full(len(MACRO_ACTIONS), 0.1)
     probs[TILT], probs[UNTILT] = 0.35, 0.2

@@ -23,39 +23,41 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from ucmr_policy.constants import ENV_NAMESPACE, ENV_TASKS
+from ucmr_policy.constants import ENV_NAMESPACE, ENV_TASKS, EPISODE_MACRO_STEPS
 from ucmr_policy.rewards.multimodal import MultimodalReward
-from ucmr_policy.rl.train import PolicyTrainConfig, PolicyTrainer
+from ucmr_policy.rl.train import PolicyEnvConfig, PolicyTrainConfig, PolicyTrainer
 
 logger = logging.getLogger("ucmr-train-policy")
 TASK_ENV_IDS = {task: f"{ENV_NAMESPACE}/{name}" for name, task in ENV_TASKS.items()}
 
 
-def make_vector_env(cfg: PolicyTrainConfig, action_mode: str = "discrete", wrappers=()):
+def make_vector_env(
+    env: PolicyEnvConfig, max_steps: int = EPISODE_MACRO_STEPS, action_mode: str = "discrete", wrappers=()
+):
     """The training envs: robot performer, same-step autoreset (see `ucmr_policy.rl.rollout`)."""
     from gymnasium.vector import AutoresetMode
 
     kwargs = {
         "performer": "robot",
-        "cup": cfg.env.cup,
-        "image_size": cfg.env.image_size,
-        "sample_rate": cfg.env.sample_rate,
+        "cup": env.cup,
+        "image_size": env.image_size,
+        "sample_rate": env.sample_rate,
         "action_mode": action_mode,
         "render_mode": "rgb_array",
-        "max_episode_steps": cfg.max_steps,
+        "max_episode_steps": max_steps,
     }
-    if cfg.env.target_fraction is not None:
-        kwargs["target_fraction"] = cfg.env.target_fraction
-    env_id = TASK_ENV_IDS[cfg.env.task]
+    if env.target_fraction is not None:
+        kwargs["target_fraction"] = env.target_fraction
+    env_id = TASK_ENV_IDS[env.task]
 
     def one():
-        env = gym.make(env_id, disable_env_checker=True, **kwargs)
+        single = gym.make(env_id, disable_env_checker=True, **kwargs)
         for wrap in wrappers:
-            env = wrap(env)
-        return env
+            single = wrap(single)
+        return single
 
-    fns = [one for _ in range(cfg.env.num_envs)]
-    if cfg.env.vector == "async":
+    fns = [one for _ in range(env.num_envs)]
+    if env.vector == "async":
         return gym.vector.AsyncVectorEnv(fns, autoreset_mode=AutoresetMode.SAME_STEP, context="forkserver")
     return gym.vector.SyncVectorEnv(fns, autoreset_mode=AutoresetMode.SAME_STEP)
 
@@ -127,7 +129,7 @@ def train(cfg: PolicyTrainConfig, wrappers=()) -> dict:
     torch.manual_seed(cfg.seed)  # the actor's and critic's initial weights
     policy = build_policy(cfg.encoder_path)
     reward = build_reward(cfg, policy)
-    trainer = PolicyTrainer(cfg, policy, reward, lambda: make_vector_env(cfg, wrappers=wrappers))
+    trainer = PolicyTrainer(cfg, policy, reward, lambda: make_vector_env(cfg.env, cfg.max_steps, wrappers=wrappers))
     result = trainer.run()
     logger.info("%s", json.dumps({k: v for k, v in result.items() if k != "history"}))
     return result

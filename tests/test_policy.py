@@ -142,7 +142,7 @@ def test_same_step_autoreset_leaves_no_junk_transitions(encoder_dir, demos, tmp_
         seen.append((features.clone(), audio.copy(), step.copy()))
         return torch.zeros(len(step)), {}
 
-    envs = train_policy.make_vector_env(cfg)
+    envs = train_policy.make_vector_env(cfg.env, cfg.max_steps)
     batch = collect_episodes(envs, policy, reward_fn, [11, 12], EPISODE_MACRO_STEPS, torch.Generator().manual_seed(0))
     envs.close()
     assert batch.valid.sum() == 2 * EPISODE_MACRO_STEPS and batch.dones.sum() == 2
