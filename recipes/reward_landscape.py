@@ -1,12 +1,15 @@
-"""How hard the macro-action task is, and how the multimodal reward ranks successes and failures.
+"""How hard the macro-action task is, and which reward settings rank its successes highest.
 
-    python -m recipes.reward_landscape --encoder_path outputs/encoder_cpu_x24/encoder \
-        --dataset_root outputs/datasets/cpu_x24/water --out results/reward_landscape_cpu_water
+    python -m recipes.reward_landscape --encoder_path outputs/encoder_cpu/encoder \
+        --dataset_root outputs/datasets/cpu/water --out results/reward_landscape_cpu_water
 
-Plays fixed macro-action sequences (a small grammar: k tilts then untilts or holds) and biased random
-sequences (tilt more likely) on seeds from 1000, the same start states as the test split, and records
-for each episode its success (simulator truth, for this analysis only) and its summed reward. Writes
-`<out>.json` and `<out>.md`: success counts, and the mean reward of successful vs failed episodes.
+Plays fixed macro-action sequences (a small grammar: k tilts, then untilts or holds) and biased random
+sequences (tilt more likely) once, on *validation* start seeds (from 500,000; the test split's seeds
+are never looked at), keeping each step's encoder features and formants and each episode's success
+(simulator truth, for this analysis only). Then scores every candidate reward setting (alignment,
+window, feature centring, demo combination) on the same episodes: the mean summed reward of
+successful and failed episodes and the AUC, the chance that a random success out-scores a random
+failure. The policy config's reward is chosen from this table. Writes `<out>.json` and `<out>.md`.
 """
 
 from __future__ import annotations
@@ -15,6 +18,8 @@ from data_tools import cli
 
 # isort: split
 
+import dataclasses
+import itertools
 import json
 import shlex
 import sys
@@ -27,6 +32,7 @@ import torch
 from ucmr_policy.constants import EPISODE_MACRO_STEPS, MACRO_ACTIONS
 
 TILT, UNTILT, UP, DOWN = (MACRO_ACTIONS.index(a) for a in ("+tilt", "-tilt", "+z", "-z"))
+VALIDATION_SEED_START = 500_000  # the policy's validation seeds (ucmr_policy.rl.train)
 
 
 @dataclass
@@ -45,16 +51,25 @@ class RewardLandscapeConfig:
 
 
 def grammar() -> list[list[int]]:
-    """k tilts (15 deg each), then untilt or hold (+z/-z) for the rest of the 10 steps."""
+    """k tilts, then untilt, or hold (+z then -z) for one or two steps and untilt, to 10 steps."""
     out = []
-    for k in range(3, 8):
+    for k in range(4, EPISODE_MACRO_STEPS):
         rest = EPISODE_MACRO_STEPS - k
         out.append([TILT] * k + [UNTILT] * rest)
-        out.append([TILT] * k + [UP, DOWN] * (rest // 2) + [UNTILT] * (rest % 2))
+        for hold in ([UP], [UP, DOWN]):
+            if len(hold) < rest:
+                out.append([TILT] * k + hold + [UNTILT] * (rest - len(hold)))
     return out
 
 
-def play(envs, policy, reward, sample_rate: int, sequences: list[list[int]], seeds: list[int]) -> list[dict]:
+def candidate_rewards(base) -> list:
+    """Every combination of the reward's alignment, window, centring and demo combination."""
+    grid = itertools.product(("progress", "time"), (0.0, 1.0, 2.0), (False, True), ("max", "mean"))
+    return [dataclasses.replace(base, alignment=a, window=w, center_image=c, combine=m) for a, w, c, m in grid]
+
+
+def play(envs, policy, sample_rate: int, sequences: list[list[int]], seeds: list[int]) -> list[dict]:
+    """Each sequence from its seed: per-step features (T, D), formants (T, W, F), and the outcome."""
     from ucmr_policy.rewards.multimodal import step_formants
     from ucmr_policy.rl.rollout import final_view
 
@@ -63,28 +78,74 @@ def play(envs, policy, reward, sample_rate: int, sequences: list[list[int]], see
         seqs, sds = sequences[start : start + n], seeds[start : start + n]
         pad = n - len(seqs)
         seqs, sds = seqs + [seqs[-1]] * pad, sds + [sds[-1]] * pad
-        obs, _ = envs.reset(seed=sds)
-        total, alive, fin = np.zeros(n), np.ones(n, bool), [None] * n
+        envs.reset(seed=sds)
+        alive, fin = np.ones(n, bool), [None] * n
+        feats, forms, lengths = [], [], np.zeros(n, int)
         for t in range(EPISODE_MACRO_STEPS):
             obs, _, term, trunc, info = envs.step(np.array([s[t] for s in seqs]))
             done = np.asarray(term) | np.asarray(trunc)
             images, audio = final_view(obs, info, done)
-            r, _ = reward(policy.features(images), step_formants(audio, sample_rate), np.full(n, t + 1))
-            total += r.numpy() * alive
+            feats.append(policy.features(images))
+            forms.append(step_formants(audio, sample_rate))
+            lengths += alive
             for i in np.flatnonzero(done & alive):
                 fi = info["final_info"]
                 fin[i] = (bool(fi["is_success"][i]), float(fi["in_target_ml"][i]), float(fi["spilled_ml"][i]))
             alive &= ~done
             if not alive.any():
                 break
+        feats, forms = torch.stack(feats, 1), np.stack(forms, 1)
         for i in range(n - pad):
-            out.append({"sequence": seqs[i], "seed": sds[i], "reward": float(total[i]), "success": fin[i][0],
-                        "in_target_ml": fin[i][1], "spilled_ml": fin[i][2]})  # fmt: skip
+            out.append({"sequence": seqs[i], "seed": sds[i], "success": fin[i][0], "in_target_ml": fin[i][1],
+                        "spilled_ml": fin[i][2], "features": feats[i, : lengths[i]],
+                        "formants": forms[i, : lengths[i]]})  # fmt: skip
     return out
 
 
+def episode_rewards(reward, episodes: list[dict]) -> np.ndarray:
+    """Summed reward of every played episode under one reward setting."""
+    totals = np.zeros(len(episodes))
+    for t in range(EPISODE_MACRO_STEPS):
+        idx = [i for i, e in enumerate(episodes) if len(e["features"]) > t]
+        if not idx:
+            break
+        feats = torch.stack([episodes[i]["features"][t] for i in idx])
+        forms = np.stack([episodes[i]["formants"][t] for i in idx])
+        r, _ = reward(feats, forms, np.full(len(idx), t + 1))
+        totals[idx] += r.numpy()
+    return totals
+
+
+def auc(scores: np.ndarray, positive: np.ndarray) -> float | None:
+    """P(score of a random positive > score of a random negative), ties counted half."""
+    pos, neg = scores[positive], scores[~positive]
+    if not len(pos) or not len(neg):
+        return None
+    greater = (pos[:, None] > neg[None, :]).mean() + 0.5 * (pos[:, None] == neg[None, :]).mean()
+    return round(float(greater), 4)
+
+
+def score_rewards(tcfg, policy, episodes: list[dict]) -> list[dict]:
+    from recipes.train_policy import build_demo_bank
+    from ucmr_policy.rewards.multimodal import MultimodalReward
+
+    bank = build_demo_bank(tcfg, policy)
+    success = np.array([e["success"] for e in episodes])
+    rows = []
+    for cand in candidate_rewards(tcfg.reward):
+        totals = episode_rewards(MultimodalReward(bank, cand), episodes)
+        top = np.argsort(-totals)[:10]
+        rows.append({
+            "alignment": cand.alignment, "window": cand.window, "center_image": cand.center_image,
+            "combine": cand.combine, "auc": auc(totals, success),
+            "mean_reward_success": _mean(totals[success]), "mean_reward_failure": _mean(totals[~success]),
+            "successes_among_top_10": int(success[top].sum()),
+        })  # fmt: skip
+    return sorted(rows, key=lambda r: -(r["auc"] or 0.0))
+
+
 def run(cfg: RewardLandscapeConfig, argv: list[str] | None = None) -> dict:
-    from recipes.train_policy import build_policy, build_reward, make_vector_env
+    from recipes.train_policy import build_policy, make_vector_env
     from ucmr_policy.rl.train import PolicyTrainConfig
 
     torch.set_num_threads(1)
@@ -97,52 +158,58 @@ def run(cfg: RewardLandscapeConfig, argv: list[str] | None = None) -> dict:
         ],
     )
     policy = build_policy(cfg.encoder_path)
-    reward = build_reward(tcfg, policy)
     envs = make_vector_env(tcfg.env, tcfg.max_steps)
     rng = np.random.default_rng(cfg.seed)
     probs = np.full(len(MACRO_ACTIONS), 0.1)
     probs[TILT], probs[UNTILT] = 0.35, 0.2
     probs /= probs.sum()
     fixed = [s for s in grammar() for _ in range(cfg.seeds_per_sequence)]
-    fixed_seeds = [1000 + i % cfg.seeds_per_sequence for i in range(len(fixed))]
+    fixed_seeds = [VALIDATION_SEED_START + i % cfg.seeds_per_sequence for i in range(len(fixed))]
     rand = [
         rng.choice(len(MACRO_ACTIONS), size=EPISODE_MACRO_STEPS, p=probs).tolist() for _ in range(cfg.random_episodes)
     ]
+    rand_seeds = [VALIDATION_SEED_START + i for i in range(len(rand))]
     try:
-        episodes = {
-            "fixed": play(envs, policy, reward, tcfg.env.sample_rate, fixed, fixed_seeds),
-            "random": play(envs, policy, reward, tcfg.env.sample_rate, rand, [1000 + i for i in range(len(rand))]),
-        }
+        fixed_eps = play(envs, policy, tcfg.env.sample_rate, fixed, fixed_seeds)
+        random_eps = play(envs, policy, tcfg.env.sample_rate, rand, rand_seeds)
     finally:
         envs.close()
-    everything = episodes["fixed"] + episodes["random"]
-    ranked = sorted(everything, key=lambda e: -e["reward"])
+    everything = fixed_eps + random_eps
+    table = score_rewards(tcfg, policy, everything)
     summary = {
         "command": "python -m recipes.reward_landscape " + shlex.join(argv if argv is not None else sys.argv[1:]),
-        "random_success": f"{sum(e['success'] for e in episodes['random'])}/{len(episodes['random'])}",
+        "random_success": f"{sum(e['success'] for e in random_eps)}/{len(random_eps)}",
         "fixed_success_by_sequence": {
-            str(s): f"{sum(e['success'] for e in episodes['fixed'] if e['sequence'] == s)}/{cfg.seeds_per_sequence}"
+            str(s): f"{sum(e['success'] for e in fixed_eps if e['sequence'] == s)}/{cfg.seeds_per_sequence}"
             for s in grammar()
         },
-        "mean_reward_success": _mean([e["reward"] for e in everything if e["success"]]),
-        "mean_reward_failure": _mean([e["reward"] for e in everything if not e["success"]]),
-        "successes_among_top_10_rewarded": sum(e["success"] for e in ranked[:10]),
-        "episodes": episodes,
+        "rewards": table,
+        "episodes": [
+            {k: e[k] for k in ("sequence", "seed", "success", "in_target_ml", "spilled_ml")} for e in everything
+        ],
     }
     out = Path(cfg.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.with_suffix(".json").write_text(json.dumps(summary, indent=1))
+    out.with_suffix(".md").write_text(markdown(summary))
+    return summary
+
+
+def markdown(summary: dict) -> str:
     lines = [
-        "# Reward landscape of the macro-action task (PourWater-v0, default cup)", "", f"`{summary['command']}`", "",
+        "# Reward landscape of the macro-action task (PourWater-v0, default cup, validation seeds)", "",
+        f"`{summary['command']}`", "",
         f"Biased random sequences: {summary['random_success']} successful.", "",
         "| fixed sequence (0..5 = " + " ".join(MACRO_ACTIONS) + ") | successes |", "|---|--:|",
         *[f"| {s} | {v} |" for s, v in summary["fixed_success_by_sequence"].items()], "",
-        f"Mean summed reward: successful episodes {summary['mean_reward_success']}, failed "
-        f"{summary['mean_reward_failure']}; successes among the 10 best-rewarded episodes: "
-        f"{summary['successes_among_top_10_rewarded']}.",
+        "Reward settings, best AUC first (AUC: chance a successful episode out-scores a failed one):", "",
+        "| alignment | window | center_image | combine | AUC | mean reward success | failure | successes in top 10 |",
+        "|---|--:|---|---|--:|--:|--:|--:|",
+        *[f"| {r['alignment']} | {r['window']} | {r['center_image']} | {r['combine']} | {r['auc']} | "
+          f"{r['mean_reward_success']} | {r['mean_reward_failure']} | {r['successes_among_top_10']} |"
+          for r in summary["rewards"]],
     ]  # fmt: skip
-    out.with_suffix(".md").write_text("\n".join(lines) + "\n")
-    return summary
+    return "\n".join(lines) + "\n"
 
 
 def _mean(values: list[float]) -> float | None:

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from ucmr_policy.constants import ENV_NAMESPACE, ENV_TASKS, EPISODE_MACRO_STEPS
-from ucmr_policy.rewards.multimodal import MultimodalReward
+from ucmr_policy.rewards.multimodal import DemoBank, MultimodalReward
 from ucmr_policy.rl.train import PolicyEnvConfig, PolicyTrainConfig, PolicyTrainer
 
 logger = logging.getLogger("ucmr-train-policy")
@@ -97,7 +97,8 @@ def encode_frames(policy, batch_size: int = 256):
     return encode
 
 
-def build_reward(cfg: PolicyTrainConfig, policy) -> MultimodalReward:
+def build_demo_bank(cfg: PolicyTrainConfig, policy) -> DemoBank:
+    """Features and formants of the dataset's successful human demos, through the policy's encoder."""
     from data_tools.policy_data import load_demo_bank
 
     bank = load_demo_bank(
@@ -108,7 +109,11 @@ def build_reward(cfg: PolicyTrainConfig, policy) -> MultimodalReward:
         sample_rate=cfg.env.sample_rate,
     )
     logger.info("reward against %d successful human demos", len(bank.image_features))
-    return MultimodalReward(bank, cfg.reward)
+    return bank
+
+
+def build_reward(cfg: PolicyTrainConfig, policy) -> MultimodalReward:
+    return MultimodalReward(build_demo_bank(cfg, policy), cfg.reward)
 
 
 def check_inputs(cfg: PolicyTrainConfig) -> None:

@@ -80,9 +80,14 @@ def episode_reward(reward, steps) -> float:
     return float(reward(*steps)[0].sum())
 
 
-@pytest.mark.parametrize("variant", ["multimodal", "audio", "image"])
-def test_reward_is_highest_for_the_demo_itself_and_lower_for_spilling_or_doing_nothing(episodes, variant):
-    reward = MultimodalReward(episodes["bank"], MultimodalRewardConfig(variant=variant))
+@pytest.mark.parametrize(
+    ("variant", "center_image"),
+    [("multimodal", False), ("multimodal", True), ("audio", False), ("image", True)],
+)
+def test_reward_is_highest_for_the_demo_itself_and_lower_for_spilling_or_doing_nothing(episodes, variant, center_image):
+    """With this untrained encoder every raw feature cosine is near 1 (idle 4.95 vs pour 4.94 of 5 over
+    10 steps), so the image-only term is checked centred: it is the centring that makes it rank."""
+    reward = MultimodalReward(episodes["bank"], MultimodalRewardConfig(variant=variant, center_image=center_image))
     r = {name: episode_reward(reward, episodes[name]) for name in ("demo", "pour", "spill", "nothing")}
     w_audio, w_image = reward.cfg.weights
     assert r["demo"] == pytest.approx(10 * (w_audio + w_image), rel=1e-3)  # cosine 1 at every step
@@ -109,9 +114,9 @@ def test_time_alignment_compares_with_the_demo_at_the_same_second(episodes):
     progress = MultimodalReward(episodes["bank"], MultimodalRewardConfig(alignment="progress"))
     time = MultimodalReward(episodes["bank"], MultimodalRewardConfig(alignment="time"))
     length = len(episodes["bank"].image_features[0])
-    assert torch.equal(progress.image_targets[-1, 0], torch.as_tensor(episodes["bank"].image_features[0][-1]))
+    assert torch.equal(progress.image_targets[-1, 0, 0], torch.as_tensor(episodes["bank"].image_features[0][-1]))
     expected = min(5 * 20, length - 1)  # step 5 ends 5 s = 100 frames in
-    assert torch.equal(time.image_targets[4, 0], torch.as_tensor(episodes["bank"].image_features[0][expected]))
+    assert torch.equal(time.image_targets[4, 0, 0], torch.as_tensor(episodes["bank"].image_features[0][expected]))
 
 
 def test_bad_reward_inputs_raise_one_clear_error(episodes):
@@ -127,3 +132,26 @@ def test_bad_reward_inputs_raise_one_clear_error(episodes):
         reward(image, audio, steps + 1)
     with pytest.raises(RewardError, match="audio chunks"):
         step_formants(np.zeros((2, window_samples(SAMPLE_RATE) + 1)), SAMPLE_RATE)
+
+
+def test_reward_selection_scores_rank_successes_by_auc():
+    """The AUC of the reward-selection table is the chance a success out-scores a failure (ties half)."""
+    from recipes.reward_landscape import auc, candidate_rewards
+
+    scores = np.array([3.0, 1.0, 2.0, 2.0, 0.5])
+    success = np.array([True, False, True, False, False])
+    # successes 3.0 and 2.0 against failures 1.0, 2.0, 0.5: 5 wins and one tie out of 6 pairs
+    assert auc(scores, success) == pytest.approx(5.5 / 6, abs=1e-4)
+    assert auc(scores, np.zeros(5, bool)) is None
+    grid = candidate_rewards(MultimodalRewardConfig())
+    assert len({(c.alignment, c.window, c.center_image, c.combine) for c in grid}) == len(grid) == 24
+
+
+def test_alignment_window_takes_the_best_demo_frame_near_the_step(episodes):
+    """A robot one step behind the demo scores higher with a window than without."""
+    image, audio, steps = episodes["demo"]
+    late = torch.cat([image[:1], image[:-1]])  # every frame one step late
+    plain = MultimodalReward(episodes["bank"], MultimodalRewardConfig(variant="image"))
+    windowed = MultimodalReward(episodes["bank"], MultimodalRewardConfig(variant="image", window=1.0))
+    assert float(windowed(late, audio, steps)[0].sum()) > float(plain(late, audio, steps)[0].sum()) + 1e-3
+    assert float(windowed(image, audio, steps)[0].sum()) == pytest.approx(float(plain(image, audio, steps)[0].sum()))

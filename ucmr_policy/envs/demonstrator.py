@@ -130,7 +130,10 @@ class ScriptedPourer:
         pos = self._lip_target(start_tilt) - lip_offset(env, start_tilt)
         above = pos + np.array([0.0, 0.0, 0.04])
         horizontal_gap = np.linalg.norm(pos[:2] - env.tool_pos[:2])
-        action = action_towards(env, above if horizontal_gap > 0.01 else pos, start_tilt)
+        # Descend only once nearly tilted: tilting on the way down swings the container's bottom into
+        # the near rim when the pour is steep (sand) and the start is close to the cup.
+        tilted = abs(start_tilt - env.tool_tilt) < np.radians(10.0)
+        action = action_towards(env, pos if horizontal_gap <= 0.01 and tilted else above, start_tilt)
         if np.linalg.norm(pos - env.tool_pos) < 2e-3 and abs(start_tilt - env.tool_tilt) < 1e-3:
             self.phase = "pour"
         return action

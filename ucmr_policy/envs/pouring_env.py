@@ -90,10 +90,14 @@ class PouringConfig:
 
     macro_duration_s: float = MACRO_DURATION_S  # how long a discrete action is held
     macro_move_m: float = 0.05
-    macro_tilt_deg: float = 15.0
+    # 10 deg steps: the flow law turns on near 60 deg, so 7-8 tilts pour 90-185 ml into the 200 ml cup
+    # and a policy can stop in that band; with 15 deg steps only exactly five tilts succeed.
+    macro_tilt_deg: float = 10.0
     max_speed_m_s: float = 0.2  # continuous action +-1 maps to this ...
     max_tilt_speed_deg_s: float = 90.0  # ... and this
-    start_offset: tuple[float, float, float] = (-0.15, 0.0, 0.10)  # from the cup rim centre
+    # From the cup rim centre: close enough that the stream of a tilt from the start lands in the cup
+    # from its first drops (at -0.15 m the onset fell short and spilled 2-14 ml, near the 5 ml limit).
+    start_offset: tuple[float, float, float] = (-0.12, 0.0, 0.10)
     start_jitter_m: float = 0.01
     physics_substeps: int = 25  # 25 x 2 ms = one 50 ms tick
     ik_iterations: int = 8

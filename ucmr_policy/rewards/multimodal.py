@@ -13,6 +13,13 @@ precomputes one target per robot macro step k = 1..K and demo:
     vectors of the demo windows between the points of steps k-1 and k (standardised with the mean
     and std of all demo windows, so Hz-sized formants do not swamp energy and bandwidths in the
     cosine). The robot side is the mean of the standardised formants of its step's audio windows.
+  * `window` (in robot steps, default 0): the image target of step k is the best-matching demo frame
+    within +-window steps of k's point, so a robot that is a little behind or ahead of a demo's
+    timing (its tilt is limited to one macro step per second, a person's is not) is not punished
+    for it; the audio target stays the step's own window mean.
+  * `center_image` (default off): both sides' features have the mean demo feature subtracted before
+    the cosine, so the similarity measures what differs between moments of a pour rather than
+    what every frame of the scene shares (raw post-ReLU features all have cosines near 1).
   * several demos are combined per step by "max" (the nearest demo, default: a robot that follows
     any one demo is rewarded fully) or "mean".
 Variants "image" and "audio" keep one term (the single-modality ablation of Table III). The reward
@@ -42,6 +49,8 @@ class MultimodalRewardConfig:
     gamma_image: float = 0.5  # gamma_2 of Eq. 4
     alignment: str = "progress"
     combine: str = "max"
+    window: float = 0.0  # +- robot steps around each step's demo point searched for the image target
+    center_image: bool = False  # subtract the mean demo feature before the image cosine
     episode_steps: int = EPISODE_MACRO_STEPS
     macro_duration_s: float = MACRO_DURATION_S
 
@@ -53,6 +62,8 @@ class MultimodalRewardConfig:
         for name in ("gamma_audio", "gamma_image"):
             if getattr(self, name) < 0:
                 out.append(f"reward.{name} must be >= 0, got {getattr(self, name)}")
+        if self.window < 0:
+            out.append(f"reward.window must be >= 0, got {self.window}")
         if self.episode_steps < 1:
             out.append(f"reward.episode_steps must be >= 1, got {self.episode_steps}")
         if not self.macro_duration_s > 0:
@@ -103,14 +114,22 @@ class DemoBank:
         return allf.mean(0), np.maximum(allf.std(0), 1e-6)
 
 
-def _step_points(length: int, cfg: MultimodalRewardConfig) -> np.ndarray:
-    """Demo frame index at the end of each robot step 0..K (index 0 = the start)."""
-    k = np.arange(cfg.episode_steps + 1)
+WINDOW_SAMPLES_PER_STEP = 4  # image targets searched per robot step of window (a rectangular tensor)
+
+
+def _step_points(length: int, cfg: MultimodalRewardConfig, shift: float = 0.0) -> np.ndarray:
+    """Demo frame index at the end of each robot step 0..K (index 0 = the start), `shift` steps later."""
+    k = np.arange(cfg.episode_steps + 1) + shift
     if cfg.alignment == "progress":
         points = np.round(k / cfg.episode_steps * (length - 1))
     else:
-        points = np.minimum(np.round(k * cfg.macro_duration_s * FPS), length - 1)
-    return points.astype(int)
+        points = np.round(k * cfg.macro_duration_s * FPS)
+    return np.clip(points, 0, length - 1).astype(int)
+
+
+def _window_shifts(cfg: MultimodalRewardConfig) -> np.ndarray:
+    n = int(np.ceil(cfg.window * WINDOW_SAMPLES_PER_STEP))
+    return np.linspace(-cfg.window, cfg.window, 2 * n + 1)
 
 
 def _window_means(z: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -128,14 +147,18 @@ class MultimodalReward:
         if problems:
             raise RewardError("; ".join(problems))
         self.mean, self.std = bank.formant_stats()
+        all_features = np.concatenate(bank.image_features)
+        self.image_center = all_features.mean(0) if cfg.center_image else np.zeros(all_features.shape[1])
         image_targets, audio_targets = [], []
         for feats, formants in zip(bank.image_features, bank.formants, strict=True):
             pts = _step_points(len(feats), cfg)
             z = (formants - self.mean) / self.std
-            image_targets.append(feats[pts[1:]])
+            shifted = [feats[_step_points(len(feats), cfg, s)[1:]] for s in _window_shifts(cfg)]
+            image_targets.append(np.stack(shifted, 1) - self.image_center)  # (K, S, D)
             audio_targets.append(_window_means(z, pts))
-        # (K, M, D) and (K, M, F): step-major so a batch of step numbers indexes them directly.
+        # (K, M, S, D) and (K, M, F): step-major so a batch of step numbers indexes them directly.
         self.image_targets = torch.as_tensor(np.stack(image_targets, 1), dtype=torch.float32)
+        self._center = torch.as_tensor(self.image_center, dtype=torch.float32)
         self.audio_targets = torch.as_tensor(np.stack(audio_targets, 1), dtype=torch.float32)
         self.feature_dim = bank.feature_dim
 
@@ -157,7 +180,8 @@ class MultimodalReward:
             raise RewardError(f"step numbers must be in 1..{self.cfg.episode_steps}, got {step.tolist()}")
         k = torch.as_tensor(step - 1)
         robot_audio = torch.as_tensor(self.standardise(step_formants).mean(1), dtype=torch.float32)  # (B, F)
-        image_sim = F.cosine_similarity(image_features.float()[:, None, :], self.image_targets[k], dim=-1)
+        robot_image = (image_features.float() - self._center)[:, None, None, :]
+        image_sim = F.cosine_similarity(robot_image, self.image_targets[k], dim=-1).max(-1).values  # (B, M)
         audio_sim = F.cosine_similarity(robot_audio[:, None, :], self.audio_targets[k], dim=-1)
         w_audio, w_image = self.cfg.weights
         total = w_audio * audio_sim + w_image * image_sim  # (B, M)

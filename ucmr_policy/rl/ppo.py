@@ -64,6 +64,11 @@ def layer_init(layer: nn.Linear, std: float = float(np.sqrt(2)), bias: float = 0
     return layer
 
 
+def clocked(features: torch.Tensor, elapsed: torch.Tensor) -> torch.Tensor:
+    """A time-aware critic's input: (B, D) features with the (B,) elapsed episode fraction appended."""
+    return torch.cat([features, elapsed.reshape(-1, 1).to(features.dtype)], -1)
+
+
 def compute_gae(
     rewards: torch.Tensor,
     values: torch.Tensor,
@@ -100,6 +105,7 @@ class PPOBatch:
     values: torch.Tensor
     advantages: torch.Tensor
     returns: torch.Tensor
+    critic_inputs: torch.Tensor | None = None  # what the critic reads, where it is not `features`
 
     def __len__(self) -> int:
         return int(self.actions.shape[0])
@@ -125,7 +131,8 @@ def ppo_update(
             dist = Categorical(logits=actor(batch.features[idx]))
             new_logprob = dist.log_prob(batch.actions[idx])
             entropy = dist.entropy().mean()
-            new_value = critic(batch.features[idx]).squeeze(-1)
+            critic_in = batch.features if batch.critic_inputs is None else batch.critic_inputs
+            new_value = critic(critic_in[idx]).squeeze(-1)
             log_ratio = new_logprob - batch.logprobs[idx]
             ratio = log_ratio.exp()
             with torch.no_grad():

@@ -36,6 +36,7 @@ class EpisodeBatch:
     values: torch.Tensor
     rewards: torch.Tensor
     dones: torch.Tensor  # 1.0 at the last step of each episode
+    elapsed: torch.Tensor  # (T, N) step / max_steps when the action was chosen: the critic's clock
     valid: torch.Tensor  # bool
     parts: dict[str, torch.Tensor]  # reward components per step, for logging
 
@@ -87,7 +88,7 @@ def collect_episodes(
 ) -> EpisodeBatch:
     """Run one episode per env, sampling actions from `policy`; reward each step with `reward_fn`.
 
-    `policy` needs `features(images)`, `distribution(features)` and `value(features)`;
+    `policy` needs `features(images)`, `distribution(features)` and `value(features, elapsed)`;
     `reward_fn(features_after, audio_after, step_number)` returns (rewards, parts).
     """
     n = envs.num_envs
@@ -96,13 +97,14 @@ def collect_episodes(
     obs, _ = envs.reset(seed=list(seeds))
     features = policy.features(images_of(obs))
     rows: dict[str, list[torch.Tensor]] = {k: [] for k in ("features", "actions", "logprobs", "values", "rewards")}
-    dones, valid, parts = [], [], {}
+    dones, valid, elapsed, parts = [], [], [], {}
     alive = np.ones(n, bool)
     with torch.no_grad():
         for t in range(max_steps):
             dist = policy.distribution(features)
             actions = torch.multinomial(dist.probs, 1, generator=generator).squeeze(-1)
-            values = policy.value(features)
+            clock = torch.full((n,), t / max_steps)
+            values = policy.value(features, clock)
             next_obs, _, terminated, truncated, info = envs.step(env_actions(envs, actions))
             done = np.asarray(terminated) | np.asarray(truncated)
             images_after, audio_after = final_view(next_obs, info, done)
@@ -116,6 +118,7 @@ def collect_episodes(
             for k, v in step_parts.items():
                 parts.setdefault(k, []).append(v.float())
             valid.append(torch.as_tensor(alive.copy()))
+            elapsed.append(clock)
             dones.append(torch.as_tensor(done & alive, dtype=torch.float32))
             alive &= ~done
             # Envs that ended were reset by the vector env; their rows are masked until all have ended.
@@ -128,6 +131,7 @@ def collect_episodes(
     return EpisodeBatch(
         **stack,
         dones=torch.stack(dones),
+        elapsed=torch.stack(elapsed),
         valid=torch.stack(valid),
         parts={k: torch.stack(v) for k, v in parts.items()},
     )

@@ -29,7 +29,7 @@ from ucmr_policy.constants import DEFAULT_CUP, DEFAULT_SAMPLE_RATE, EPISODE_MACR
 from ucmr_policy.rewards.multimodal import MultimodalReward, MultimodalRewardConfig, step_formants
 from ucmr_policy.rl import checkpoint as ckpt
 from ucmr_policy.rl.evaluate import evaluate, evaluate_without_truth, greedy_actions, random_actions, summarise
-from ucmr_policy.rl.ppo import PPOBatch, PPOConfig, compute_gae, ppo_update
+from ucmr_policy.rl.ppo import PPOBatch, PPOConfig, clocked, compute_gae, ppo_update
 from ucmr_policy.rl.rollout import EpisodeBatch, collect_episodes, images_of
 from ucmr_policy.rl.self_bc import SelfBCConfig, SelfBCPool
 
@@ -130,17 +130,15 @@ class PolicyTrainConfig:
         return d
 
 
+STEP_FIELDS = ("features", "actions", "logprobs", "values", "rewards", "dones", "elapsed")  # (T, N) each
+
+
 def _cat_rollouts(parts: list[EpisodeBatch]) -> EpisodeBatch:
     def cat(name):
         return torch.cat([getattr(p, name) for p in parts], dim=1)
 
     return EpisodeBatch(
-        features=cat("features"),
-        actions=cat("actions"),
-        logprobs=cat("logprobs"),
-        values=cat("values"),
-        rewards=cat("rewards"),
-        dones=cat("dones"),
+        **{k: cat(k) for k in STEP_FIELDS},
         valid=cat("valid"),
         parts={k: torch.cat([p.parts[k] for p in parts], dim=1) for k in parts[0].parts},
     )
@@ -156,7 +154,7 @@ def _pad_steps(batch: EpisodeBatch, steps: int) -> EpisodeBatch:
         return torch.cat([x, torch.zeros((extra, *x.shape[1:]), dtype=x.dtype)])
 
     return EpisodeBatch(
-        **{k: pad(getattr(batch, k)) for k in ("features", "actions", "logprobs", "values", "rewards", "dones")},
+        **{k: pad(getattr(batch, k)) for k in STEP_FIELDS},
         valid=pad(batch.valid),
         parts={k: pad(v) for k, v in batch.parts.items()},
     )
@@ -228,6 +226,7 @@ class PolicyTrainer:
             values=batch.flat("values"),
             advantages=adv[batch.valid],
             returns=ret[batch.valid],
+            critic_inputs=clocked(batch.flat("features"), batch.flat("elapsed")),
         )
         self.policy.train()
         stats = ppo_update(self.policy.actor, self.policy.critic, self.optimizer, ppo_batch, cfg.ppo, self.generator)

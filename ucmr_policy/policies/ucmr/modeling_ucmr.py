@@ -20,7 +20,7 @@ from ucmr_policy.constants import ACTION_KEY
 from ucmr_policy.encoders import make_encoder
 from ucmr_policy.policies.ucmr.configuration_ucmr import UCMRConfig
 from ucmr_policy.policies.ucmr.processor_ucmr import make_ucmr_pre_post_processors
-from ucmr_policy.rl.ppo import layer_init
+from ucmr_policy.rl.ppo import clocked, layer_init
 
 
 def mlp(in_dim: int, hidden: list[int], out_dim: int, head_std: float) -> nn.Sequential:
@@ -50,6 +50,23 @@ class FeatureStandardizer(nn.Module):
         return (x - self.mean) / self.std
 
 
+class TimeAwareCritic(nn.Module):
+    """V(features, elapsed fraction of the episode): in a 10-step episode the same picture (the
+    container upright over the table) comes at the start and at the end, with very different rewards
+    still to come, so the value needs the time (Pardo et al. 2018, "Time limits in RL"). The actor
+    does not: it acts on the image alone, as in the paper."""
+
+    def __init__(self, standardizer: FeatureStandardizer, dim: int, hidden: list[int]):
+        super().__init__()
+        self.standardizer = standardizer
+        self.head = mlp(dim + 1, hidden, 1, head_std=1.0)
+
+    def forward(self, inputs: torch.Tensor) -> torch.Tensor:
+        """(B, D + 1) `clocked` features -> (B, 1)."""
+        features, elapsed = inputs[:, :-1], inputs[:, -1:]
+        return self.head(torch.cat([self.standardizer(features), elapsed], -1))
+
+
 class UCMRPolicy(PreTrainedPolicy):
     config_class = UCMRConfig
     name = "ucmr"
@@ -67,7 +84,7 @@ class UCMRPolicy(PreTrainedPolicy):
         # One standardiser in front of both heads (shared, so the actor and critic see the same inputs).
         self.standardizer = FeatureStandardizer(dim)
         self.actor = nn.Sequential(self.standardizer, mlp(dim, config.hidden_dims, config.n_actions, head_std=0.01))
-        self.critic = nn.Sequential(self.standardizer, mlp(dim, config.hidden_dims, 1, head_std=1.0))
+        self.critic = TimeAwareCritic(self.standardizer, dim, config.hidden_dims)
 
     def train(self, mode: bool = True):
         super().train(mode)
@@ -108,8 +125,9 @@ class UCMRPolicy(PreTrainedPolicy):
     def distribution(self, features: torch.Tensor) -> Categorical:
         return Categorical(logits=self.actor(features))
 
-    def value(self, features: torch.Tensor) -> torch.Tensor:
-        return self.critic(features).squeeze(-1)
+    def value(self, features: torch.Tensor, elapsed: torch.Tensor) -> torch.Tensor:
+        """V of (B, D) features at (B,) elapsed fractions of the episode (step / max_steps)."""
+        return self.critic(clocked(features, elapsed)).squeeze(-1)
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, torch.Tensor], **kwargs) -> torch.Tensor:
