@@ -212,8 +212,8 @@ def markdown(summary: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _mean(values: list[float]) -> float | None:
-    return round(float(np.mean(values)), 3) if values else None
+def _mean(values) -> float | None:
+    return round(float(np.mean(values)), 3) if len(values) else None
 
 
 def main(argv: list[str] | None = None) -> int:

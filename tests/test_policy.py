@@ -147,6 +147,8 @@ def test_same_step_autoreset_leaves_no_junk_transitions(encoder_dir, demos, tmp_
     envs.close()
     assert batch.valid.sum() == 2 * EPISODE_MACRO_STEPS and batch.dones.sum() == 2
     assert torch.equal(batch.dones[-1], torch.ones(2))
+    # The critic's clock: the action of step t was chosen with t / 10 of the episode gone.
+    assert torch.equal(batch.elapsed[:, 0], torch.arange(EPISODE_MACRO_STEPS) / EPISODE_MACRO_STEPS)
     # Replay env 0's episode in a plain env: the same frames and sounds, step for step.
     env = gym.make(train_policy.TASK_ENV_IDS["water"], **_env_kwargs(cfg))
     obs, _ = env.reset(seed=11)
