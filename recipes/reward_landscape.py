@@ -3,7 +3,7 @@
     python -m recipes.reward_landscape --encoder_path outputs/encoder_cpu/encoder \
         --dataset_root outputs/datasets/cpu/water --out results/reward_landscape_cpu_water
 
-Plays fixed macro-action sequences (a small grammar: k tilts, then untilts or holds) and biased random
+Plays fixed macro-action sequences (a small grammar: k tilts, h holds, then untilts) and biased random
 sequences (tilt more likely) once, on *validation* start seeds (from 500,000; the test split's seeds
 are never looked at), keeping each step's encoder features and formants and each episode's success
 (simulator truth, for this analysis only). Then scores every candidate reward setting (alignment,
@@ -41,7 +41,7 @@ class RewardLandscapeConfig:
     dataset_root: str | None = None
     train_config: str = "recipes/configs/policy_cpu.yaml"
     random_episodes: int = 240
-    seeds_per_sequence: int = 8
+    seeds_per_sequence: int = 6
     seed: int = 0
     out: str = "results/reward_landscape_cpu_water"
 
@@ -51,14 +51,12 @@ class RewardLandscapeConfig:
 
 
 def grammar() -> list[list[int]]:
-    """k tilts, then untilt, or hold (+z then -z) for one or two steps and untilt, to 10 steps."""
+    """k tilts, then h holds (+z, -z, ... in turn), then untilts to the end of the 10 steps."""
     out = []
-    for k in range(4, EPISODE_MACRO_STEPS):
-        rest = EPISODE_MACRO_STEPS - k
-        out.append([TILT] * k + [UNTILT] * rest)
-        for hold in ([UP], [UP, DOWN]):
-            if len(hold) < rest:
-                out.append([TILT] * k + hold + [UNTILT] * (rest - len(hold)))
+    for k in range(1, EPISODE_MACRO_STEPS + 1):
+        for h in range(EPISODE_MACRO_STEPS - k + 1):
+            holds = [(UP, DOWN)[i % 2] for i in range(h)]
+            out.append([TILT] * k + holds + [UNTILT] * (EPISODE_MACRO_STEPS - k - h))
     return out
 
 

@@ -70,6 +70,23 @@ def test_discrete_macro_actions_conserve_volume_and_truncate_at_ten_steps():
     assert term or (trunc and step == 9)
 
 
+def test_macro_episodes_start_tilted_and_still_while_continuous_and_waving_ones_start_upright():
+    """Discrete pour episodes start at `macro_start_tilt_deg`, below the flow onset: nothing pours at
+    reset, and one +tilt step adds `macro_tilt_deg`."""
+    macro = PouringEnv(observe_pixels=False)
+    _, info = macro.reset(seed=0)
+    start = macro.config.macro_start_tilt_deg
+    assert start > 0 and info["tilt_deg"] == pytest.approx(start, abs=0.5) and info["flow_ml_s"] == 0.0
+    _, _, _, _, info = macro.step(MACRO_ACTIONS.index("+tilt"))
+    assert info["tilt_deg"] == pytest.approx(start + macro.config.macro_tilt_deg, abs=0.5)
+    assert info["remaining_ml"] == pytest.approx(info["initial_ml"])
+    _, info = macro.reset(seed=0, options={"mode": "wave"})
+    assert info["tilt_deg"] == pytest.approx(0.0, abs=0.5)
+    continuous = PouringEnv(action_mode="continuous", observe_pixels=False)
+    _, info = continuous.reset(seed=0)
+    assert info["tilt_deg"] == pytest.approx(0.0, abs=0.5)
+
+
 def _tilt_at_flow_start(task: str) -> float:
     env = PouringEnv(task=task, action_mode="continuous", observe_pixels=False)
     env.reset(seed=0, options={"start_pos": [0.40, 0.0, 0.25]})

@@ -8,7 +8,8 @@ root: outputs/datasets/cpu
 demos: 20                  # paper: water 100, quantitative 30, sand 100
 success_fraction: 0.5      # §4.1.4: half successful, half failed
 failure_outcomes: [spill, overpour]
-explore_episodes: 8        # robot random exploration holding the container
+explore_episodes: 40       # robot random exploration holding the container: 2,000 frames, what held-out
+                           #   robot frames need to reach ~95 % (24 episodes: 82.5 %; the paper used 1,000)
 explore_steps: 50
 aux_episodes: 2            # empty-handed waving, per performer (auxiliary mixup images)
 aux_steps: 50

@@ -9,15 +9,18 @@ env:
   image_size: 64             # data_cpu.yaml renders 64 x 64 frames, what encoder_cpu.yaml trains on
   num_envs: 8
   vector: sync
-reward:
+reward:                      # chosen on validation seeds: results/reward_landscape_cpu_water.md (best AUC)
   variant: multimodal
   gamma_audio: 0.5
   gamma_image: 0.5
-  alignment: progress
+  alignment: time
+  window: 2.0
+  center_image: false
   combine: max
 ppo:
   gamma: 0.99                # paper §4.1.3
-  lr: 0.0001                 # paper §4.1.3 (Adam)
+  lr: 0.001                  # paper 1e-4 over 10,000 episodes; at 2,000 the validation return rose
+                             #   fastest with 1e-3 (pilots 1e-4 / 3e-4 / 1e-3, seed 100)
 self_bc:
   enabled: true
   mode: step                 # Alg. 1, lines 11-12

@@ -90,8 +90,8 @@ class PouringConfig:
 
     macro_duration_s: float = MACRO_DURATION_S  # how long a discrete action is held
     macro_move_m: float = 0.05
-    # 10 deg steps: the flow law turns on near 60 deg, so 7-8 tilts pour 90-185 ml into the 200 ml cup
-    # and a policy can stop in that band; with 15 deg steps only exactly five tilts succeed.
+    # 10 deg steps: the flow turns on near 60 deg and a policy can stop it in a band that fills the
+    # 200 ml cup to 90-185 ml; with 15 deg steps only exactly five tilts from upright succeeded.
     macro_tilt_deg: float = 10.0
     max_speed_m_s: float = 0.2  # continuous action +-1 maps to this ...
     max_tilt_speed_deg_s: float = 90.0  # ... and this
@@ -99,6 +99,10 @@ class PouringConfig:
     # from its first drops (at -0.15 m the onset fell short and spilled 2-14 ml, near the 5 ml limit).
     start_offset: tuple[float, float, float] = (-0.12, 0.0, 0.10)
     start_jitter_m: float = 0.01
+    # Discrete-mode pour episodes start with the container tilted this far, ready to pour (water starts
+    # to flow near 60 deg): from upright, six of the ten 1 s steps went on tilting before anything
+    # could be seen or heard, and the reward, image and sound alike, cannot tell 10 deg from 50 deg.
+    macro_start_tilt_deg: float = 40.0
     physics_substeps: int = 25  # 25 x 2 ms = one 50 ms tick
     ik_iterations: int = 8
 
@@ -268,7 +272,8 @@ class PouringEnv(gym.Env):
         self._apply_visibility()
         ws = self.workspace
         self.tool_pos = np.clip(self._start_position(options.get("start_pos")), ws.low, ws.high)
-        self.tool_tilt = 0.0
+        macro = self.action_mode != "continuous" and self.mode == "pour"
+        self.tool_tilt = math.radians(self.config.macro_start_tilt_deg) if macro else 0.0
         self._place_performers()
         lip, _, tilt = self._lip_pose()
         initial_ml = self.task.initial_ml if self.mode == "pour" else 0.0  # empty-handed: nothing to pour
@@ -295,7 +300,7 @@ class PouringEnv(gym.Env):
             self.data.qpos[self.handles[p].qpos_adr] = REST_QPOS[p]
             self.data.ctrl[self.handles[p].actuator_ids] = REST_QPOS[p]
         q, err = self.ik[self.performer].solve(
-            REST_QPOS[self.performer], self.tool_pos, tilt_quat(0.0), iterations=START_IK_ITERATIONS
+            REST_QPOS[self.performer], self.tool_pos, tilt_quat(self.tool_tilt), iterations=START_IK_ITERATIONS
         )
         if err > START_REACH_TOLERANCE_M:
             raise ValueError(f"start_pos {self.tool_pos.tolist()} is out of the {self.performer}'s reach")
