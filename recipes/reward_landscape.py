@@ -3,13 +3,14 @@
     python -m recipes.reward_landscape --encoder_path outputs/encoder_cpu/encoder \
         --dataset_root outputs/datasets/cpu/water --out results/reward_landscape_cpu_water
 
-Plays fixed macro-action sequences (a small grammar: k tilts, h holds, then untilts) and biased random
-sequences (tilt more likely) once, on *validation* start seeds (from 500,000; the test split's seeds
+Plays fixed macro-action sequences (a small grammar: k tilts, h holds, then untilts), tilt-biased and
+uniformly random sequences once, on *validation* start seeds (from 500,000; the test split's seeds
 are never looked at), keeping each step's encoder features and formants and each episode's success
 (simulator truth, for this analysis only). Then scores every candidate reward setting (alignment,
-window, feature centring, demo combination) on the same episodes: the mean summed reward of
-successful and failed episodes and the AUC, the chance that a random success out-scores a random
-failure. The policy config's reward is chosen from this table. Writes `<out>.json` and `<out>.md`.
+window, feature centring, demo combination, audio weight) on the same episodes: how many of the 10
+best-rewarded episodes are successes (what RL climbs towards), the AUC (the chance that a random
+success out-scores a random failure) and the mean summed reward of each. The policy config's reward
+is chosen from this table. Writes `<out>.json` and `<out>.md`.
 """
 
 from __future__ import annotations
@@ -40,7 +41,8 @@ class RewardLandscapeConfig:
     encoder_path: str | None = None
     dataset_root: str | None = None
     train_config: str = "recipes/configs/policy_cpu.yaml"
-    random_episodes: int = 240
+    random_episodes: int = 240  # tilt-biased random sequences
+    uniform_episodes: int = 120  # uniformly random sequences: what an untrained policy does
     seeds_per_sequence: int = 6
     seed: int = 0
     out: str = "results/reward_landscape_cpu_water"
@@ -51,9 +53,10 @@ class RewardLandscapeConfig:
 
 
 def grammar() -> list[list[int]]:
-    """k tilts, then h holds (+z, -z, ... in turn), then untilts to the end of the 10 steps."""
+    """k tilts, then h holds (+z, -z, ... in turn), then untilts to the end of the 10 steps (k = 0:
+    never pouring, what a policy that games the image term would do)."""
     out = []
-    for k in range(1, EPISODE_MACRO_STEPS + 1):
+    for k in range(EPISODE_MACRO_STEPS + 1):
         for h in range(EPISODE_MACRO_STEPS - k + 1):
             holds = [(UP, DOWN)[i % 2] for i in range(h)]
             out.append([TILT] * k + holds + [UNTILT] * (EPISODE_MACRO_STEPS - k - h))
@@ -61,9 +64,12 @@ def grammar() -> list[list[int]]:
 
 
 def candidate_rewards(base) -> list:
-    """Every combination of the reward's alignment, window, centring and demo combination."""
-    grid = itertools.product(("progress", "time"), (0.0, 1.0, 2.0), (False, True), ("max", "mean"))
-    return [dataclasses.replace(base, alignment=a, window=w, center_image=c, combine=m) for a, w, c, m in grid]
+    """Every combination of alignment, window, centring, demo combination and audio weight."""
+    grid = itertools.product(("progress", "time"), (0.0, 1.0, 2.0), (False, True), ("max", "mean"), (0.5, 0.75))
+    return [
+        dataclasses.replace(base, alignment=a, window=w, center_image=c, combine=m, gamma_audio=g, gamma_image=1.0 - g)
+        for a, w, c, m, g in grid
+    ]
 
 
 def play(envs, policy, sample_rate: int, sequences: list[list[int]], seeds: list[int]) -> list[dict]:
@@ -135,11 +141,13 @@ def score_rewards(tcfg, policy, episodes: list[dict]) -> list[dict]:
         top = np.argsort(-totals)[:10]
         rows.append({
             "alignment": cand.alignment, "window": cand.window, "center_image": cand.center_image,
-            "combine": cand.combine, "auc": auc(totals, success),
+            "combine": cand.combine, "gamma_audio": cand.gamma_audio, "auc": auc(totals, success),
             "mean_reward_success": _mean(totals[success]), "mean_reward_failure": _mean(totals[~success]),
             "successes_among_top_10": int(success[top].sum()),
         })  # fmt: skip
-    return sorted(rows, key=lambda r: -(r["auc"] or 0.0))
+    # What RL climbs to is the top of the reward: rank by the successes among the 10 best-rewarded
+    # episodes first, then by AUC.
+    return sorted(rows, key=lambda r: (-r["successes_among_top_10"], -(r["auc"] or 0.0)))
 
 
 def run(cfg: RewardLandscapeConfig, argv: list[str] | None = None) -> dict:
@@ -166,6 +174,7 @@ def run(cfg: RewardLandscapeConfig, argv: list[str] | None = None) -> dict:
     rand = [
         rng.choice(len(MACRO_ACTIONS), size=EPISODE_MACRO_STEPS, p=probs).tolist() for _ in range(cfg.random_episodes)
     ]
+    rand += [rng.integers(len(MACRO_ACTIONS), size=EPISODE_MACRO_STEPS).tolist() for _ in range(cfg.uniform_episodes)]
     rand_seeds = [VALIDATION_SEED_START + i for i in range(len(rand))]
     try:
         fixed_eps = play(envs, policy, tcfg.env.sample_rate, fixed, fixed_seeds)
@@ -197,14 +206,16 @@ def markdown(summary: dict) -> str:
     lines = [
         "# Reward landscape of the macro-action task (PourWater-v0, default cup, validation seeds)", "",
         f"`{summary['command']}`", "",
-        f"Biased random sequences: {summary['random_success']} successful.", "",
+        f"Random sequences (tilt-biased, then uniform): {summary['random_success']} successful.", "",
         "| fixed sequence (0..5 = " + " ".join(MACRO_ACTIONS) + ") | successes |", "|---|--:|",
         *[f"| {s} | {v} |" for s, v in summary["fixed_success_by_sequence"].items()], "",
-        "Reward settings, best AUC first (AUC: chance a successful episode out-scores a failed one):", "",
-        "| alignment | window | center_image | combine | AUC | mean reward success | failure | successes in top 10 |",
-        "|---|--:|---|---|--:|--:|--:|--:|",
-        *[f"| {r['alignment']} | {r['window']} | {r['center_image']} | {r['combine']} | {r['auc']} | "
-          f"{r['mean_reward_success']} | {r['mean_reward_failure']} | {r['successes_among_top_10']} |"
+        "Reward settings, most successes among the 10 best-rewarded episodes first, then AUC (the chance",
+        "that a successful episode out-scores a failed one):", "",
+        "| alignment | window | center_image | combine | gamma_audio | AUC | mean reward success | failure "
+        "| successes in top 10 |",
+        "|---|--:|---|---|--:|--:|--:|--:|--:|",
+        *[f"| {r['alignment']} | {r['window']} | {r['center_image']} | {r['combine']} | {r['gamma_audio']} | "
+          f"{r['auc']} | {r['mean_reward_success']} | {r['mean_reward_failure']} | {r['successes_among_top_10']} |"
           for r in summary["rewards"]],
     ]  # fmt: skip
     return "\n".join(lines) + "\n"

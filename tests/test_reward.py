@@ -144,7 +144,8 @@ def test_reward_selection_scores_rank_successes_by_auc():
     assert auc(scores, success) == pytest.approx(5.5 / 6, abs=1e-4)
     assert auc(scores, np.zeros(5, bool)) is None
     grid = candidate_rewards(MultimodalRewardConfig())
-    assert len({(c.alignment, c.window, c.center_image, c.combine) for c in grid}) == len(grid) == 24
+    keys = {(c.alignment, c.window, c.center_image, c.combine, c.gamma_audio) for c in grid}
+    assert len(keys) == len(grid) == 48 and all(c.gamma_audio + c.gamma_image == 1.0 for c in grid)
 
 
 def test_alignment_window_takes_the_best_demo_frame_near_the_step(episodes):

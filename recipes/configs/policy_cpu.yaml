@@ -9,12 +9,12 @@ env:
   image_size: 64             # data_cpu.yaml renders 64 x 64 frames, what encoder_cpu.yaml trains on
   num_envs: 8
   vector: sync
-reward:                      # chosen on validation seeds: results/reward_landscape_cpu_water.md (best AUC)
+reward:                      # chosen on validation seeds (docs/policy.md, "Choosing the reward")
   variant: multimodal
   gamma_audio: 0.5
   gamma_image: 0.5
-  alignment: time
-  window: 2.0
+  alignment: progress
+  window: 0.0
   center_image: false
   combine: max
 ppo:

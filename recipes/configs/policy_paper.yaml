@@ -12,8 +12,8 @@ reward:
   variant: multimodal
   gamma_audio: 0.5
   gamma_image: 0.5
-  alignment: time           # best on validation at CPU scale (recipes.reward_landscape); rerun it
-  window: 2.0                #   with the paper-scale encoder before a paper-scale run
+  alignment: progress       # chosen on validation at CPU scale; rerun recipes.reward_landscape and
+  window: 0.0                #   a pilot with the paper-scale encoder before a paper-scale run
   combine: max
 ppo:
   gamma: 0.99
