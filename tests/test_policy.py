@@ -171,6 +171,16 @@ def _env_kwargs(cfg: PolicyTrainConfig) -> dict:
     )
 
 
+def test_the_critic_reads_the_episode_clock(encoder_dir):
+    """Same features at the start and near the end of an episode get different values: the elapsed
+    fraction reaches the critic (dropping the clock column makes them equal)."""
+    policy = train_policy.build_policy(str(encoder_dir))
+    features = torch.randn(3, policy.config.encoder_feature_dim)
+    with torch.no_grad():
+        early, late = policy.value(features, torch.zeros(3)), policy.value(features, torch.full((3,), 0.9))
+    assert not torch.allclose(early, late)
+
+
 def test_a_vector_env_without_same_step_autoreset_is_refused(encoder_dir, demos, tmp_path):
     policy = train_policy.build_policy(str(encoder_dir))
     cfg = tiny_config(encoder_dir, demos, tmp_path / "unused")
