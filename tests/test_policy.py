@@ -282,10 +282,12 @@ def test_the_cli_rejects_an_unknown_key_in_one_line(tmp_path):
 def test_policy_config_files_parse(tmp_path):
     from data_tools.cli import parse_config
 
-    for scale in ("cpu", "paper"):
-        cfg = parse_config(PolicyTrainConfig, ["--config_path", str(REPO / f"recipes/configs/policy_{scale}.yaml")])
-        assert cfg.ppo.gamma == 0.99 and cfg.ppo.lr == 1e-4  # the paper's values at both scales
-    paper = parse_config(PolicyTrainConfig, ["--config_path", str(REPO / "recipes/configs/policy_paper.yaml")])
+    cpu, paper = (
+        parse_config(PolicyTrainConfig, ["--config_path", str(REPO / f"recipes/configs/policy_{scale}.yaml")])
+        for scale in ("cpu", "paper")
+    )
+    assert cpu.ppo.gamma == paper.ppo.gamma == 0.99 and paper.ppo.lr == 1e-4  # the paper's values
+    assert cpu.ppo.lr == 1e-3  # chosen on validation for the 2,000-episode CPU budget (docs/policy.md)
     assert paper.episodes == 10_000 and paper.self_bc.start_episode == 5000 and paper.self_bc.min_pool == 1000
 
 
