@@ -87,6 +87,16 @@ def test_macro_episodes_start_tilted_and_still_while_continuous_and_waving_ones_
     assert info["tilt_deg"] == pytest.approx(0.0, abs=0.5)
 
 
+def test_a_macro_episode_reports_success_only_on_its_last_step():
+    """lerobot-eval counts an episode whose any step says is_success: three tilts fill the cup by
+    step 4 and pause, but only the tenth step may say so."""
+    env = PouringEnv(observe_pixels=False)
+    env.reset(seed=500_000)
+    tilt, untilt = MACRO_ACTIONS.index("+tilt"), MACRO_ACTIONS.index("-tilt")
+    flags = [env.step(a)[4]["is_success"] for a in [tilt] * 3 + [untilt] * 7]
+    assert flags == [False] * 9 + [True]
+
+
 def _tilt_at_flow_start(task: str) -> float:
     env = PouringEnv(task=task, action_mode="continuous", observe_pixels=False)
     env.reset(seed=0, options={"start_pos": [0.40, 0.0, 0.25]})

@@ -1,6 +1,6 @@
 # Self-BC PPO at CPU scale: the paper's algorithm and hyperparameters, a smaller episode budget.
-# One run (one seed) takes about 20 min on one core; the 5-seed x {with, without Self-BC} result runs
-# two at a time on the 2 cores of the dev machine.
+# One run (one seed, 2,000 episodes) took 10-12 min with two runs side by side on the 2 cores of the
+# dev machine; the 5-seed x {with, without Self-BC} result (recipes.policy_results) about an hour.
 #   ucmr-train-policy --config_path recipes/configs/policy_cpu.yaml \
 #       --encoder_path outputs/encoder_cpu/encoder --dataset.root outputs/datasets/cpu/water
 env:

@@ -398,6 +398,10 @@ class PouringEnv(gym.Env):
         info = self._info(self._fixed_length(chunks))
         terminated = bool(self.collided or (self.mode == "pour" and self.volumes.remaining <= 1e-9))
         truncated = bool(not terminated and self.steps >= self._max_episode_steps)
+        if isinstance(act, int) and not (terminated or truncated):
+            # A macro episode is judged when it ends; lerobot-eval counts an episode whose *any* step
+            # says is_success, and a pause in the pour would otherwise count before an overflow.
+            info["is_success"] = False
         reward = self.reward(info["is_success"], terminated or truncated)
         return self._observation(), reward, terminated, truncated, info
 
