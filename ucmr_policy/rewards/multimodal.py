@@ -148,17 +148,17 @@ class MultimodalReward:
             raise RewardError("; ".join(problems))
         self.mean, self.std = bank.formant_stats()
         all_features = np.concatenate(bank.image_features)
-        self.image_center = all_features.mean(0) if cfg.center_image else np.zeros(all_features.shape[1])
+        center = all_features.mean(0) if cfg.center_image else np.zeros(all_features.shape[1])
         image_targets, audio_targets = [], []
         for feats, formants in zip(bank.image_features, bank.formants, strict=True):
             pts = _step_points(len(feats), cfg)
             z = (formants - self.mean) / self.std
             shifted = [feats[_step_points(len(feats), cfg, s)[1:]] for s in _window_shifts(cfg)]
-            image_targets.append(np.stack(shifted, 1) - self.image_center)  # (K, S, D)
+            image_targets.append(np.stack(shifted, 1) - center)  # (K, S, D)
             audio_targets.append(_window_means(z, pts))
         # (K, M, S, D) and (K, M, F): step-major so a batch of step numbers indexes them directly.
         self.image_targets = torch.as_tensor(np.stack(image_targets, 1), dtype=torch.float32)
-        self._center = torch.as_tensor(self.image_center, dtype=torch.float32)
+        self.image_center = torch.as_tensor(center, dtype=torch.float32)
         self.audio_targets = torch.as_tensor(np.stack(audio_targets, 1), dtype=torch.float32)
         self.feature_dim = bank.feature_dim
 
@@ -180,7 +180,7 @@ class MultimodalReward:
             raise RewardError(f"step numbers must be in 1..{self.cfg.episode_steps}, got {step.tolist()}")
         k = torch.as_tensor(step - 1)
         robot_audio = torch.as_tensor(self.standardise(step_formants).mean(1), dtype=torch.float32)  # (B, F)
-        robot_image = (image_features.float() - self._center)[:, None, None, :]
+        robot_image = (image_features.float() - self.image_center)[:, None, None, :]
         image_sim = F.cosine_similarity(robot_image, self.image_targets[k], dim=-1).max(-1).values  # (B, M)
         audio_sim = F.cosine_similarity(robot_audio[:, None, :], self.audio_targets[k], dim=-1)
         w_audio, w_image = self.cfg.weights
