@@ -29,7 +29,7 @@ test: $(VENV)/.installed
 demo: $(VENV)/.installed
 	$(PY) recipes/demo.py --out $(DEMO_OUT)
 	$(PY) -m data_tools.demo --out $(DEMO_OUT)/data
-	$(PY) -m recipes.demo_pipeline --data $(DEMO_OUT)/data/datasets/water --out $(DEMO_OUT)/pipeline
+	$(PY) -m recipes.pipeline --scale tiny --data $(DEMO_OUT)/data/datasets/water --out $(DEMO_OUT)/pipeline
 
 lint: $(VENV)/.installed
 	$(VENV)/bin/ruff check .

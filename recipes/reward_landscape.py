@@ -10,7 +10,11 @@ are never looked at), keeping each step's encoder features and formants and each
 window, feature centring, demo combination, audio weight) on the same episodes: how many of the 10
 best-rewarded episodes are successes (what RL climbs towards), the AUC (the chance that a random
 success out-scores a random failure) and the mean summed reward of each. The policy config's reward
-is chosen from this table. Writes `<out>.json` and `<out>.md`.
+is chosen from this table. With `--policies '[<run>, ...]'` it also plays each trained run's greedy
+policy on the validation seeds and reports what it does, whether it succeeds and what the configured
+reward pays for it beside the best-paid success and failure: whether a stalled run sits on a reward
+maximum (the reward is wrong) or below a better-paid success it did not find (the search is).
+Writes `<out>.json` and `<out>.md`.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from data_tools import cli
 
 # isort: split
 
+import collections
 import dataclasses
 import itertools
 import json
@@ -45,6 +50,8 @@ class RewardLandscapeConfig:
     uniform_episodes: int = 120  # uniformly random sequences: what an untrained policy does
     seeds_per_sequence: int = 6
     seed: int = 0
+    policies: list[str] = dataclasses.field(default_factory=list)  # trained run dirs (or policy folders)
+    policy_episodes: int = 16  # validation seeds each trained policy is played on
     out: str = "results/reward_landscape_cpu_water"
 
     def __post_init__(self) -> None:
@@ -104,6 +111,61 @@ def play(envs, policy, sample_rate: int, sequences: list[list[int]], seeds: list
                         "spilled_ml": fin[i][2], "features": feats[i, : lengths[i]],
                         "formants": forms[i, : lengths[i]]})  # fmt: skip
     return out
+
+
+def greedy_sequences(envs, policy_dir: str, seeds: list[int]) -> list[list[int]]:
+    """The macro actions a trained policy's greedy actor takes from each seed (reset-to-end)."""
+    from ucmr_policy.policies.ucmr import UCMRPolicy
+    from ucmr_policy.rl.evaluate import greedy_actions
+
+    path = Path(policy_dir)
+    if (path / "checkpoint" / "policy").is_dir():
+        path = path / "checkpoint" / "policy"
+    act = greedy_actions(UCMRPolicy.from_pretrained(str(path)).eval(), envs)
+    n, out = envs.num_envs, []
+    for start in range(0, len(seeds), n):
+        chunk = seeds[start : start + n]
+        obs, _ = envs.reset(seed=chunk + [chunk[-1]] * (n - len(chunk)))
+        actions, alive = [], np.ones(n, bool)
+        for _ in range(EPISODE_MACRO_STEPS):
+            a = act(obs)
+            index = a.argmax(-1) if a.ndim == 2 else a
+            actions.append(np.where(alive, index, -1))
+            obs, _, term, trunc, _ = envs.step(a)
+            alive &= ~(np.asarray(term) | np.asarray(trunc))
+            if not alive.any():
+                break
+        rows = np.stack(actions, 1)[: len(chunk)]
+        out += [[int(x) for x in r if x >= 0] for r in rows]
+    return out
+
+
+def policy_rows(tcfg, policy, envs, cfg: RewardLandscapeConfig, everything: list[dict]) -> list[dict]:
+    """Per trained run: its greedy sequences, successes and summed reward under the configured reward."""
+    from recipes.train_policy import build_reward
+
+    reward = build_reward(tcfg, policy)
+    pay = episode_rewards(reward, everything)
+    success = np.array([e["success"] for e in everything])
+    best_success = _max(pay[success])
+    best_failure = _max(pay[~success])
+    seeds = [VALIDATION_SEED_START + i for i in range(cfg.policy_episodes)]
+    rows = []
+    for run_dir in cfg.policies:
+        sequences = greedy_sequences(envs, run_dir, seeds)
+        # Replaying the same actions from the same seeds gives the same episodes, now with features.
+        played = play(envs, policy, tcfg.env.sample_rate, [s + [0] * (EPISODE_MACRO_STEPS - len(s)) for s in sequences],
+                      seeds)  # fmt: skip
+        totals = episode_rewards(reward, played)
+        common = collections.Counter(tuple(s) for s in sequences).most_common(1)[0]
+        rows.append({
+            "run": run_dir, "successes": f"{sum(e['success'] for e in played)}/{len(played)}",
+            "mean_in_target_ml": _mean([e["in_target_ml"] for e in played]),
+            "mean_reward": _mean(totals), "most_common_sequence": list(common[0]),
+            "most_common_count": common[1], "best_success_reward": best_success,
+            "best_failure_reward": best_failure,
+        })  # fmt: skip
+    return rows
 
 
 def episode_rewards(reward, episodes: list[dict]) -> np.ndarray:
@@ -179,9 +241,10 @@ def run(cfg: RewardLandscapeConfig, argv: list[str] | None = None) -> dict:
     try:
         fixed_eps = play(envs, policy, tcfg.env.sample_rate, fixed, fixed_seeds)
         random_eps = play(envs, policy, tcfg.env.sample_rate, rand, rand_seeds)
+        everything = fixed_eps + random_eps
+        trained = policy_rows(tcfg, policy, envs, cfg, everything) if cfg.policies else []
     finally:
         envs.close()
-    everything = fixed_eps + random_eps
     table = score_rewards(tcfg, policy, everything)
     summary = {
         "command": "python -m recipes.reward_landscape " + shlex.join(argv if argv is not None else sys.argv[1:]),
@@ -191,6 +254,7 @@ def run(cfg: RewardLandscapeConfig, argv: list[str] | None = None) -> dict:
             for s in grammar()
         },
         "rewards": table,
+        "trained_policies": trained,
         "episodes": [
             {k: e[k] for k in ("sequence", "seed", "success", "in_target_ml", "spilled_ml")} for e in everything
         ],
@@ -218,11 +282,25 @@ def markdown(summary: dict) -> str:
           f"{r['auc']} | {r['mean_reward_success']} | {r['mean_reward_failure']} | {r['successes_among_top_10']} |"
           for r in summary["rewards"]],
     ]  # fmt: skip
+    if summary.get("trained_policies"):
+        lines += [
+            "", "Trained policies, greedy, on validation seeds, under the policy config's reward (summed over the",
+            "episode) beside the best-paid success and failure among the sequences above:", "",
+            "| run | successes | in target ml | mean reward | most common sequence | best success | best failure |",
+            "|---|--:|--:|--:|---|--:|--:|",
+            *[f"| {r['run']} | {r['successes']} | {r['mean_in_target_ml']} | {r['mean_reward']} | "
+              f"{r['most_common_sequence']} ({r['most_common_count']}x) | {r['best_success_reward']} | "
+              f"{r['best_failure_reward']} |" for r in summary["trained_policies"]],
+        ]  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
 def _mean(values) -> float | None:
     return round(float(np.mean(values)), 3) if len(values) else None
+
+
+def _max(values) -> float | None:
+    return round(float(np.max(values)), 3) if len(values) else None
 
 
 def main(argv: list[str] | None = None) -> int:

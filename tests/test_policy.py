@@ -288,6 +288,7 @@ def test_policy_config_files_parse(tmp_path):
     )
     assert cpu.ppo.gamma == paper.ppo.gamma == 0.99 and paper.ppo.lr == 1e-4  # the paper's values
     assert cpu.ppo.lr == 1e-3  # chosen on validation for the 2,000-episode CPU budget (docs/policy.md)
+    assert cpu.ppo.ent_coef == 0.05 and paper.ppo.ent_coef == 0.01  # CPU: validation pilots; paper: CleanRL
     assert paper.episodes == 10_000 and paper.self_bc.start_episode == 5000 and paper.self_bc.min_pool == 1000
 
 

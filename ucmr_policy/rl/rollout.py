@@ -11,11 +11,16 @@ a training run can be checkpointed between rollouts without any env state.
 
 What is read from the env: the camera image and the step's audio (`info["audio_chunk"]`) - what a
 robot perceives. The env's own reward and its truth keys (volumes, labels, success) are not read.
+
+The next action needs only the encoder's features, so each step's reward (formants of its audio and
+the similarities) is computed on a worker thread while the envs simulate the next step; rewards are
+gathered when the rollout ends. `reward_fn` must therefore be a pure function of its arguments.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -96,10 +101,10 @@ def collect_episodes(
         raise ValueError(f"need one seed per env ({n}), got {len(seeds)}")
     obs, _ = envs.reset(seed=list(seeds))
     features = policy.features(images_of(obs))
-    rows: dict[str, list[torch.Tensor]] = {k: [] for k in ("features", "actions", "logprobs", "values", "rewards")}
-    dones, valid, elapsed, parts = [], [], [], {}
+    rows: dict[str, list[torch.Tensor]] = {k: [] for k in ("features", "actions", "logprobs", "values")}
+    dones, valid, elapsed, pending = [], [], [], []
     alive = np.ones(n, bool)
-    with torch.no_grad():
+    with torch.no_grad(), ThreadPoolExecutor(max_workers=1) as rewarder:
         for t in range(max_steps):
             dist = policy.distribution(features)
             actions = torch.multinomial(dist.probs, 1, generator=generator).squeeze(-1)
@@ -109,14 +114,11 @@ def collect_episodes(
             done = np.asarray(terminated) | np.asarray(truncated)
             images_after, audio_after = final_view(next_obs, info, done)
             features_after = policy.features(images_after)
-            rewards, step_parts = reward_fn(features_after, audio_after, np.full(n, t + 1))
+            pending.append(rewarder.submit(reward_fn, features_after, audio_after, np.full(n, t + 1)))
             rows["features"].append(features)
             rows["actions"].append(actions)
             rows["logprobs"].append(dist.log_prob(actions))
             rows["values"].append(values)
-            rows["rewards"].append(rewards.float())
-            for k, v in step_parts.items():
-                parts.setdefault(k, []).append(v.float())
             valid.append(torch.as_tensor(alive.copy()))
             elapsed.append(clock)
             dones.append(torch.as_tensor(done & alive, dtype=torch.float32))
@@ -125,11 +127,18 @@ def collect_episodes(
             features = features_after
             if not alive.any():
                 break
+        rewards, parts = [], {}
+        for future in pending:
+            step_rewards, step_parts = future.result()
+            rewards.append(step_rewards.float())
+            for k, v in step_parts.items():
+                parts.setdefault(k, []).append(v.float())
     if alive.any():
         raise RuntimeError(f"{int(alive.sum())} episodes did not end within {max_steps} steps")
     stack = {k: torch.stack(v) for k, v in rows.items()}
     return EpisodeBatch(
         **stack,
+        rewards=torch.stack(rewards),
         dones=torch.stack(dones),
         elapsed=torch.stack(elapsed),
         valid=torch.stack(valid),

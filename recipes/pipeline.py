@@ -1,0 +1,117 @@
+"""The whole policy pipeline as one timed command: collect -> encoder -> policy -> evaluation.
+
+    python -m recipes.pipeline --scale cpu --out outputs/pipeline_cpu        # the committed configs
+    python -m recipes.pipeline --scale tiny --data outputs/demo/data/datasets/water --out outputs/demo/pipeline
+
+`cpu` and `paper` run the committed `recipes/configs/{data,encoder,policy}_<scale>.yaml` as they are
+(the water task, one training seed) and evaluate the final policy on 100 test seeds; `tiny` (what
+`make demo` runs) uses the CPU configs with tiny budgets (a few encoder epochs, 160 training
+episodes, 16 test episodes) so the path runs in minutes: it shows the pieces fit, not a trained robot.
+`--data` skips collection and uses an existing dataset. Every stage resumes where a killed run
+stopped (each command checkpoints), so rerunning the same command finishes the pipeline. Writes
+`<out>/timings.json` (wall seconds per stage of this run, and their sum) and `<out>/eval.md`, and
+prints the success table beside a random policy and the scripted demonstrator.
+"""
+
+from __future__ import annotations
+
+from data_tools import cli
+
+# isort: split
+
+import argparse
+import json
+import shlex
+import sys
+import time
+from pathlib import Path
+
+SCALES = ("tiny", "cpu", "paper")
+TINY_ENCODER_ARGS = ["--con.epochs=2", "--crom.epochs=4", "--progress=false", "--num_threads=2"]
+TINY_POLICY_ARGS = [
+    "--episodes=160",
+    "--eval.every_episodes=80",
+    "--eval.episodes=16",
+    "--self_bc.start_episode=80",
+    "--self_bc.min_pool=100",
+    "--progress=false",
+]
+TASK = "water"
+
+
+def stage_args(scale: str) -> tuple[str, list[str], list[str], int]:
+    """Config scale, extra encoder args, extra policy args and test episodes of a pipeline scale."""
+    if scale == "tiny":
+        return "cpu", TINY_ENCODER_ARGS, TINY_POLICY_ARGS, 16
+    return scale, [], [], 100
+
+
+def main(argv: list[str] | None = None) -> dict:
+    from data_tools.collect import CollectConfig, collect_task
+    from recipes import train_encoder, train_policy
+    from recipes.eval_policy import EvalPolicyConfig, PolicyPath
+    from recipes.eval_policy import run as run_eval
+    from ucmr_policy.rl.train import CHECKPOINT_DIR, POLICY_DIR, PolicyTrainConfig
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scale", choices=SCALES, default="tiny")
+    parser.add_argument("--data", default=None, help="an existing dataset (skips collection)")
+    parser.add_argument("--out", type=Path, default=Path("outputs/demo/pipeline"))
+    parser.add_argument("--test_episodes", type=int, default=None)
+    args = parser.parse_args(argv)
+    config_scale, encoder_args, policy_args, test_episodes = stage_args(args.scale)
+    configs = Path("recipes/configs")
+    timings: dict[str, float] = {}
+
+    def timed(name, fn):
+        start = time.perf_counter()
+        result = fn()
+        timings[name] = round(time.perf_counter() - start, 1)
+        return result
+
+    data = args.data
+    if data is None:
+        collect_cfg = cli.parse_config(
+            CollectConfig,
+            [f"--config_path={configs / f'data_{config_scale}.yaml'}", f"--tasks=[{TASK}]",
+             f"--root={args.out / 'datasets'}"],
+        )  # fmt: skip
+        data = timed("collect_s", lambda: collect_task(collect_cfg, TASK))["root"]
+    enc_cfg = cli.parse_config(
+        train_encoder.TrainEncoderConfig,
+        [f"--config_path={configs / f'encoder_{config_scale}.yaml'}", f"--dataset.root={data}",
+         f"--output_dir={args.out / 'encoder_run'}", *encoder_args],
+    )  # fmt: skip
+    encoder_metrics = timed("encoder_s", lambda: train_encoder.run(enc_cfg))
+    pol_cfg = cli.parse_config(
+        PolicyTrainConfig,
+        [f"--config_path={configs / f'policy_{config_scale}.yaml'}",
+         f"--encoder_path={args.out / 'encoder_run' / 'encoder'}", f"--dataset.root={data}",
+         f"--output_dir={args.out / 'policy_run'}", *policy_args],
+    )  # fmt: skip
+    timed("policy_s", lambda: train_policy.train(pol_cfg))
+    eval_cfg = EvalPolicyConfig(
+        policy=PolicyPath(str(args.out / "policy_run" / CHECKPOINT_DIR / POLICY_DIR)),
+        env=pol_cfg.env,
+        n_episodes=args.test_episodes or test_episodes,
+        out=str(args.out / "eval"),
+    )
+    command = "python -m recipes.pipeline " + shlex.join(argv if argv is not None else sys.argv[1:])
+    report = timed("eval_s", lambda: run_eval(eval_cfg, command=command))
+    timings["total_s"] = round(sum(timings.values()), 1)
+    result = {
+        "command": command,
+        "scale": args.scale,
+        "timings": timings,
+        "encoder_heldout_acc": encoder_metrics.get("heldout_acc_unmixed"),
+        **{f"{k}_success_rate": v["success_rate"] for k, v in report["rows"].items()},
+        "report": str(args.out / "eval.md"),
+    }
+    (args.out / "timings.json").write_text(json.dumps(result, indent=1))
+    print((args.out / "eval.md").read_text())
+    print(json.dumps(result))
+    return result
+
+
+if __name__ == "__main__":
+    main()
