@@ -1,0 +1,91 @@
+"""Validation curves of training pilots side by side: how a CPU-config choice was made.
+
+    python -m recipes.pilot_table --runs '[outputs/policy_cpu/p4_ent05_s101, ...]' \
+        --out results/policy_cpu_pilots
+
+Reads each run's `train_config.json` and `metrics.jsonl` (what `ucmr-train-policy` writes) and
+writes `<out>.md` / `<out>.json`: the settings that differ between the runs, the validation success
+at every evaluation (validation seeds only; the test seeds are never looked at) and the policy's
+entropy at the end. The runs are listed as given, so a committed table names its pilots.
+"""
+
+from __future__ import annotations
+
+from data_tools import cli
+
+# isort: split
+
+import json
+import shlex
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+SETTINGS = ("seed", "episodes", "ppo.lr", "ppo.ent_coef", "self_bc.enabled", "reward.alignment", "reward.window")
+
+
+@dataclass
+class PilotTableConfig:
+    runs: list[str] = field(default_factory=list)
+    out: str = "results/policy_cpu_pilots"
+
+    def __post_init__(self) -> None:
+        missing = [r for r in self.runs if not (Path(r) / "metrics.jsonl").is_file()]
+        if not self.runs or missing:
+            raise ValueError(f"--runs must name training run dirs with a metrics.jsonl; missing: {missing or 'all'}")
+
+
+def setting(config: dict, dotted: str):
+    value = config
+    for key in dotted.split("."):
+        value = value[key]
+    return value
+
+
+def summarise(run: str) -> dict:
+    config = json.loads((Path(run) / "train_config.json").read_text())
+    rows = [json.loads(line) for line in (Path(run) / "metrics.jsonl").read_text().splitlines() if line]
+    curve = [(r["episodes"], r["val_success_rate"]) for r in rows if "val_success_rate" in r]
+    return {
+        "run": run,
+        "settings": {k: setting(config, k) for k in SETTINGS},
+        "validation_success": curve,
+        "final_entropy": rows[-1]["entropy"] if rows else None,
+    }
+
+
+def run(cfg: PilotTableConfig, argv: list[str] | None = None) -> dict:
+    pilots = [summarise(r) for r in cfg.runs]
+    varied = [k for k in SETTINGS if len({json.dumps(p["settings"][k]) for p in pilots}) > 1] or ["seed"]
+    points = sorted({e for p in pilots for e, _ in p["validation_success"]})
+    summary = {
+        "command": "python -m recipes.pilot_table " + shlex.join(argv if argv is not None else sys.argv[1:]),
+        "varied": varied,
+        "pilots": pilots,
+    }
+    lines = [
+        "# Training pilots: validation success over training", "", f"`{summary['command']}`", "",
+        "| run | " + " | ".join(varied) + " | " + " | ".join(f"val @ {e}" for e in points) + " | final entropy |",
+        "|---|" + "--:|" * (len(varied) + len(points) + 1),
+    ]  # fmt: skip
+    for p in pilots:
+        curve = dict(p["validation_success"])
+        cells = [f"{100 * curve[e]:.0f} %" if e in curve else "" for e in points]
+        entropy = "" if p["final_entropy"] is None else f"{p['final_entropy']:.2f}"
+        lines.append(
+            f"| {p['run']} | " + " | ".join(str(p["settings"][k]) for k in varied) + " | " + " | ".join(cells)
+            + f" | {entropy} |"
+        )  # fmt: skip
+    out = Path(cfg.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.with_suffix(".json").write_text(json.dumps(summary, indent=1))
+    out.with_suffix(".md").write_text("\n".join(lines) + "\n")
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    return cli.run_cli(PilotTableConfig, lambda cfg: run(cfg, argv), argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
