@@ -138,15 +138,17 @@ def test_same_step_autoreset_leaves_no_junk_transitions(encoder_dir, demos, tmp_
     policy = train_policy.build_policy(str(encoder_dir))
     seen = []
 
-    def reward_fn(features, audio, step):
+    def reward_fn(features, audio, step):  # runs on the rollout's worker thread
         seen.append((features.clone(), audio.copy(), step.copy()))
-        return torch.zeros(len(step)), {}
+        return torch.as_tensor(step, dtype=torch.float32), {}
 
     envs = train_policy.make_vector_env(cfg.env, cfg.max_steps)
     batch = collect_episodes(envs, policy, reward_fn, [11, 12], EPISODE_MACRO_STEPS, torch.Generator().manual_seed(0))
     envs.close()
     assert batch.valid.sum() == 2 * EPISODE_MACRO_STEPS and batch.dones.sum() == 2
     assert torch.equal(batch.dones[-1], torch.ones(2))
+    # Each step's reward, computed while the envs ran on, lands on its own step.
+    assert torch.equal(batch.rewards, torch.arange(1.0, EPISODE_MACRO_STEPS + 1)[:, None].expand(-1, 2))
     # The critic's clock: the action of step t was chosen with t / 10 of the episode gone.
     assert torch.equal(batch.elapsed[:, 0], torch.arange(EPISODE_MACRO_STEPS) / EPISODE_MACRO_STEPS)
     # Replay env 0's episode in a plain env: the same frames and sounds, step for step.
