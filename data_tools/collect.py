@@ -325,18 +325,7 @@ def _simulate_and_store(
     cfg: CollectConfig, task: str, store: EpisodeStore, todo: list[EpisodeSpec], order: list[str]
 ) -> int:
     """Simulate `todo`, journal each episode, flush every `flush_every`; returns the frames simulated."""
-    import ucmr_policy  # noqa: F401  (MUJOCO_GL before mujoco)
-    from ucmr_policy.envs.pouring_env import PouringEnv
-
-    env = PouringEnv(
-        task=task,
-        performer=PERFORMER_NAMES[HUMAN],
-        cup=cfg.cup,
-        image_size=cfg.image_size,
-        action_mode="continuous",
-        sample_rate=cfg.sample_rate,
-        max_episode_steps=max(cfg.max_demo_steps, cfg.explore_steps, cfg.aux_steps),
-    )
+    env = collection_env(asdict(cfg), task)
     frames = 0
     writer = BackgroundWriter(store, order) if cfg.background_write and todo else None
     try:
@@ -360,6 +349,58 @@ def _simulate_and_store(
         if writer is not None:
             writer.close()
     return frames
+
+
+def collection_env(collect_config: dict, task: str):
+    """The env a collection simulates its episodes in, from its config (as a dict: the dataset's
+    meta records it as `collect_config`), so a replay uses the very same env."""
+    import ucmr_policy  # noqa: F401  (MUJOCO_GL before mujoco)
+    from ucmr_policy.envs.pouring_env import PouringEnv
+
+    c = collect_config
+    return PouringEnv(
+        task=task,
+        performer=PERFORMER_NAMES[HUMAN],
+        cup=c["cup"],
+        image_size=c["image_size"],
+        action_mode="continuous",
+        sample_rate=c["sample_rate"],
+        max_episode_steps=max(c["max_demo_steps"], c["explore_steps"], c["aux_steps"]),
+    )
+
+
+def replay_pour_states(root: str | Path, record: EpisodeRecord, env=None) -> list:
+    """The container pose and volumes at every frame of a simulated episode of the dataset at `root`.
+
+    A simulated episode is a function of its plan entry (seed, performer, outcome) and the
+    collection's env, so replaying its scripted performer reproduces it; state t is the one observed
+    at frame t, before that frame's action (what ACGD's demo resets start from). The replay's final
+    volumes are checked against the record's: a simulator changed since collection is one clear error.
+    """
+    from data_tools.schema import read_dataset_meta
+
+    meta = read_dataset_meta(root)
+    if record.source != "sim" or record.seed is None or "collect_config" not in meta:
+        raise ValueError(f"episode {record.key or record.episode_index}: only simulated episodes can be replayed")
+    env = env or collection_env(meta["collect_config"], record.task)
+    spec = EpisodeSpec(record.key, record.kind, record.performer, record.seed, record.length, record.outcome,
+                       record.target_fraction)  # fmt: skip
+    _, info, driver = _start_episode(env, spec)
+    states = []
+    for _ in range(spec.steps):
+        action = driver.act()
+        states.append(env.pour_state())
+        _, _, terminated, truncated, info = env.step(action)
+        if driver.done or terminated or truncated:
+            break
+    got = (round(info["in_target_ml"], 6), round(info["spilled_ml"], 6))
+    want = (round(record.in_target_ml or 0.0, 6), round(record.spilled_ml or 0.0, 6))
+    if len(states) != record.length or got != want:
+        raise ValueError(
+            f"episode {record.key}: the replay ({len(states)} frames, in cup / spilled {got} ml) differs from the "
+            f"dataset ({record.length} frames, {want} ml): the simulator changed since the dataset was collected"
+        )
+    return states
 
 
 def _config_dict(cfg: CollectConfig, task: str) -> dict:

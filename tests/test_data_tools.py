@@ -6,6 +6,7 @@ No test touches the network (conftest sets HF_HUB_OFFLINE=1; the push test mocks
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -478,3 +479,20 @@ def test_encoder_training_set_from_datasets(water):
     assert len(ts.aux_images) == sum(r.length for r in records if r.kind == "aux")
     assert set(ts.aux_performer.tolist()) == {0, 1} and set(ts.performer.tolist()) == {0, 1}
     assert ts.images.dtype == np.uint8 and ts.images.shape[1:] == (32, 32, 3)
+
+
+def test_replaying_a_simulated_demo_gives_its_frames_states_and_final_volumes(water):
+    from data_tools.collect import collection_env, replay_pour_states
+    from data_tools.schema import read_dataset_meta
+
+    records = [r for r in read_episode_records(water) if r.kind == "demo"]
+    env = collection_env(read_dataset_meta(water)["collect_config"], "water")
+    for record in records:
+        states = replay_pour_states(water, record, env)
+        assert len(states) == record.length
+        assert states[0].in_target_ml == 0.0
+        # what the demo poured by its last frame, up to the last action's tick
+        assert abs(states[-1].in_target_ml - record.in_target_ml) < 10.0
+    tampered = dataclasses.replace(records[0], in_target_ml=(records[0].in_target_ml or 0.0) + 1.0)
+    with pytest.raises(ValueError, match="the simulator changed"):
+        replay_pour_states(water, tampered, env)

@@ -245,6 +245,18 @@ class Pour:
     def lip(self) -> np.ndarray:
         return np.array(self._lip)
 
+    @property
+    def spill_moment(self) -> np.ndarray:
+        return self._spill_moment.copy()
+
+    def set_volumes(self, remaining_ml: float, in_target_ml: float, spilled_ml: float, spill_moment=(0.0, 0.0, 0.0)):
+        """Start mid-pour: the material split as given (it must add up to the initial volume)."""
+        parts = (remaining_ml, in_target_ml, spilled_ml)
+        if min(parts) < 0 or abs(sum(parts) - self.volumes.initial) > 1e-6 * max(1.0, self.volumes.initial):
+            raise ValueError(f"volumes {parts} ml must be >= 0 and add up to the initial {self.volumes.initial} ml")
+        self.volumes = Volumes(self.volumes.initial, float(remaining_ml), float(in_target_ml), float(spilled_ml))
+        self._spill_moment = np.asarray(spill_moment, dtype=float).copy()
+
     def advance(self, lip: tuple[float, float, float], direction: tuple[float, float], tilt_rad: float, dt: float):
         """One tick at the lip's new pose: what leaves the source, where it lands, the volumes.
 

@@ -12,6 +12,7 @@ The reward is sparse: 1 when an episode ends in success, else 0 (`PouringEnv.rew
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 
@@ -59,7 +60,7 @@ from ucmr_policy.envs.specs import MATERIALS, CupSpec, SourceSpec, resolve_cup, 
 from ucmr_policy.physics import air_column_m, fill_height_m
 
 MODES = ("pour", "wave")  # holding the container, or empty-handed (auxiliary images)
-RESET_OPTIONS = ("performer", "mode", "target_fraction", "start_pos")
+RESET_OPTIONS = ("performer", "mode", "target_fraction", "start_pos", "start_state")
 # lerobot-eval marks each new rollout with this reset option; it means nothing to the simulator.
 IGNORED_RESET_OPTIONS = ("lerobot_new_rollout",)
 
@@ -82,6 +83,42 @@ class Workspace:
     high: np.ndarray = field(default_factory=lambda: np.array([0.72, 0.22, 0.42]))
     tilt_low: float = np.radians(-45.0)
     tilt_high: float = np.radians(135.0)
+
+
+@dataclass(frozen=True)
+class PourState:
+    """Where the container is and where the material is: enough to start an episode mid-pour.
+
+    `PouringEnv.pour_state()` reads it at any moment (of any performer); `reset(options={"start_state":
+    state})` puts the episode's performer there, so a robot can start from a human demo's moment
+    (ACGD's demo resets). The stream and the sound start afresh from that pose.
+    """
+
+    tool_pos: tuple[float, float, float]
+    tool_tilt_rad: float
+    remaining_ml: float
+    in_target_ml: float
+    spilled_ml: float
+    spill_moment: tuple[float, float, float] = (0.0, 0.0, 0.0)  # sum of spilled ml x where they landed
+
+
+@dataclass
+class EnvSnapshot:
+    """A copy of everything that decides what a `PouringEnv` does next (`snapshot()` / `restore()`):
+    the MuJoCo data, the flow model, the synthesiser, the env's random generator and its own state."""
+
+    data: mujoco.MjData
+    pour: flow.Pour
+    synth: PouringSynth
+    rng_state: dict
+    fields: dict
+
+
+# The env's own attributes that change during an episode (the rest is fixed at construction).
+SNAPSHOT_FIELDS = (
+    "performer", "mode", "task", "target_ml", "tool_pos", "tool_tilt", "steps", "collided",
+    "_q_cmd", "_last_frame", "_window", "_label",
+)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -271,16 +308,67 @@ class PouringEnv(gym.Env):
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
         self._apply_visibility()
         ws = self.workspace
-        self.tool_pos = np.clip(self._start_position(options.get("start_pos")), ws.low, ws.high)
-        macro = self.action_mode != "continuous" and self.mode == "pour"
-        self.tool_tilt = math.radians(self.config.macro_start_tilt_deg) if macro else 0.0
+        state = options.get("start_state")
+        if state is not None and (not isinstance(state, PourState) or self.mode != "pour"):
+            raise ValueError(f"start_state must be a PourState of a pour episode, got {type(state).__name__}")
+        if state is None:
+            self.tool_pos = np.clip(self._start_position(options.get("start_pos")), ws.low, ws.high)
+            macro = self.action_mode != "continuous" and self.mode == "pour"
+            self.tool_tilt = math.radians(self.config.macro_start_tilt_deg) if macro else 0.0
+        else:
+            self.tool_pos = np.clip(np.asarray(state.tool_pos, float), ws.low, ws.high)
+            self.tool_tilt = min(max(float(state.tool_tilt_rad), ws.tilt_low), ws.tilt_high)
         self._place_performers()
         lip, _, tilt = self._lip_pose()
         initial_ml = self.task.initial_ml if self.mode == "pour" else 0.0  # empty-handed: nothing to pour
         self.pour = self._new_pour(initial_ml, lip, tilt)
+        if state is not None:
+            self.pour.set_volumes(state.remaining_ml, state.in_target_ml, state.spilled_ml, state.spill_moment)
         self.synth.reset(np.random.default_rng(self.np_random.integers(2**63)))
         self._render_frame()
         return self._observation(), self._info(np.zeros(self.chunk_samples, np.float32))
+
+    def pour_state(self) -> PourState:
+        """The container pose and volumes now (of the active performer)."""
+        v = self.volumes
+        return PourState(
+            tool_pos=tuple(map(float, self.tool_pos)),
+            tool_tilt_rad=float(self.tool_tilt),
+            remaining_ml=float(v.remaining),
+            in_target_ml=float(v.in_target),
+            spilled_ml=float(v.spilled),
+            spill_moment=tuple(map(float, self.pour.spill_moment)),
+        )
+
+    def snapshot(self) -> EnvSnapshot:
+        """A copy of the whole state; `restore` of it continues exactly as this env would."""
+        if self._last_frame is None:
+            raise RuntimeError("call reset() before snapshot()")
+        return EnvSnapshot(
+            data=copy.copy(self.data),
+            pour=copy.deepcopy(self.pour),
+            synth=copy.deepcopy(self.synth),
+            rng_state=copy.deepcopy(self.np_random.bit_generator.state),
+            fields={k: copy.deepcopy(getattr(self, k)) for k in SNAPSHOT_FIELDS},
+        )
+
+    def restore(self, snapshot: EnvSnapshot) -> dict:
+        """Continue from `snapshot` (of this env or one built with the same arguments); returns the
+        observation at that moment. The snapshot is copied again, so it can be restored many times."""
+        if not isinstance(snapshot, EnvSnapshot):
+            raise ValueError(f"restore needs an EnvSnapshot, got {type(snapshot).__name__}")
+        if snapshot.data.qpos.shape != self.data.qpos.shape or snapshot.fields["_last_frame"].shape != (
+            self.image_size, self.image_size, 3,
+        ):  # fmt: skip
+            raise ValueError("the snapshot comes from an env with another scene or image size")
+        self.data = copy.copy(snapshot.data)
+        self.pour = copy.deepcopy(snapshot.pour)
+        self.synth = copy.deepcopy(snapshot.synth)
+        self.np_random.bit_generator.state = copy.deepcopy(snapshot.rng_state)
+        for k, v in snapshot.fields.items():
+            setattr(self, k, copy.deepcopy(v))
+        self._apply_visibility()
+        return self._observation()
 
     def _start_position(self, start_pos) -> np.ndarray:
         """The commanded container position at reset: given, or jittered around the configured offset."""
