@@ -103,6 +103,7 @@ def test_training_stopped_and_resumed_ends_with_the_same_weights(encoder_dir, de
     assert any(k.startswith("optimizer.") for k in a) and "generator" in a
     metrics = [json.loads(line) for line in (tmp_path / "resumed" / "metrics.jsonl").read_text().splitlines()]
     assert [m["iteration"] for m in metrics] == [1, 2]
+    assert [m["lr"] for m in metrics] == [resumed.ppo.lr, resumed.ppo.lr / 2]  # CleanRL's anneal, resumed too
     assert "self_bc_loss" in metrics[-1] or "self_bc_loss" in metrics[0]  # Self-BC trained at least once
     assert "val_success_rate" in metrics[0]
 

@@ -7,7 +7,7 @@ import pytest
 import torch
 from torch import nn
 
-from ucmr_policy.rl.ppo import PPOBatch, PPOConfig, compute_gae, layer_init, ppo_update
+from ucmr_policy.rl.ppo import PPOBatch, PPOConfig, annealed_lr, compute_gae, layer_init, ppo_update
 from ucmr_policy.rl.self_bc import SelfBCConfig, SelfBCPool
 
 
@@ -79,6 +79,14 @@ def test_ppo_learns_a_toy_discrete_task_to_near_optimal_return(one_torch_thread)
         returns.append(float(rews.sum(0).mean()))
     assert np.mean(returns[:3]) < 3.0  # chance is 10/6
     assert np.mean(returns[-5:]) >= 9.0  # near the optimum of 10
+
+
+def test_learning_rate_anneals_linearly_to_zero_unless_switched_off():
+    cfg = PPOConfig(lr=1e-3)
+    rates = [annealed_lr(cfg, i, 10) for i in range(12)]
+    assert rates[0] == 1e-3 and rates[9] == pytest.approx(1e-4) and rates[10] == rates[11] == 0.0
+    assert all(a > b for a, b in zip(rates[:10], rates[1:11]))
+    assert annealed_lr(PPOConfig(lr=1e-3, anneal_lr=False), 9, 10) == 1e-3
 
 
 def test_ppo_config_lists_every_problem():

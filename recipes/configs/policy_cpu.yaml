@@ -21,6 +21,7 @@ ppo:
   gamma: 0.99                # paper §4.1.3
   lr: 0.001                  # paper 1e-4 over 10,000 episodes; at 2,000 the validation return rose
                              #   fastest with 1e-3 (pilots 1e-4 / 3e-4 / 1e-3, seed 100)
+  anneal_lr: false           # CleanRL anneals; the committed CPU result ran at a constant rate
   ent_coef: 0.05             # CleanRL 0.01: 3 of 5 seeds settled on a thin pour by 1,000 episodes;
                              #   0.05 reached 88 / 69 % validation success at 2,000 (seeds 101, 102),
                              #   0.1 ended at 34 / 9 % (docs/policy.md, "Exploration")

@@ -27,6 +27,7 @@ class PPOConfig:
     gamma: float = 0.99  # paper §4.1.3 "reward attenuation coefficient"
     lr: float = 1e-4  # paper §4.1.3: Adam, 0.0001
     adam_eps: float = 1e-5  # CleanRL
+    anneal_lr: bool = True  # CleanRL: the rate falls linearly from lr to 0 over the run's updates
     gae_lambda: float = 0.95  # CleanRL (the paper is silent)
     clip_coef: float = 0.2  # CleanRL ppo.py
     clip_vloss: bool = True  # CleanRL
@@ -55,6 +56,13 @@ class PPOConfig:
         if self.target_kl is not None and self.target_kl <= 0:
             out.append(f"ppo.target_kl must be > 0 or null, got {self.target_kl}")
         return out
+
+
+def annealed_lr(cfg: PPOConfig, iteration: int, total_iterations: int) -> float:
+    """Adam's rate for update `iteration` (0-based) of `total_iterations` (CleanRL's linear anneal)."""
+    if not cfg.anneal_lr:
+        return cfg.lr
+    return cfg.lr * max(0.0, 1.0 - iteration / total_iterations)
 
 
 def layer_init(layer: nn.Linear, std: float = float(np.sqrt(2)), bias: float = 0.0) -> nn.Linear:

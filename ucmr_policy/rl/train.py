@@ -29,7 +29,7 @@ from ucmr_policy.constants import DEFAULT_CUP, DEFAULT_SAMPLE_RATE, EPISODE_MACR
 from ucmr_policy.rewards.multimodal import MultimodalReward, MultimodalRewardConfig, step_formants
 from ucmr_policy.rl import checkpoint as ckpt
 from ucmr_policy.rl.evaluate import evaluate, evaluate_without_truth, greedy_actions, random_actions, summarise
-from ucmr_policy.rl.ppo import PPOBatch, PPOConfig, clocked, compute_gae, ppo_update
+from ucmr_policy.rl.ppo import PPOBatch, PPOConfig, annealed_lr, clocked, compute_gae, ppo_update
 from ucmr_policy.rl.rollout import EpisodeBatch, collect_episodes, images_of
 from ucmr_policy.rl.self_bc import SelfBCConfig, SelfBCPool
 
@@ -229,6 +229,9 @@ class PolicyTrainer:
             critic_inputs=clocked(batch.flat("features"), batch.flat("elapsed")),
         )
         self.policy.train()
+        lr = annealed_lr(cfg.ppo, self.iteration, cfg.episodes // cfg.episodes_per_iteration)
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
         stats = ppo_update(self.policy.actor, self.policy.critic, self.optimizer, ppo_batch, cfg.ppo, self.generator)
         admitted = self.pool.offer(
             ppo_batch.features, ppo_batch.actions, batch.flat("rewards").numpy(), batch.episode_ids(self.episodes_done)
@@ -249,6 +252,7 @@ class PolicyTrainer:
             pool_size=len(self.pool),
             rollout_s=rollout_s,
             iteration_s=time.perf_counter() - t0,
+            lr=self.optimizer.param_groups[0]["lr"],
             **{f"{k}_mean": float(v[batch.valid].mean()) for k, v in batch.parts.items()},
         )
         if cfg.eval.episodes and (before // cfg.eval.every_episodes != self.episodes_done // cfg.eval.every_episodes):
