@@ -241,6 +241,20 @@ def test_lerobot_eval_runs_a_saved_policy_and_agrees_with_our_evaluation(saved_p
     assert theirs == [e["success"] for e in ours]
 
 
+def test_a_run_saved_before_a_field_existed_resumes_only_under_its_old_behaviour(
+    encoder_dir, demos, tmp_path, one_torch_thread
+):
+    out = tmp_path / "old_run"
+    constant = dataclasses.replace(PolicyTrainConfig().ppo, anneal_lr=False)
+    train_policy.train(tiny_config(encoder_dir, demos, out, episodes=4, ppo=constant))
+    saved = json.loads((out / "train_config.json").read_text())
+    del saved["ppo"]["anneal_lr"]  # as written before the field was added
+    (out / "train_config.json").write_text(json.dumps(saved))
+    assert train_policy.train(tiny_config(encoder_dir, demos, out, episodes=4, ppo=constant))["iteration"] == 1
+    with pytest.raises(ValueError, match="another config"):
+        train_policy.train(tiny_config(encoder_dir, demos, out, episodes=4))  # anneal_lr=True: not what it ran
+
+
 def test_bad_inputs_fail_before_training_and_touch_nothing(encoder_dir, demos, tmp_path, one_torch_thread):
     out = tmp_path / "run"
     train_policy.train(tiny_config(encoder_dir, demos, out, episodes=4))
@@ -292,6 +306,7 @@ def test_policy_config_files_parse(tmp_path):
     assert cpu.ppo.gamma == paper.ppo.gamma == 0.99 and paper.ppo.lr == 1e-4  # the paper's values
     assert cpu.ppo.lr == 1e-3  # chosen on validation for the 2,000-episode CPU budget (docs/policy.md)
     assert cpu.ppo.ent_coef == 0.05 and paper.ppo.ent_coef == 0.01  # CPU: validation pilots; paper: CleanRL
+    assert not cpu.ppo.anneal_lr and paper.ppo.anneal_lr  # CPU: what its committed result ran; paper: CleanRL
     assert paper.episodes == 10_000 and paper.self_bc.start_episode == 5000 and paper.self_bc.min_pool == 1000
 
 

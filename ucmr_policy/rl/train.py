@@ -43,6 +43,9 @@ METRICS_FILE = "metrics.jsonl"
 CONFIG_FILE = "train_config.json"
 # Fields that may differ on resume: they change how a run is watched or stopped, not what it computes.
 RESUME_FREE_FIELDS = ("progress", "tensorboard", "stop_after_iterations", "output_dir")
+# Fields added after runs were saved, with the value that means what those runs did: a run saved
+# without the field resumes under that value (and is refused under another).
+ADDED_FIELDS = {("ppo", "anneal_lr"): False}
 
 
 @dataclass
@@ -293,6 +296,8 @@ class PolicyTrainer:
         now = json.loads(json.dumps(self.cfg.computing_fields(), default=str))
         if cfg_path.exists():
             before = json.loads(cfg_path.read_text())
+            for (section, name), value in ADDED_FIELDS.items():
+                before.get(section, {}).setdefault(name, value)
             changed = sorted(k for k in set(before) | set(now) if before.get(k) != now.get(k))
             if changed:
                 raise ValueError(
