@@ -29,7 +29,7 @@ from ucmr_policy.constants import DEFAULT_CUP, DEFAULT_SAMPLE_RATE, EPISODE_MACR
 from ucmr_policy.rewards.multimodal import MultimodalReward, MultimodalRewardConfig, step_formants
 from ucmr_policy.rl import checkpoint as ckpt
 from ucmr_policy.rl.evaluate import evaluate, evaluate_without_truth, greedy_actions, random_actions, summarise
-from ucmr_policy.rl.ppo import PPOBatch, PPOConfig, clocked, compute_gae, ppo_update
+from ucmr_policy.rl.ppo import PPOBatch, PPOConfig, annealed_lr, clocked, compute_gae, ppo_update
 from ucmr_policy.rl.rollout import EpisodeBatch, collect_episodes, images_of
 from ucmr_policy.rl.self_bc import SelfBCConfig, SelfBCPool
 
@@ -43,6 +43,9 @@ METRICS_FILE = "metrics.jsonl"
 CONFIG_FILE = "train_config.json"
 # Fields that may differ on resume: they change how a run is watched or stopped, not what it computes.
 RESUME_FREE_FIELDS = ("progress", "tensorboard", "stop_after_iterations", "output_dir")
+# Fields added after runs were saved, with the value that means what those runs did: a run saved
+# without the field resumes under that value (and is refused under another).
+ADDED_FIELDS = {("ppo", "anneal_lr"): False}
 
 
 @dataclass
@@ -229,6 +232,9 @@ class PolicyTrainer:
             critic_inputs=clocked(batch.flat("features"), batch.flat("elapsed")),
         )
         self.policy.train()
+        lr = annealed_lr(cfg.ppo, self.iteration, cfg.episodes // cfg.episodes_per_iteration)
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
         stats = ppo_update(self.policy.actor, self.policy.critic, self.optimizer, ppo_batch, cfg.ppo, self.generator)
         admitted = self.pool.offer(
             ppo_batch.features, ppo_batch.actions, batch.flat("rewards").numpy(), batch.episode_ids(self.episodes_done)
@@ -249,6 +255,7 @@ class PolicyTrainer:
             pool_size=len(self.pool),
             rollout_s=rollout_s,
             iteration_s=time.perf_counter() - t0,
+            lr=self.optimizer.param_groups[0]["lr"],
             **{f"{k}_mean": float(v[batch.valid].mean()) for k, v in batch.parts.items()},
         )
         if cfg.eval.episodes and (before // cfg.eval.every_episodes != self.episodes_done // cfg.eval.every_episodes):
@@ -289,6 +296,8 @@ class PolicyTrainer:
         now = json.loads(json.dumps(self.cfg.computing_fields(), default=str))
         if cfg_path.exists():
             before = json.loads(cfg_path.read_text())
+            for (section, name), value in ADDED_FIELDS.items():
+                before.get(section, {}).setdefault(name, value)
             changed = sorted(k for k in set(before) | set(now) if before.get(k) != now.get(k))
             if changed:
                 raise ValueError(
