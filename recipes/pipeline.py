@@ -9,8 +9,9 @@
 episodes, 16 test episodes) so the path runs in minutes: it shows the pieces fit, not a trained robot.
 `--data` skips collection and uses an existing dataset. Every stage resumes where a killed run
 stopped (each command checkpoints), so rerunning the same command finishes the pipeline. Writes
-`<out>/timings.json` (wall seconds per stage of this run, and their sum) and `<out>/eval.md`, and
-prints the success table beside a random policy and the scripted demonstrator.
+`<out>/timings.json` (wall seconds per stage of this run, and their sum), `<out>/eval.md` and
+`<out>/pipeline.md` (both), and prints the success table beside a random policy and the scripted
+demonstrator.
 """
 
 from __future__ import annotations
@@ -108,9 +109,16 @@ def main(argv: list[str] | None = None) -> dict:
         "report": str(args.out / "eval.md"),
     }
     (args.out / "timings.json").write_text(json.dumps(result, indent=1))
-    print((args.out / "eval.md").read_text())
+    (args.out / "pipeline.md").write_text(markdown(result, (args.out / "eval.md").read_text()))
+    print((args.out / "pipeline.md").read_text())
     print(json.dumps(result))
     return result
+
+
+def markdown(result: dict, eval_md: str) -> str:
+    """The evaluation table, then the wall seconds of each stage."""
+    rows = [f"| {name.removesuffix('_s')} | {seconds} |" for name, seconds in result["timings"].items()]
+    return eval_md.rstrip() + "\n\nWall seconds per stage:\n\n| stage | s |\n|---|--:|\n" + "\n".join(rows) + "\n"
 
 
 if __name__ == "__main__":
