@@ -29,6 +29,7 @@ test: $(VENV)/.installed
 demo: $(VENV)/.installed
 	$(PY) recipes/demo.py --out $(DEMO_OUT)
 	$(PY) -m data_tools.demo --out $(DEMO_OUT)/data
+	rm -rf $(DEMO_OUT)/pipeline  # a demo starts over: a run saved under an older config would be refused
 	$(PY) -m recipes.pipeline --scale tiny --data $(DEMO_OUT)/data/datasets/water --out $(DEMO_OUT)/pipeline
 
 lint: $(VENV)/.installed
