@@ -63,6 +63,10 @@ def test_restore_rejects_a_foreign_snapshot():
     other.reset(seed=0)
     with pytest.raises(ValueError, match="image size"):
         env.restore(other.snapshot())
+    wide = PouringEnv(image_size=32, cup="green_wide")
+    wide.reset(seed=0)
+    with pytest.raises(ValueError, match="another cup"):
+        env.restore(wide.snapshot())
 
 
 def test_a_robot_reset_at_a_human_demo_moment_has_that_moments_volumes_and_pose():
@@ -92,3 +96,5 @@ def test_start_states_that_do_not_add_up_or_are_not_pour_states_are_rejected():
         env.reset(seed=0, options={"start_state": bad})
     with pytest.raises(ValueError, match="PourState"):
         env.reset(seed=0, options={"start_state": {"tool_pos": (0, 0, 0)}})
+    with pytest.raises(ValueError, match="needs a pour episode"):
+        env.reset(seed=0, options={"start_state": bad, "mode": "wave"})

@@ -309,8 +309,10 @@ class PouringEnv(gym.Env):
         self._apply_visibility()
         ws = self.workspace
         state = options.get("start_state")
-        if state is not None and (not isinstance(state, PourState) or self.mode != "pour"):
-            raise ValueError(f"start_state must be a PourState of a pour episode, got {type(state).__name__}")
+        if state is not None and not isinstance(state, PourState):
+            raise ValueError(f"start_state must be a PourState, got {type(state).__name__}")
+        if state is not None and self.mode != "pour":
+            raise ValueError(f"start_state needs a pour episode, not mode={self.mode!r}")
         if state is None:
             self.tool_pos = np.clip(self._start_position(options.get("start_pos")), ws.low, ws.high)
             macro = self.action_mode != "continuous" and self.mode == "pour"
@@ -361,6 +363,8 @@ class PouringEnv(gym.Env):
             self.image_size, self.image_size, 3,
         ):  # fmt: skip
             raise ValueError("the snapshot comes from an env with another scene or image size")
+        if (snapshot.pour.cup, snapshot.pour.source, snapshot.pour.material) != (self.cup, self.source, self.material):
+            raise ValueError("the snapshot comes from an env with another cup, container or material")
         self.data = copy.copy(snapshot.data)
         self.pour = copy.deepcopy(snapshot.pour)
         self.synth = copy.deepcopy(snapshot.synth)
