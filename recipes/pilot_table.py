@@ -21,7 +21,10 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-SETTINGS = ("seed", "episodes", "ppo.lr", "ppo.ent_coef", "self_bc.enabled", "reward.alignment", "reward.window")
+SETTINGS = (
+    "seed", "episodes", "ppo.lr", "ppo.ent_coef", "ppo.anneal_lr", "self_bc.enabled",
+    "reward.alignment", "reward.window",
+)  # fmt: skip
 
 
 @dataclass
@@ -36,8 +39,13 @@ class PilotTableConfig:
 
 
 def setting(config: dict, dotted: str):
+    """A run's value of a dotted config key; a key added after the run was saved reads as what it did."""
+    from ucmr_policy.rl.train import ADDED_FIELDS
+
     value = config
     for key in dotted.split("."):
+        if key not in value:
+            return ADDED_FIELDS[tuple(dotted.split("."))]
         value = value[key]
     return value
 
