@@ -140,11 +140,11 @@ def greedy_sequences(envs, policy_dir: str, seeds: list[int]) -> list[list[int]]
     return out
 
 
-def policy_rows(tcfg, policy, envs, cfg: RewardLandscapeConfig, everything: list[dict]) -> list[dict]:
+def policy_rows(tcfg, bank, policy, envs, cfg: RewardLandscapeConfig, everything: list[dict]) -> list[dict]:
     """Per trained run: its greedy sequences, successes and summed reward under the configured reward."""
-    from recipes.train_policy import build_reward
+    from ucmr_policy.rewards.multimodal import MultimodalReward
 
-    reward = build_reward(tcfg, policy)
+    reward = MultimodalReward(bank, tcfg.reward)
     pay = episode_rewards(reward, everything)
     success = np.array([e["success"] for e in everything])
     best_success = _max(pay[success])
@@ -191,11 +191,9 @@ def auc(scores: np.ndarray, positive: np.ndarray) -> float | None:
     return round(float(greater), 4)
 
 
-def score_rewards(tcfg, policy, episodes: list[dict]) -> list[dict]:
-    from recipes.train_policy import build_demo_bank
+def score_rewards(tcfg, bank, episodes: list[dict]) -> list[dict]:
     from ucmr_policy.rewards.multimodal import MultimodalReward
 
-    bank = build_demo_bank(tcfg, policy)
     success = np.array([e["success"] for e in episodes])
     rows = []
     for cand in candidate_rewards(tcfg.reward):
@@ -213,7 +211,7 @@ def score_rewards(tcfg, policy, episodes: list[dict]) -> list[dict]:
 
 
 def run(cfg: RewardLandscapeConfig, argv: list[str] | None = None) -> dict:
-    from recipes.train_policy import build_policy, make_vector_env
+    from recipes.train_policy import build_demo_bank, build_policy, make_vector_env
     from ucmr_policy.rl.train import PolicyTrainConfig
 
     torch.set_num_threads(1)
@@ -242,10 +240,11 @@ def run(cfg: RewardLandscapeConfig, argv: list[str] | None = None) -> dict:
         fixed_eps = play(envs, policy, tcfg.env.sample_rate, fixed, fixed_seeds)
         random_eps = play(envs, policy, tcfg.env.sample_rate, rand, rand_seeds)
         everything = fixed_eps + random_eps
-        trained = policy_rows(tcfg, policy, envs, cfg, everything) if cfg.policies else []
+        bank = build_demo_bank(tcfg, policy)  # the demos' features through this encoder, once
+        trained = policy_rows(tcfg, bank, policy, envs, cfg, everything) if cfg.policies else []
     finally:
         envs.close()
-    table = score_rewards(tcfg, policy, everything)
+    table = score_rewards(tcfg, bank, everything)
     summary = {
         "command": "python -m recipes.reward_landscape " + shlex.join(argv if argv is not None else sys.argv[1:]),
         "random_success": f"{sum(e['success'] for e in random_eps)}/{len(random_eps)}",
