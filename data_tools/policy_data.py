@@ -25,6 +25,27 @@ def successful_demo_indices(root: str | Path) -> list[int]:
     return sorted(r.episode_index for r in records if r.kind == "demo" and r.performer == "human" and r.success)
 
 
+def load_demo_start_states(root: str | Path | None = None, repo_id: str | None = None) -> list[list]:
+    """Per successful human demo, the `PourState` at each of its frames (ACGD's demo resets),
+    from a replay of the simulated episode (a real recording has no simulator state: one clear error)."""
+    from data_tools.collect import collection_env, replay_pour_states
+    from data_tools.schema import read_dataset_meta
+
+    path = resolve_root(root) if root is not None else resolve_root(repo_id=repo_id)
+    wanted = set(successful_demo_indices(path))
+    records = [r for r in read_episode_records(path) if r.episode_index in wanted]
+    if not records:
+        raise SchemaError(f"{path} has no successful human demonstration to start episodes from")
+    meta = read_dataset_meta(path)
+    if "collect_config" not in meta:
+        raise SchemaError(f"{path} holds no simulated episodes (no collect_config): ACGD's demo resets need them")
+    env = collection_env(meta["collect_config"], records[0].task)
+    try:
+        return [replay_pour_states(path, record, env) for record in records]
+    finally:
+        env.close()
+
+
 def load_demo_bank(
     root: str | Path | None = None,
     repo_id: str | None = None,

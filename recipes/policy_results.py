@@ -19,6 +19,7 @@ from data_tools import cli
 
 # isort: split
 
+import dataclasses
 import json
 import shlex
 import subprocess
@@ -29,10 +30,27 @@ from pathlib import Path
 
 import numpy as np
 
-from ucmr_policy.rl.train import CHECKPOINT_DIR, POLICY_DIR
+from ucmr_policy.rl.train import CHECKPOINT_DIR, METRICS_FILE, POLICY_DIR
 
-PAPER_BEST = {"self_bc": 86.73, "no_self_bc": 69.39}  # Table II, pouring water, UCMR
-VARIANTS = {"self_bc": "true", "no_self_bc": "false"}
+# A variant is "<method prefix><self_bc | no_self_bc>": the method's flags, then Self-BC on or off.
+METHOD_FLAGS = {
+    "": [],  # ours: the configured multimodal reward
+    "gaifo_": ["--method=gaifo"],
+    # ACGD gets image representations only (paper §4.2), and no actions (it never had any here)
+    "acgd_": ["--method=acgd", "--reward.variant=image"],
+}
+SELF_BC = {"self_bc": "true", "no_self_bc": "false"}
+VARIANTS = {
+    prefix + bc: [*flags, f"--self_bc.enabled={on}"]
+    for prefix, flags in METHOD_FLAGS.items()
+    for bc, on in SELF_BC.items()
+}
+# Table II, pouring water, UCMR encoder: best success %
+PAPER_BEST = {
+    "self_bc": 86.73, "no_self_bc": 69.39, "acgd_self_bc": 66.32, "acgd_no_self_bc": 43.87,
+    "gaifo_self_bc": 19.39, "gaifo_no_self_bc": 16.22,
+}  # fmt: skip
+PAPER_GENERALIZATION = {"self_bc": 85.71, "acgd_self_bc": 65.98, "gaifo_self_bc": 18.56}  # Table II
 
 
 @dataclass
@@ -41,7 +59,7 @@ class PolicyResultsConfig:
     encoder_path: str | None = None
     dataset_root: str | None = None
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])
-    variants: list[str] = field(default_factory=lambda: list(VARIANTS))
+    variants: list[str] = field(default_factory=lambda: ["self_bc", "no_self_bc"])  # ours; VARIANTS has all
     train_overrides: list[str] = field(default_factory=list)  # extra ucmr-train-policy flags, e.g. --ppo.lr=3e-4
     runs_dir: str = "outputs/policy_cpu/results"
     parallel: int = 2
@@ -50,6 +68,10 @@ class PolicyResultsConfig:
     success_goal: float = 0.8  # "episodes needed to reach 80 %" (validation success)
     lerobot_eval_check: bool = True
     out: str = "results/policy_cpu_water"
+    title: str = "Self-BC ablation, PourWater-v0, default cup"
+    # The generalization test (paper Table II): the final policies of the variants with Self-BC also
+    # on these cups, which training never showed them.
+    generalization_cups: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         problems = []
@@ -75,7 +97,7 @@ def train_command(cfg: PolicyResultsConfig, variant: str, seed: int) -> list[str
         f"--encoder_path={cfg.encoder_path}",
         f"--dataset.root={cfg.dataset_root}",
         f"--seed={seed}",
-        f"--self_bc.enabled={VARIANTS[variant]}",
+        *VARIANTS[variant],
         f"--output_dir={run_dir(cfg, variant, seed)}",
         "--progress=false",
         *cfg.train_overrides,
@@ -117,40 +139,57 @@ def episodes_to_reach(history: list[dict], goal: float) -> int | None:
     return next((h["episodes"] for h in history if h["success_rate"] >= goal), None)
 
 
+def has_self_bc(variant: str) -> bool:
+    return variant.endswith("self_bc") and not variant.endswith("no_self_bc")
+
+
+def train_seconds(path: Path) -> float:
+    """Wall seconds the run's iterations took (summed over its calls; validation included)."""
+    rows = [json.loads(line) for line in (path / METRICS_FILE).read_text().splitlines() if line]
+    return round(sum(r.get("iteration_s", 0.0) for r in rows), 1)
+
+
 def evaluate_runs(cfg: PolicyResultsConfig) -> dict:
     from recipes.eval_policy import EvalPolicyConfig, PolicyPath
     from recipes.eval_policy import run as run_eval
     from recipes.train_policy import PolicyTrainConfig
 
     env = cli.parse_config(PolicyTrainConfig, [f"--config_path={cfg.train_config}", *cfg.train_overrides]).env
+
+    def test(path: Path, cup: str, name: str) -> dict:
+        """The final policy on the test seeds with this cup (cached next to the run)."""
+        out = path / name
+        if out.with_suffix(".json").exists():
+            report = json.loads(out.with_suffix(".json").read_text())
+        else:
+            ecfg = EvalPolicyConfig(
+                policy=PolicyPath(str(path / CHECKPOINT_DIR / POLICY_DIR)),
+                env=dataclasses.replace(env, cup=cup),
+                n_episodes=cfg.n_test_episodes,
+                seed_start=cfg.test_seed_start,
+                rows=["policy"],
+                out=str(out),
+            )
+            report = run_eval(ecfg, command="python -m recipes.policy_results (final-policy test)")
+        return _summary(report["rows"]["policy"])
+
     runs: dict[str, list[dict]] = {}
     for v in cfg.variants:
         for s in cfg.seeds:
             path = run_dir(cfg, v, s)
-            out = path / "test_eval"
-            if out.with_suffix(".json").exists():
-                report = json.loads(out.with_suffix(".json").read_text())
-            else:
-                ecfg = EvalPolicyConfig(
-                    policy=PolicyPath(str(path / CHECKPOINT_DIR / POLICY_DIR)),
-                    env=env,
-                    n_episodes=cfg.n_test_episodes,
-                    seed_start=cfg.test_seed_start,
-                    rows=["policy"],
-                    out=str(out),
-                )
-                report = run_eval(ecfg, command="python -m recipes.policy_results (final-policy test)")
             hist = history_of(path)
-            runs.setdefault(v, []).append(
-                {
-                    "seed": s,
-                    "test": {k: report["rows"]["policy"][k] for k in ("success_rate", "in_target_ml", "spilled_ml")},
-                    "best_val_success": max((h["success_rate"] for h in hist), default=float("nan")),
-                    "final_val_success": hist[-1]["success_rate"] if hist else float("nan"),
-                    "episodes_to_goal": episodes_to_reach(hist, cfg.success_goal),
-                    "history": hist,
-                }
-            )
+            row = {
+                "seed": s,
+                "test": test(path, env.cup, "test_eval"),
+                "best_val_success": max((h["success_rate"] for h in hist), default=float("nan")),
+                "final_val_success": hist[-1]["success_rate"] if hist else float("nan"),
+                "episodes_to_goal": episodes_to_reach(hist, cfg.success_goal),
+                "train_s": train_seconds(path),
+                "history": hist,
+            }
+            if has_self_bc(v) and cfg.generalization_cups:
+                row["test_other_cups"] = {c: test(path, c, f"test_eval_{c}") for c in cfg.generalization_cups}
+            runs.setdefault(v, []).append(row)
     floor_cfg = EvalPolicyConfig(
         env=env, n_episodes=cfg.n_test_episodes, seed_start=cfg.test_seed_start, rows=["random", "scripted"],
         out=str(Path(cfg.runs_dir) / "floor_ceiling"),
@@ -192,21 +231,70 @@ def _pm(values: list[float], scale: float = 100.0) -> str:
     return "n/a" if not len(v) else f"{v.mean():.1f} ± {v.std():.1f}"
 
 
-def write(cfg: PolicyResultsConfig, results: dict, argv: list[str]) -> None:
+# Where a method's numbers come from, said under every table that has it.
+METHOD_NOTES = {
+    "gaifo_": "GAIfO: reward -log(1 - D(phi(s), phi(s'))) from a discriminator trained alongside PPO on the "
+    "agent's vs the successful human demos' encoder-feature transitions (no audio).",
+    "acgd_": "ACGD: episodes start along the successful human demos where its curriculum says; its reward is "
+    "the image term only; its success signal is its own reward's (last step's image similarity >= "
+    "curriculum.success_image_sim), never the simulator's success flag.",
+}
+
+
+def method_of(variant: str) -> str:
+    return next((p for p in METHOD_FLAGS if p and variant.startswith(p)), "")
+
+
+def train_configs(cfg: PolicyResultsConfig) -> dict[str, dict]:
+    """Each variant's training config as it decides the numbers (paths, seed and output dir aside)."""
+    from recipes.train_policy import PolicyTrainConfig
+
+    out = {}
+    for v in cfg.variants:
+        flags = [f for f in train_command(cfg, v, 0)[1:] if not f.startswith("--progress")]
+        d = json.loads(json.dumps(cli.parse_config(PolicyTrainConfig, flags).computing_fields(), default=str))
+        for name in ("encoder_path", "dataset", "seed"):
+            d.pop(name)
+        out[v] = d
+    return out
+
+
+def protocol(cfg: PolicyResultsConfig) -> dict:
+    """What the JSON's numbers mean and what produced them (`markdown` reads nothing else)."""
+    return {
+        "title": cfg.title,
+        "seeds": list(cfg.seeds),
+        "n_test_episodes": cfg.n_test_episodes,
+        "test_seed_start": cfg.test_seed_start,
+        "success_goal": cfg.success_goal,
+        "generalization_cups": list(cfg.generalization_cups),
+        "train_configs": train_configs(cfg),
+    }
+
+
+def write(cfg: PolicyResultsConfig, results: dict, argv: list[str]) -> dict:
     out = Path(cfg.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    results = {"command": "python -m recipes.policy_results " + shlex.join(argv), **results}
+    results = {"command": "python -m recipes.policy_results " + shlex.join(argv), **protocol(cfg), **results}
     out.with_suffix(".json").write_text(json.dumps(results, indent=1))
+    out.with_suffix(".md").write_text(markdown(results))
+    plot_curves(results, out.with_suffix(".png"))
+    return results
+
+
+def markdown(results: dict) -> str:
+    """The table of one results JSON (a pure function of it: the committed markdown is regenerated from it)."""
     lines = [
-        "# Self-BC ablation, PourWater-v0, default cup",
+        f"# {results['title']}",
         "",
         f"`{results['command']}`",
         "",
-        f"Final policy: success on {cfg.n_test_episodes} test episodes (seeds {cfg.test_seed_start}+), mean ± std over "
-        f"training seeds {cfg.seeds}. Best: the best validation success seen during training (what the paper reports).",
+        f"Final policy: success on {results['n_test_episodes']} test episodes (seeds {results['test_seed_start']}+), "
+        f"mean ± std over training seeds {results['seeds']}. Best: the best validation success seen during training "
+        "(what the paper reports).",
         "",
-        "| variant | final success % (test) | in target ml | spilled ml | best val success % | episodes to 80 % "
-        "| paper best % |",
+        f"| variant | final success % (test) | in target ml | spilled ml | best val success % | episodes to "
+        f"{100 * results['success_goal']:.0f} % | paper best % |",
         "|---|--:|--:|--:|--:|--:|--:|",
     ]
     for v, runs in results["runs"].items():
@@ -218,12 +306,26 @@ def write(cfg: PolicyResultsConfig, results: dict, argv: list[str]) -> None:
         lines.append(
             f"| {v} | {_pm([t['success_rate'] for t in test])} | {_pm([t['in_target_ml'] for t in test], 1)} | "
             f"{_pm([t['spilled_ml'] for t in test], 1)} | {_pm([r['best_val_success'] for r in runs])} | {reach} "
-            f"| {PAPER_BEST[v]} |"
+            f"| {PAPER_BEST.get(v, '')} |"
         )
     for name, row in results["floor_ceiling"].items():
         lines.append(
             f"| {name} | {100 * row['success_rate']:.1f} | {row['in_target_ml']:.1f} | {row['spilled_ml']:.1f} | | | |"
         )
+    cups = results.get("generalization_cups") or []
+    general = {v: runs for v, runs in results["runs"].items() if all("test_other_cups" in r for r in runs)}
+    if cups and general:
+        lines += [
+            "",
+            "Generalization: the final policies of the Self-BC variants on cups training never showed, same test "
+            "seeds (paper: both new cups together):",
+            "",
+            "| variant | " + " | ".join(f"{c} success %" for c in cups) + " | paper best % |",
+            "|---|" + "--:|" * (len(cups) + 1),
+        ]
+        for v, runs in general.items():
+            cells = [_pm([r["test_other_cups"][c]["success_rate"] for r in runs]) for c in cups]
+            lines.append(f"| {v} | " + " | ".join(cells) + f" | {PAPER_GENERALIZATION.get(v, '')} |")
     if "lerobot_eval" in results:
         c = results["lerobot_eval"]
         lines += [
@@ -231,8 +333,16 @@ def write(cfg: PolicyResultsConfig, results: dict, argv: list[str]) -> None:
             f"lerobot-eval on {c['run']}: {100 * c['lerobot_eval_success_rate']:.1f} % vs ucmr-eval-policy "
             f"{100 * c['ucmr_eval_success_rate']:.1f} % ({c['episodes_agreeing']} episodes agree).",
         ]
-    out.with_suffix(".md").write_text("\n".join(lines) + "\n")
-    plot_curves(results, out.with_suffix(".png"))
+    notes = {}
+    for v in results["runs"]:
+        m = method_of(v)
+        if m in METHOD_NOTES:
+            notes[m] = METHOD_NOTES[m]
+            if m == "acgd_":
+                notes[m] += f" Here {results['train_configs'][v]['curriculum']['success_image_sim']}."
+    if notes:
+        lines += ["", *notes.values()]
+    return "\n".join(lines) + "\n"
 
 
 def plot_curves(results: dict, path: Path) -> None:
@@ -268,8 +378,7 @@ def run(cfg: PolicyResultsConfig, argv: list[str] | None = None) -> dict:
     results = evaluate_runs(cfg)
     if cfg.lerobot_eval_check:
         results["lerobot_eval"] = lerobot_eval_check(cfg, results)
-    write(cfg, results, argv)
-    return results
+    return write(cfg, results, argv)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -210,6 +210,37 @@ def score_rewards(tcfg, bank, episodes: list[dict]) -> list[dict]:
     return sorted(rows, key=lambda r: (-r["successes_among_top_10"], -(r["auc"] or 0.0)))
 
 
+def last_image_similarity(tcfg, bank, episodes: list[dict]) -> np.ndarray:
+    """Each episode's last-step image similarity to the demos under the configured reward's image term."""
+    from ucmr_policy.rewards.multimodal import MultimodalReward
+
+    reward = MultimodalReward(bank, dataclasses.replace(tcfg.reward, variant="image"))
+    feats = torch.stack([e["features"][-1] for e in episodes])
+    forms = np.stack([e["formants"][-1] for e in episodes])
+    _, parts = reward(feats, forms, np.array([len(e["features"]) for e in episodes]))
+    return parts["image_sim"].numpy()
+
+
+def own_success_signal(tcfg, bank, episodes: list[dict]) -> dict:
+    """ACGD's success signal from its own reward: "last image similarity >= threshold". The threshold
+    with the best balanced accuracy against the simulator's verdict on these *validation* episodes
+    (truth used to choose a hyperparameter, as a learning rate is chosen; ACGD never reads it)."""
+    sims = last_image_similarity(tcfg, bank, episodes)
+    success = np.array([e["success"] for e in episodes])
+    best = (-1.0, 0.0, 0.0, 0.0)
+    for threshold in np.unique(np.round(sims, 3)):
+        said = sims >= threshold
+        tpr = float(said[success].mean()) if success.any() else 0.0
+        tnr = float((~said[~success]).mean()) if (~success).any() else 0.0
+        if (tpr + tnr) / 2 > best[0]:
+            best = ((tpr + tnr) / 2, float(threshold), tpr, tnr)
+    return {
+        "threshold": best[1], "balanced_accuracy": round(best[0], 4), "true_positive_rate": round(best[2], 4),
+        "true_negative_rate": round(best[3], 4), "auc": auc(sims, success),
+        "mean_success": _mean(sims[success]), "mean_failure": _mean(sims[~success]),
+    }  # fmt: skip
+
+
 def run(cfg: RewardLandscapeConfig, argv: list[str] | None = None) -> dict:
     from recipes.train_policy import build_demo_bank, build_policy, make_vector_env
     from ucmr_policy.rl.train import PolicyTrainConfig
@@ -254,6 +285,7 @@ def run(cfg: RewardLandscapeConfig, argv: list[str] | None = None) -> dict:
         },
         "rewards": table,
         "trained_policies": trained,
+        "own_success_signal": own_success_signal(tcfg, bank, everything),
         "episodes": [
             {k: e[k] for k in ("sequence", "seed", "success", "in_target_ml", "spilled_ml")} for e in everything
         ],
@@ -290,6 +322,16 @@ def markdown(summary: dict) -> str:
             *[f"| {r['run']} | {r['successes']} | {r['mean_in_target_ml']} | {r['mean_reward']} | "
               f"{r['most_common_sequence']} ({r['most_common_count']}x) | {r['best_success_reward']} | "
               f"{r['best_failure_reward']} |" for r in summary["trained_policies"]],
+        ]  # fmt: skip
+    if summary.get("own_success_signal"):
+        o = summary["own_success_signal"]
+        lines += [
+            "", "ACGD's success signal from its own reward (last step's image similarity to the demos >= threshold),",
+            "threshold with the best balanced accuracy against the simulator's verdict on these validation episodes:",
+            "", "| threshold | balanced accuracy | true positive rate | true negative rate | AUC | mean success "
+            "| mean failure |", "|--:|--:|--:|--:|--:|--:|--:|",
+            f"| {o['threshold']} | {o['balanced_accuracy']} | {o['true_positive_rate']} | {o['true_negative_rate']} "
+            f"| {o['auc']} | {o['mean_success']} | {o['mean_failure']} |",
         ]  # fmt: skip
     return "\n".join(lines) + "\n"
 

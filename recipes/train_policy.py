@@ -24,6 +24,8 @@ import numpy as np
 import torch
 
 from ucmr_policy.constants import ENV_NAMESPACE, ENV_TASKS, EPISODE_MACRO_STEPS
+from ucmr_policy.envs.start_states import StartStateWrapper
+from ucmr_policy.rewards.gaifo import GAIfOReward
 from ucmr_policy.rewards.multimodal import DemoBank, MultimodalReward
 from ucmr_policy.rl.train import PolicyEnvConfig, PolicyTrainConfig, PolicyTrainer
 
@@ -116,6 +118,19 @@ def build_reward(cfg: PolicyTrainConfig, policy) -> MultimodalReward:
     return MultimodalReward(build_demo_bank(cfg, policy), cfg.reward)
 
 
+def build_method(cfg: PolicyTrainConfig, bank: DemoBank) -> dict:
+    """What the baseline methods add to the trainer: GAIfO's discriminator, ACGD's demo start states."""
+    if cfg.method == "gaifo":
+        return {"gaifo": GAIfOReward(bank.image_features, cfg.gaifo, seed=cfg.seed)}
+    if cfg.method == "acgd":
+        from data_tools.policy_data import load_demo_start_states
+
+        states = load_demo_start_states(cfg.dataset.root, cfg.dataset.repo_id)
+        logger.info("ACGD starts along %d successful demos (%d frames)", len(states), sum(map(len, states)))
+        return {"demo_states": states}
+    return {}
+
+
 def check_inputs(cfg: PolicyTrainConfig) -> None:
     problems = []
     if not cfg.encoder_path:
@@ -133,8 +148,17 @@ def train(cfg: PolicyTrainConfig, wrappers=()) -> dict:
     torch.set_num_threads(1)
     torch.manual_seed(cfg.seed)  # the actor's and critic's initial weights
     policy = build_policy(cfg.encoder_path)
-    reward = build_reward(cfg, policy)
-    trainer = PolicyTrainer(cfg, policy, reward, lambda: make_vector_env(cfg.env, cfg.max_steps, wrappers=wrappers))
+    bank = build_demo_bank(cfg, policy)
+    extra = build_method(cfg, bank)
+    if cfg.method == "acgd":
+        wrappers = (*wrappers, StartStateWrapper)
+    trainer = PolicyTrainer(
+        cfg,
+        policy,
+        MultimodalReward(bank, cfg.reward),
+        lambda: make_vector_env(cfg.env, cfg.max_steps, wrappers=wrappers),
+        **extra,
+    )
     result = trainer.run()
     logger.info("%s", json.dumps({k: v for k, v in result.items() if k != "history"}))
     return result

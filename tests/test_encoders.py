@@ -96,6 +96,12 @@ def test_mixup_blend_weights_and_reproducible():
     assert torch.allclose(a[:, :, 24:30], expected[:, :, 24:30], atol=1e-6)  # 0.6 * task where aux is empty
 
 
+def test_mixup_mode_none_passes_the_task_images_through_without_any_pool():
+    task, performer, _, aux, aux_perf = _task_and_aux()
+    out = TaskPerformerMixup(aux[:0], aux_perf[:0], MixupConfig(mode="none"))(task, performer)
+    assert torch.equal(out, task.float() / 255)
+
+
 def test_mixup_missing_pool_names_the_performer():
     task, performer, _, aux, aux_perf = _task_and_aux()
     only_humans = TaskPerformerMixup(aux[:4], aux_perf[:4])

@@ -28,6 +28,7 @@ from recipes.eval_policy import run as run_eval
 from ucmr_policy.constants import EPISODE_MACRO_STEPS, TRUTH_INFO_KEYS
 from ucmr_policy.encoders import make_encoder
 from ucmr_policy.policies.ucmr import UCMRPolicy
+from ucmr_policy.rl.acgd import CurriculumConfig
 from ucmr_policy.rl.rollout import collect_episodes, images_of
 from ucmr_policy.rl.self_bc import SelfBCConfig
 from ucmr_policy.rl.train import (
@@ -106,6 +107,39 @@ def test_training_stopped_and_resumed_ends_with_the_same_weights(encoder_dir, de
     assert [m["lr"] for m in metrics] == [resumed.ppo.lr, resumed.ppo.lr / 2]  # CleanRL's anneal, resumed too
     assert "self_bc_loss" in metrics[-1] or "self_bc_loss" in metrics[0]  # Self-BC trained at least once
     assert "val_success_rate" in metrics[0]
+
+
+@pytest.mark.parametrize("method", ["gaifo", "acgd"])
+def test_a_baseline_run_stopped_and_resumed_ends_with_the_same_weights(
+    method, encoder_dir, demos, tmp_path, one_torch_thread
+):
+    """GAIfO's discriminator and ACGD's curriculum (difficulty, outcomes, start sampler) resume too."""
+    kw = dict(method=method, curriculum=CurriculumConfig(window=2, success_image_sim=-1.0))
+    train_policy.train(tiny_config(encoder_dir, demos, tmp_path / "straight", **kw))
+    resumed = tiny_config(encoder_dir, demos, tmp_path / "resumed", stop_after_iterations=1, **kw)
+    train_policy.train(resumed)
+    train_policy.train(dataclasses.replace(resumed, stop_after_iterations=None))
+    a, b = final_state(tmp_path / "straight"), final_state(tmp_path / "resumed")
+    assert_same_state(a, b)
+    state = [json.loads((tmp_path / d / CHECKPOINT_DIR / "state.json").read_text()) for d in ("straight", "resumed")]
+    assert state[0] == state[1]
+    metrics = [json.loads(line) for line in (tmp_path / "resumed" / "metrics.jsonl").read_text().splitlines()]
+    multimodal = [0.5 * m["audio_sim_mean"] + 0.5 * m["image_sim_mean"] for m in metrics]
+    if method == "gaifo":
+        assert any(k.startswith("gaifo.") for k in a) and "disc_loss" in metrics[0]
+        # the policy was paid by the discriminator, not by the multimodal reward it still logs
+        assert not np.allclose([m["reward_mean"] for m in metrics], multimodal)
+    else:
+        assert state[0]["curriculum"]["difficulty"] > 0  # every own-reward "success" raised it
+        assert metrics[0]["demo_start_share"] == 1.0  # at difficulty 0 with no regular successes yet
+        assert np.allclose([m["reward_mean"] for m in metrics], multimodal, atol=1e-5)
+
+
+def test_the_multimodal_method_is_paid_what_its_reward_logs(encoder_dir, demos, tmp_path, one_torch_thread):
+    """The control for the GAIfO check above: without a discriminator, reward = 0.5 audio + 0.5 image."""
+    train_policy.train(tiny_config(encoder_dir, demos, tmp_path / "run", episodes=4))
+    m = json.loads((tmp_path / "run" / "metrics.jsonl").read_text().splitlines()[0])
+    assert m["reward_mean"] == pytest.approx(0.5 * m["audio_sim_mean"] + 0.5 * m["image_sim_mean"], abs=1e-5)
 
 
 class WithoutTruth(gym.Wrapper):

@@ -38,3 +38,24 @@ def test_start_states_must_be_one_per_env_and_pour_states():
     with pytest.raises(ValueError, match="PourState or None"):
         set_start_states(envs, [None, {"tool_pos": (0, 0, 0)}])
     envs.close()
+
+
+def test_a_start_with_elapsed_steps_has_only_the_rest_of_the_episode_left():
+    envs = gym.vector.SyncVectorEnv(
+        [lambda: StartStateWrapper(PouringEnv(image_size=16, max_episode_steps=4)) for _ in range(2)],
+        autoreset_mode=AutoresetMode.SAME_STEP,
+    )
+    probe = PouringEnv(image_size=16)
+    probe.reset(seed=0)
+    set_start_states(envs, [probe.pour_state(), None], elapsed_steps=[3, 0])
+    envs.reset(seed=[1, 2])
+    _, _, _, trunc, _ = envs.step(np.array([0, 0]))
+    assert trunc.tolist() == [True, False]  # 3 of 4 steps counted as taken: one step left
+    for _ in range(3):
+        _, _, _, trunc, _ = envs.step(np.array([0, 0]))
+    assert trunc.tolist() == [False, True]  # the autoreset started env 0 at step 0 again
+    with pytest.raises(ValueError, match="only go with a start state"):
+        set_start_states(envs, [None, None], elapsed_steps=[1, 0])
+    with pytest.raises(ValueError, match="elapsed_steps must be an int in"):
+        PouringEnv(image_size=16, max_episode_steps=4).reset(seed=0, options={"elapsed_steps": 4})
+    envs.close()

@@ -12,6 +12,8 @@ Two operators (`MixupConfig.mode`):
     that performer's pool, i.e. the empty scene) are laid over the task image with weight 1 - lam.
     The task keeps full contrast outside the other performer's silhouette; use it when the aux
     images are shot from the task camera with a static scene.
+  * "none": the raw task images, unmixed: for a baseline encoder trained on the same frames without
+    the mixup (the offline stand-in for a generic pretrained network).
 """
 
 from __future__ import annotations
@@ -22,17 +24,19 @@ import torch
 
 from ucmr_policy.constants import HUMAN, PERFORMER_NAMES, ROBOT
 
+MIXUP_MODES = ("blend", "composite", "none")
+
 
 @dataclass
 class MixupConfig:
-    mode: str = "blend"  # "blend" | "composite"
+    mode: str = "blend"  # "blend" | "composite" | "none"
     task_weight_min: float = 0.5  # lam range for the task image; the brief's [0.5, 0.7]
     task_weight_max: float = 0.7
     composite_threshold: float = 0.08  # |aux - background| (in [0, 1]) above which a pixel is "performer"
 
     def __post_init__(self):
-        if self.mode not in ("blend", "composite"):
-            raise ValueError(f"mixup.mode must be 'blend' or 'composite', got {self.mode!r}")
+        if self.mode not in MIXUP_MODES:
+            raise ValueError(f"mixup.mode must be one of {MIXUP_MODES}, got {self.mode!r}")
         if not 0.5 <= self.task_weight_min <= self.task_weight_max <= 1.0:
             raise ValueError("need 0.5 <= mixup.task_weight_min <= mixup.task_weight_max <= 1")
 
@@ -57,6 +61,8 @@ class TaskPerformerMixup:
 
     def check_pools(self, performers: torch.Tensor) -> None:
         """Raise if a performer present in `performers` has no partner pool to mix with."""
+        if self.cfg.mode == "none":
+            return
         for p in torch.unique(torch.as_tensor(performers)).tolist():
             if p not in PERFORMER_NAMES:
                 raise ValueError(f"performer tag {p} is not one of {PERFORMER_NAMES}")
@@ -75,6 +81,8 @@ class TaskPerformerMixup:
 
         The pools must be on the images' device (see `to`); `generator` makes the draw reproducible.
         """
+        if self.cfg.mode == "none":
+            return images.float() / 255.0
         self.check_pools(performer)
         device = images.device
         performer = performer.to(device)

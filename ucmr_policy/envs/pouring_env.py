@@ -60,7 +60,7 @@ from ucmr_policy.envs.specs import MATERIALS, CupSpec, SourceSpec, resolve_cup, 
 from ucmr_policy.physics import air_column_m, fill_height_m
 
 MODES = ("pour", "wave")  # holding the container, or empty-handed (auxiliary images)
-RESET_OPTIONS = ("performer", "mode", "target_fraction", "start_pos", "start_state")
+RESET_OPTIONS = ("performer", "mode", "target_fraction", "start_pos", "start_state", "elapsed_steps")
 # lerobot-eval marks each new rollout with this reset option; it means nothing to the simulator.
 IGNORED_RESET_OPTIONS = ("lerobot_new_rollout",)
 
@@ -320,6 +320,14 @@ class PouringEnv(gym.Env):
         else:
             self.tool_pos = np.clip(np.asarray(state.tool_pos, float), ws.low, ws.high)
             self.tool_tilt = min(max(float(state.tool_tilt_rad), ws.tilt_low), ws.tilt_high)
+        elapsed = options.get("elapsed_steps", 0)
+        if (
+            isinstance(elapsed, bool)
+            or not isinstance(elapsed, (int, np.integer))
+            or not (0 <= elapsed < self._max_episode_steps)
+        ):
+            raise ValueError(f"elapsed_steps must be an int in [0, {self._max_episode_steps}), got {elapsed!r}")
+        self.steps = int(elapsed)  # a start mid-pour (ACGD) has only the episode's remaining steps left
         self._place_performers()
         lip, _, tilt = self._lip_pose()
         initial_ml = self.task.initial_ml if self.mode == "pour" else 0.0  # empty-handed: nothing to pour

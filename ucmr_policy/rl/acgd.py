@@ -31,6 +31,9 @@ class CurriculumConfig:
     raise_above: float = 0.6
     lower_below: float = 0.4
     initial_difficulty: float = 0.0
+    # What the learner counts as a success: its last step's image similarity to the demos (cosine of
+    # encoder features, the reward's image term) at least this. Chosen on validation seeds.
+    success_image_sim: float = 0.9
 
     def problems(self) -> list[str]:
         out = []
@@ -46,6 +49,8 @@ class CurriculumConfig:
             )
         if not 0 <= self.initial_difficulty <= 1:
             out.append(f"curriculum.initial_difficulty must be in [0, 1], got {self.initial_difficulty}")
+        if not -1 <= self.success_image_sim <= 1:
+            out.append(f"curriculum.success_image_sim must be a cosine in [-1, 1], got {self.success_image_sim}")
         return out
 
 

@@ -36,6 +36,7 @@ class EpisodeBatch:
     """(T, N) tensors of one rollout; `valid` masks the steps after an env's episode ended."""
 
     features: torch.Tensor  # (T, N, D) features of the observation the action was chosen on
+    next_features: torch.Tensor  # (T, N, D) features of what the robot saw after the action (GAIfO's s')
     actions: torch.Tensor  # (T, N) long
     logprobs: torch.Tensor
     values: torch.Tensor
@@ -90,32 +91,41 @@ def collect_episodes(
     seeds: list[int],
     max_steps: int,
     generator: torch.Generator,
+    start_steps: np.ndarray | None = None,
 ) -> EpisodeBatch:
     """Run one episode per env, sampling actions from `policy`; reward each step with `reward_fn`.
 
     `policy` needs `features(images)`, `distribution(features)` and `value(features, elapsed)`;
-    `reward_fn(features_after, audio_after, step_number)` returns (rewards, parts).
+    `reward_fn(features_after, audio_after, step_number)` returns (rewards, parts). `start_steps`
+    (per env, default 0) are the steps an episode starts at: an ACGD start mid-demo begins at step k
+    of the episode (the env was reset with `elapsed_steps=k`), so its clock and step numbers do too.
     """
     n = envs.num_envs
     if len(seeds) != n:
         raise ValueError(f"need one seed per env ({n}), got {len(seeds)}")
+    start = np.zeros(n, int) if start_steps is None else np.asarray(start_steps, int)
+    if start.shape != (n,) or start.min() < 0 or start.max() >= max_steps:
+        raise ValueError(f"start_steps must be one step in [0, {max_steps}) per env, got {start.tolist()}")
     obs, _ = envs.reset(seed=list(seeds))
     features = policy.features(images_of(obs))
-    rows: dict[str, list[torch.Tensor]] = {k: [] for k in ("features", "actions", "logprobs", "values")}
+    rows: dict[str, list[torch.Tensor]] = {
+        k: [] for k in ("features", "next_features", "actions", "logprobs", "values")
+    }
     dones, valid, elapsed, pending = [], [], [], []
     alive = np.ones(n, bool)
     with torch.no_grad(), ThreadPoolExecutor(max_workers=1) as rewarder:
         for t in range(max_steps):
             dist = policy.distribution(features)
             actions = torch.multinomial(dist.probs, 1, generator=generator).squeeze(-1)
-            clock = torch.full((n,), t / max_steps)
+            clock = torch.as_tensor((start + t) / max_steps, dtype=torch.float32)
             values = policy.value(features, clock)
             next_obs, _, terminated, truncated, info = envs.step(env_actions(envs, actions))
             done = np.asarray(terminated) | np.asarray(truncated)
             images_after, audio_after = final_view(next_obs, info, done)
             features_after = policy.features(images_after)
-            pending.append(rewarder.submit(reward_fn, features_after, audio_after, np.full(n, t + 1)))
+            pending.append(rewarder.submit(reward_fn, features_after, audio_after, start + t + 1))
             rows["features"].append(features)
+            rows["next_features"].append(features_after)
             rows["actions"].append(actions)
             rows["logprobs"].append(dist.log_prob(actions))
             rows["values"].append(values)

@@ -1,5 +1,16 @@
 """Self-BC PPO training of the UCMR policy with the multimodal reward (paper Alg. 1), resumable.
 
+`method` picks what the learner is given beside PPO (+ Self-BC when enabled), for Table II:
+  * "ucmr": the configured multimodal reward (Eq. 4), episodes from the env's normal start;
+  * "gaifo": the reward is GAIfO's discriminator on (phi(s), phi(s')) of each step, trained a few
+    steps per iteration on that iteration's agent transitions (`ucmr_policy.rewards.gaifo`); the
+    configured reward is still computed, for logging only (what it would have paid);
+  * "acgd": the configured reward (the paper gives ACGD image representations only: variant "image"),
+    and each episode starts where the curriculum says (`ucmr_policy.rl.acgd`): from a state along a
+    successful human demo, reset with the steps that moment stands for already taken, or from the
+    normal start. Its success signal is its own reward's: the last step's image similarity to the
+    demos reaching `curriculum.success_image_sim` (never the simulator's success flag).
+
 One iteration: `rounds_per_iteration` whole-episode rollouts of `env.num_envs` episodes each (every
 episode from its own seed, `1_000_000 * (seed + 1) + episode number`), GAE, one PPO update, the steps
 offered to the Self-BC pool, a Self-BC phase when the pool is ready, a validation evaluation every
@@ -26,8 +37,11 @@ import torch
 from tqdm.auto import tqdm
 
 from ucmr_policy.constants import DEFAULT_CUP, DEFAULT_SAMPLE_RATE, EPISODE_MACRO_STEPS, TASK_NAMES
+from ucmr_policy.envs.start_states import set_start_states
+from ucmr_policy.rewards.gaifo import GAIfOConfig, GAIfOReward
 from ucmr_policy.rewards.multimodal import MultimodalReward, MultimodalRewardConfig, step_formants
 from ucmr_policy.rl import checkpoint as ckpt
+from ucmr_policy.rl.acgd import Curriculum, CurriculumConfig
 from ucmr_policy.rl.evaluate import evaluate, evaluate_without_truth, greedy_actions, random_actions, summarise
 from ucmr_policy.rl.ppo import PPOBatch, PPOConfig, annealed_lr, clocked, compute_gae, ppo_update
 from ucmr_policy.rl.rollout import EpisodeBatch, collect_episodes, images_of
@@ -37,6 +51,8 @@ logger = logging.getLogger(__name__)
 TRAIN_SEED_BASE = 1_000_000
 WARMUP_SEED_BASE = 900_000  # random-action episodes whose frames set the feature standardisation
 VECTOR_KINDS = ("sync", "async")
+METHODS = ("ucmr", "gaifo", "acgd")
+START_SEED_OFFSET = 7_919  # the curriculum's start sampler: its own stream, apart from the policy's
 CHECKPOINT_DIR = "checkpoint"
 POLICY_DIR = "policy"  # inside the checkpoint: a LeRobot pretrained-policy folder
 METRICS_FILE = "metrics.jsonl"
@@ -45,7 +61,20 @@ CONFIG_FILE = "train_config.json"
 RESUME_FREE_FIELDS = ("progress", "tensorboard", "stop_after_iterations", "output_dir")
 # Fields added after runs were saved, with the value that means what those runs did: a run saved
 # without the field resumes under that value (and is refused under another).
-ADDED_FIELDS = {("ppo", "anneal_lr"): False}
+ADDED_FIELDS = {("ppo", "anneal_lr"): False, ("method",): "ucmr"}
+# A method's own section, recorded (and compared on resume) only for runs of that method.
+METHOD_SECTIONS = {"gaifo": "gaifo", "acgd": "curriculum"}
+
+
+def with_added_fields(saved: dict) -> dict:
+    """A saved run config with every later-added field set to the value that means what the run did."""
+    out = json.loads(json.dumps(saved))
+    for path, value in ADDED_FIELDS.items():
+        node = out
+        for key in path[:-1]:
+            node = node.setdefault(key, {})
+        node.setdefault(path[-1], json.loads(json.dumps(value)))
+    return out
 
 
 @dataclass
@@ -82,6 +111,9 @@ class PolicyTrainConfig:
     reward: MultimodalRewardConfig = field(default_factory=MultimodalRewardConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
     self_bc: SelfBCConfig = field(default_factory=SelfBCConfig)
+    method: str = "ucmr"  # "gaifo" / "acgd": the Table II baselines (see the module docstring)
+    gaifo: GAIfOConfig = field(default_factory=GAIfOConfig)
+    curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
     episodes: int = 10_000  # paper §4.2: 10,000 training episodes
     rounds_per_iteration: int = 2  # episodes per PPO update = env.num_envs * rounds_per_iteration
     max_steps: int = EPISODE_MACRO_STEPS  # paper §4.1.3: at most 10 macro actions
@@ -97,6 +129,16 @@ class PolicyTrainConfig:
 
     def __post_init__(self) -> None:
         problems = [*self.ppo.problems(), *self.self_bc.problems(), *self.reward.problems()]
+        if self.method not in METHODS:
+            problems.append(f"method must be one of {METHODS}, got {self.method!r}")
+        if self.method == "gaifo":
+            problems += self.gaifo.problems()
+            if self.gaifo.episode_steps != self.max_steps:
+                problems.append(
+                    f"gaifo.episode_steps ({self.gaifo.episode_steps}) must equal max_steps ({self.max_steps})"
+                )
+        if self.method == "acgd":
+            problems += self.curriculum.problems()
         if self.env.task not in TASK_NAMES:
             problems.append(f"env.task must be one of {TASK_NAMES}, got {self.env.task!r}")
         if self.env.vector not in VECTOR_KINDS:
@@ -130,10 +172,22 @@ class PolicyTrainConfig:
         d = dataclasses.asdict(self)
         for name in RESUME_FREE_FIELDS:
             d.pop(name)
+        for method, section in METHOD_SECTIONS.items():
+            if self.method != method:
+                d.pop(section)
         return d
 
 
-STEP_FIELDS = ("features", "actions", "logprobs", "values", "rewards", "dones", "elapsed")  # (T, N) each
+STEP_FIELDS = (
+    "features",
+    "next_features",
+    "actions",
+    "logprobs",
+    "values",
+    "rewards",
+    "dones",
+    "elapsed",
+)  # (T, N) each
 
 
 def _cat_rollouts(parts: list[EpisodeBatch]) -> EpisodeBatch:
@@ -166,13 +220,31 @@ def _pad_steps(batch: EpisodeBatch, steps: int) -> EpisodeBatch:
 class PolicyTrainer:
     """Alg. 1 around a `UCMRPolicy`, a `MultimodalReward` and a vector-env factory."""
 
-    def __init__(self, cfg: PolicyTrainConfig, policy, reward: MultimodalReward, make_envs: Callable[[], object]):
+    def __init__(
+        self,
+        cfg: PolicyTrainConfig,
+        policy,
+        reward: MultimodalReward,
+        make_envs: Callable[[], object],
+        gaifo: GAIfOReward | None = None,
+        demo_states: list[list] | None = None,
+    ):
+        """`gaifo` (method "gaifo") is the discriminator reward; `demo_states` (method "acgd") the
+        `PourState` of every frame of each successful demo, where the curriculum's starts come from
+        (the envs must then be `StartStateWrapper`s)."""
         if reward.feature_dim != policy.config.encoder_feature_dim:
             raise ValueError(
                 f"the reward's demo features are {reward.feature_dim}-d but the policy's encoder gives "
                 f"{policy.config.encoder_feature_dim}-d"
             )
+        if (cfg.method == "gaifo") != (gaifo is not None):
+            raise ValueError(f"method {cfg.method!r}: a GAIfO reward goes with method 'gaifo' and only with it")
+        if (cfg.method == "acgd") != bool(demo_states):
+            raise ValueError(f"method {cfg.method!r}: demo start states go with method 'acgd' and only with it")
         self.cfg, self.policy, self.reward, self.make_envs = cfg, policy, reward, make_envs
+        self.gaifo, self.demo_states = gaifo, demo_states
+        self.curriculum = Curriculum(cfg.curriculum) if cfg.method == "acgd" else None
+        self.start_rng = np.random.default_rng(cfg.seed + START_SEED_OFFSET)
         self.out = Path(cfg.output_dir)
         self.generator = torch.Generator().manual_seed(cfg.seed)
         self.optimizer = torch.optim.Adam(policy.get_optim_params(), lr=cfg.ppo.lr, eps=cfg.ppo.adam_eps)
@@ -209,13 +281,26 @@ class PolicyTrainer:
 
     def iterate(self, envs) -> dict:
         cfg, t0 = self.cfg, time.perf_counter()
-        rounds = []
+        rounds, starts = [], []
         for r in range(cfg.rounds_per_iteration):
             first = TRAIN_SEED_BASE * (cfg.seed + 1) + self.episodes_done + r * cfg.env.num_envs
             seeds = list(range(first, first + cfg.env.num_envs))
-            rounds.append(collect_episodes(envs, self.policy, self._reward, seeds, cfg.max_steps, self.generator))
+            start_steps, from_demo = self._curriculum_starts(envs)
+            rounds.append(
+                collect_episodes(envs, self.policy, self._reward, seeds, cfg.max_steps, self.generator, start_steps)
+            )
+            starts.append(from_demo)
         batch = _cat_rollouts([_pad_steps(b, cfg.max_steps) for b in rounds])
         rollout_s = time.perf_counter() - t0
+        method_stats = {}
+        if self.gaifo is not None:
+            # Rewarded by the discriminator as it stood during the rollout, then trained on it.
+            t, n = batch.valid.shape
+            before_after = batch.features.flatten(0, 1), batch.next_features.flatten(0, 1)
+            batch.rewards = self.gaifo.reward(*before_after).view(t, n)
+            method_stats.update(self.gaifo.update(batch.flat("features"), batch.flat("next_features")))
+        if self.curriculum is not None:
+            method_stats.update(self._record_outcomes(batch, np.concatenate(starts)))
 
         rewards = batch.rewards * batch.valid
         values = batch.values * batch.valid
@@ -244,7 +329,10 @@ class PolicyTrainer:
         self.iteration += 1
         if self.pool.ready(self.episodes_done):
             stats.update(self.pool.train(self.policy.actor, self.generator))
+        if self.curriculum is not None:
+            method_stats["difficulty"] = self.curriculum.update()
         self.policy.eval()
+        stats.update(method_stats)
         stats.update(
             episodes=self.episodes_done,
             env_steps=int(batch.valid.sum()),
@@ -261,6 +349,37 @@ class PolicyTrainer:
         if cfg.eval.episodes and (before // cfg.eval.every_episodes != self.episodes_done // cfg.eval.every_episodes):
             stats.update(self.validate(envs))
         return stats
+
+    def _curriculum_starts(self, envs) -> tuple[np.ndarray | None, np.ndarray]:
+        """ACGD: per env a demo state (and the steps it stands for) or the normal start; else all normal."""
+        n, k_max = self.cfg.env.num_envs, self.cfg.max_steps
+        if self.curriculum is None:
+            return None, np.zeros(n, bool)
+        states, steps = [], []
+        for _ in range(n):
+            fraction = self.curriculum.sample_start(self.start_rng)
+            if fraction is None:
+                states.append(None)
+                steps.append(0)
+                continue
+            demo = self.demo_states[int(self.start_rng.integers(len(self.demo_states)))]
+            states.append(demo[int(round(fraction * (len(demo) - 1)))])
+            steps.append(min(int(round(fraction * k_max)), k_max - 1))
+        set_start_states(envs, states, steps)
+        return np.asarray(steps), np.asarray([s is not None for s in states])
+
+    def _record_outcomes(self, batch: EpisodeBatch, from_demo: np.ndarray) -> dict:
+        """ACGD's success signal, from its own reward: the last step's image similarity to the demos."""
+        last = (batch.dones > 0).float().argmax(0)  # the step each episode ended on
+        sims = batch.parts["image_sim"][last, torch.arange(batch.num_episodes)].numpy()
+        success = sims >= self.cfg.curriculum.success_image_sim
+        for demo, ok in zip(from_demo, success, strict=True):
+            self.curriculum.record(bool(demo), bool(ok))
+        return {
+            "demo_start_share": float(from_demo.mean()),
+            "own_success_demo_starts": float(success[from_demo].mean()) if from_demo.any() else float("nan"),
+            "own_success_normal_starts": float(success[~from_demo].mean()) if (~from_demo).any() else float("nan"),
+        }
 
     def warmup_features(self, envs) -> torch.Tensor:
         """Encoder features of every frame of `warmup_episodes` uniformly random episodes."""
@@ -295,9 +414,7 @@ class PolicyTrainer:
         cfg_path = self.out / CONFIG_FILE
         now = json.loads(json.dumps(self.cfg.computing_fields(), default=str))
         if cfg_path.exists():
-            before = json.loads(cfg_path.read_text())
-            for (section, name), value in ADDED_FIELDS.items():
-                before.get(section, {}).setdefault(name, value)
+            before = with_added_fields(json.loads(cfg_path.read_text()))
             changed = sorted(k for k in set(before) | set(now) if before.get(k) != now.get(k))
             if changed:
                 raise ValueError(
@@ -335,7 +452,16 @@ class PolicyTrainer:
             **self.pool.state_tensors(),
             "generator": ckpt.generator_state(self.generator),
         }
-        scalars = {
+        scalars = {}
+        if self.gaifo is not None:
+            disc_tensors, scalars["gaifo_optimizer"] = ckpt.optimizer_to_state(self.gaifo.optimizer, "gaifo_optimizer")
+            tensors.update(disc_tensors)
+            tensors.update({f"gaifo.{k}": v for k, v in self.gaifo.discriminator.state_dict().items()})
+            tensors["gaifo_generator"] = ckpt.generator_state(self.gaifo.generator)
+        if self.curriculum is not None:
+            scalars["curriculum"] = self.curriculum.state_dict()
+            scalars["start_rng"] = self.start_rng.bit_generator.state
+        scalars |= {
             "iteration": self.iteration,
             "episodes_done": self.episodes_done,
             "optimizer": opt_scalars,
@@ -356,4 +482,12 @@ class PolicyTrainer:
         ckpt.restore_generator(self.generator, tensors["generator"])
         self.iteration, self.episodes_done = int(scalars["iteration"]), int(scalars["episodes_done"])
         self.history = list(scalars["history"])
+        if self.gaifo is not None:
+            disc = {k[len("gaifo.") :]: v for k, v in tensors.items() if k.startswith("gaifo.")}
+            self.gaifo.discriminator.load_state_dict(disc, strict=True)
+            ckpt.optimizer_from_state(self.gaifo.optimizer, tensors, scalars["gaifo_optimizer"], "gaifo_optimizer")
+            ckpt.restore_generator(self.gaifo.generator, tensors["gaifo_generator"])
+        if self.curriculum is not None:
+            self.curriculum.load_state_dict(scalars["curriculum"])
+            self.start_rng.bit_generator.state = scalars["start_rng"]
         logger.info("resumed %s at iteration %d (%d episodes)", self.out, self.iteration, self.episodes_done)

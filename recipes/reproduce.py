@@ -1,0 +1,320 @@
+"""Every policy table of the UCMR paper at one scale, from one command, resumable.
+
+    ucmr-reproduce --scale cpu                       # all parts at CPU scale
+    ucmr-reproduce --scale cpu --only '[table2_gaifo, table2_acgd]'
+    ucmr-reproduce --scale paper --encoder_path ... --dataset_root ...   # reuse what exists
+
+Protocol. A *part* is one `recipes.policy_results` experiment (a few variants x the seeds, on one
+encoder) sized to run in <= 2 h on 2 cores at CPU scale; a table is assembled from its parts' JSON.
+Each part's JSON records what decides its numbers (`fingerprint`: the data and encoder configs, every
+variant's training config, the seeds and the test protocol). A part whose JSON under `--results_dir`
+has the current fingerprint is skipped; any other part runs what is missing (every training run
+resumes after a kill) and writes its JSON, markdown and curve as soon as it finishes: commit them
+then. The dataset and the encoders are built (`data_<scale>.yaml`, `encoder_<scale>.yaml`,
+`encoder_generic_<scale>.yaml`) only when a part that is run needs them, unless given.
+
+Encoders: "ucmr" (the paper's), and "generic", what the paper calls "pretrained ResNet50": ImageNet
+weights cannot be fetched here, so it is the offline stand-in of `encoder_generic_<scale>.yaml` (the
+same network trained with SimSiam on the raw frames: no mixup, no audio labels); each table says so.
+After the parts, `results/table2_<scale>_water.md` is rebuilt from whatever part JSON exists.
+"""
+
+from __future__ import annotations
+
+from data_tools import cli
+
+# isort: split
+
+import json
+import shlex
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from recipes import policy_results
+
+SCALES = ("cpu", "paper")
+TASK = "water"
+OTHER_CUPS = ["blue_tall", "green_wide"]  # the generalization test (Table II)
+ENCODER_LABELS = {
+    "ucmr": "UCMR",
+    "generic": "generic stand-in for pretrained ResNet50 (SimSiam on unmixed frames, no audio labels)",
+}
+
+
+@dataclass(frozen=True)
+class Part:
+    name: str
+    variants: tuple[str, ...]
+    encoder: str = "ucmr"
+    title: str = ""
+    other_cups: bool = False
+
+    def out(self, results_dir: str, scale: str) -> Path:
+        # "ours" on the UCMR encoder is the policy result itself (results/policy_<scale>_water)
+        stem = f"policy_{scale}_{TASK}" if self.name == "table2_ours" else f"{self.name}_{scale}_{TASK}"
+        return Path(results_dir) / stem
+
+
+PARTS = {
+    p.name: p
+    for p in (
+        Part("table2_ours", ("self_bc", "no_self_bc"), title="Table II, ours: Self-BC ablation", other_cups=True),
+        Part("table2_acgd", ("acgd_self_bc", "acgd_no_self_bc"), title="Table II, ACGD", other_cups=True),
+        Part("table2_gaifo", ("gaifo_self_bc", "gaifo_no_self_bc"), title="Table II, GAIfO", other_cups=True),
+        Part("table2_generic_ours", ("self_bc", "no_self_bc"), "generic", "Table II, ours on the generic encoder"),
+        Part("table2_generic_acgd", ("acgd_self_bc", "acgd_no_self_bc"), "generic", "Table II, ACGD, generic encoder"),
+        Part("table2_generic_gaifo", ("gaifo_self_bc", "gaifo_no_self_bc"), "generic", "Table II, GAIfO, generic"),
+    )
+}
+
+
+@dataclass
+class ReproduceConfig:
+    scale: str = "cpu"
+    only: list[str] = field(default_factory=list)  # part names (default: all)
+    work_dir: str | None = None  # datasets, encoders and runs (default outputs/reproduce/<scale>)
+    results_dir: str = "results"
+    dataset_root: str | None = None  # an existing water dataset (skips collection)
+    encoder_path: str | None = None  # an existing UCMR encoder (skips its training)
+    generic_encoder_path: str | None = None
+    parallel: int = 2
+    dry_run: bool = False  # say what is up to date and what would run, run nothing
+
+    def __post_init__(self) -> None:
+        problems = []
+        if self.scale not in SCALES:
+            problems.append(f"scale must be one of {SCALES}, got {self.scale!r}")
+        unknown = [p for p in self.only if p not in PARTS]
+        if unknown:
+            problems.append(f"unknown part(s) {unknown}; parts: {list(PARTS)}")
+        if self.parallel < 1:
+            problems.append(f"parallel must be >= 1, got {self.parallel}")
+        if problems:
+            raise ValueError("; ".join(problems))
+
+    @property
+    def work(self) -> Path:
+        return Path(self.work_dir or f"outputs/reproduce/{self.scale}")
+
+
+def config_file(kind: str, scale: str) -> Path:
+    return Path("recipes/configs") / f"{kind}_{scale}.yaml"
+
+
+def data_config(scale: str) -> dict:
+    from data_tools.collect import CollectConfig
+
+    cfg = cli.parse_config(CollectConfig, [f"--config_path={config_file('data', scale)}", f"--tasks=[{TASK}]"])
+    return _plain(cfg, drop=("root", "progress"))
+
+
+def encoder_config(encoder: str, scale: str) -> dict:
+    from recipes.train_encoder import TrainEncoderConfig
+
+    kind = "encoder" if encoder == "ucmr" else "encoder_generic"
+    cfg = cli.parse_config(TrainEncoderConfig, [f"--config_path={config_file(kind, scale)}"])
+    return _plain(cfg, drop=("output_dir", "dataset", "progress", "resume", "num_threads", "cpu"))
+
+
+def _plain(cfg, drop: tuple[str, ...]) -> dict:
+    import dataclasses
+
+    d = json.loads(json.dumps(dataclasses.asdict(cfg), default=str))
+    for name in drop:
+        d.pop(name, None)
+    return d
+
+
+def results_config(cfg: ReproduceConfig, part: Part, encoder_path: str, dataset_root: str):
+    return policy_results.PolicyResultsConfig(
+        train_config=str(config_file("policy", cfg.scale)),
+        encoder_path=encoder_path,
+        dataset_root=dataset_root,
+        variants=list(part.variants),
+        runs_dir=str(cfg.work / f"runs_{part.encoder}"),
+        parallel=cfg.parallel,
+        lerobot_eval_check=part.name == "table2_ours",
+        generalization_cups=OTHER_CUPS if part.other_cups else [],
+        out=str(part.out(cfg.results_dir, cfg.scale)),
+        title=f"{part.title}, PourWater-v0 ({cfg.scale} scale; encoder: {ENCODER_LABELS[part.encoder]})",
+    )
+
+
+def fingerprint(cfg: ReproduceConfig, part: Part) -> dict:
+    """What decides a part's numbers; needs no dataset or encoder on disk (they follow from configs)."""
+    rc = results_config(cfg, part, encoder_path="-", dataset_root="-")
+    return {
+        "data_config": data_config(cfg.scale),
+        "encoder": part.encoder,
+        "encoder_config": encoder_config(part.encoder, cfg.scale),
+        **{k: v for k, v in policy_results.protocol(rc).items() if k != "title"},
+    }
+
+
+def up_to_date(cfg: ReproduceConfig, part: Part) -> bool:
+    path = part.out(cfg.results_dir, cfg.scale).with_suffix(".json")
+    if not path.exists():
+        return False
+    return json.loads(path.read_text()).get("fingerprint") == fingerprint(cfg, part)
+
+
+class Inputs:
+    """The dataset and encoders, built on first use (each stage resumes)."""
+
+    def __init__(self, cfg: ReproduceConfig):
+        self.cfg, self.timings = cfg, {}
+        self._dataset, self._encoders = (
+            cfg.dataset_root,
+            {"ucmr": cfg.encoder_path, "generic": cfg.generic_encoder_path},
+        )
+
+    def dataset(self) -> str:
+        if self._dataset is None:
+            from data_tools.collect import CollectConfig, collect_task
+
+            root = self.cfg.work / "datasets"
+            ccfg = cli.parse_config(
+                CollectConfig,
+                [f"--config_path={config_file('data', self.cfg.scale)}", f"--tasks=[{TASK}]", f"--root={root}"],
+            )
+            start = time.perf_counter()
+            self._dataset = collect_task(ccfg, TASK)["root"]
+            self.timings["collect_s"] = round(time.perf_counter() - start, 1)
+        return self._dataset
+
+    def encoder(self, name: str) -> str:
+        if self._encoders[name] is None:
+            from recipes import train_encoder
+
+            kind = "encoder" if name == "ucmr" else "encoder_generic"
+            out = self.cfg.work / f"encoder_{name}"
+            ecfg = cli.parse_config(
+                train_encoder.TrainEncoderConfig,
+                [f"--config_path={config_file(kind, self.cfg.scale)}", f"--dataset.root={self.dataset()}",
+                 f"--output_dir={out}"],
+            )  # fmt: skip
+            start = time.perf_counter()
+            train_encoder.run(ecfg)
+            self.timings[f"encoder_{name}_s"] = round(time.perf_counter() - start, 1)
+            self._encoders[name] = str(out / "encoder")
+        return self._encoders[name]
+
+
+def run_part(cfg: ReproduceConfig, part: Part, inputs: Inputs) -> dict:
+    rc = results_config(cfg, part, inputs.encoder(part.encoder), inputs.dataset())
+    argv = [f"--{k}={v}" for k, v in (("scale", cfg.scale), ("only", f"[{part.name}]"))]
+    start = time.perf_counter()
+    results = policy_results.run(rc, argv=[])
+    results["command"] = "ucmr-reproduce " + shlex.join(argv)
+    results["fingerprint"] = fingerprint(cfg, part)
+    results["encoder_path"], results["dataset_root"] = rc.encoder_path, rc.dataset_root
+    results["wall_s_this_call"] = round(time.perf_counter() - start, 1)
+    out = Path(rc.out)
+    out.with_suffix(".json").write_text(json.dumps(results, indent=1))
+    out.with_suffix(".md").write_text(policy_results.markdown(results))
+    return results
+
+
+# -- Table II from the parts ---------------------------------------------------------------------
+TABLE2_COLUMNS = ("self_bc", "no_self_bc", "acgd_self_bc", "acgd_no_self_bc", "gaifo_self_bc", "gaifo_no_self_bc")
+TABLE2_PAPER = {"ucmr": policy_results.PAPER_BEST, "generic": dict.fromkeys(TABLE2_COLUMNS, 0.0)}
+
+
+def _cell(runs: list[dict] | None, key) -> str:
+    if not runs:
+        return "not run"
+    values = np.array([key(r) for r in runs], float) * 100
+    return f"{values.mean():.1f} ± {values.std():.1f}"
+
+
+def table2_markdown(results_dir: str, scale: str) -> str:
+    """Table II from the part JSONs (pure: reads only them): best validation success, the paper's measure,
+    and the final policy's test success beside it."""
+    runs: dict[str, dict[str, list[dict]]] = {"ucmr": {}, "generic": {}}
+    sources, seconds = [], {}
+    for part in PARTS.values():
+        path = part.out(results_dir, scale).with_suffix(".json")
+        if path.exists():
+            data = json.loads(path.read_text())
+            runs[part.encoder].update(data["runs"])
+            sources.append(f"`{path}` (`{data['command']}`)")
+            seconds[part.name] = sum(r.get("train_s", 0.0) for v in data["runs"].values() for r in v)
+    header = "| encoder | measure | " + " | ".join(TABLE2_COLUMNS) + " |"
+    lines = [
+        f"# Table II at {scale} scale: pouring water, best and final success % (mean ± std over seeds)",
+        "",
+        "Best: the best validation success during training (the paper's measure); final: the final policy on",
+        "the test seeds. Methods: ours (multimodal reward), ACGD (image reward, demo-state curriculum with its",
+        "own-reward success signal), GAIfO (discriminator reward); each with and without Self-BC.",
+        f"Encoders: UCMR; {ENCODER_LABELS['generic']} (ImageNet weights cannot be fetched here).",
+        "",
+        header,
+        "|---|---|" + "--:|" * len(TABLE2_COLUMNS),
+    ]
+    for enc, label in (("ucmr", "UCMR"), ("generic", "generic (ResNet50 stand-in)")):
+        got = runs[enc]
+        lines.append(
+            f"| {label} | best | "
+            + " | ".join(_cell(got.get(c), lambda r: r["best_val_success"]) for c in TABLE2_COLUMNS)
+            + " |"
+        )  # noqa: E501
+        lines.append(
+            f"| {label} | final | "
+            + " | ".join(_cell(got.get(c), lambda r: r["test"]["success_rate"]) for c in TABLE2_COLUMNS)
+            + " |"
+        )  # noqa: E501
+        paper = TABLE2_PAPER[enc]
+        lines.append(f"| {label} | paper best | " + " | ".join(f"{paper[c]}" for c in TABLE2_COLUMNS) + " |")
+    general = runs["ucmr"]
+    cells = []
+    for c in TABLE2_COLUMNS:
+        got = general.get(c)
+        if got and all("test_other_cups" in r for r in got):
+            cells.append(_cell(got, lambda r: np.mean([v["success_rate"] for v in r["test_other_cups"].values()])))
+        else:
+            cells.append("-" if not policy_results.has_self_bc(c) else "not run")
+    lines.append("| UCMR | generalization (final, two new cups) | " + " | ".join(cells) + " |")
+    lines.append(
+        "| UCMR | generalization, paper best | "
+        + " | ".join(str(policy_results.PAPER_GENERALIZATION.get(c, "-")) for c in TABLE2_COLUMNS)
+        + " |"
+    )
+    lines += ["", "Training wall time per part (sum over its runs, 2 runs side by side on 2 cores):", ""]
+    lines += [f"- {name}: {s / 60:.0f} min of runs" for name, s in seconds.items()]
+    lines += ["", "From:", "", *[f"- {s}" for s in sources]]
+    return "\n".join(lines) + "\n"
+
+
+def write_tables(cfg: ReproduceConfig) -> Path:
+    out = Path(cfg.results_dir) / f"table2_{cfg.scale}_{TASK}.md"
+    out.write_text(table2_markdown(cfg.results_dir, cfg.scale))
+    return out
+
+
+def run(cfg: ReproduceConfig) -> dict:
+    parts = [PARTS[p] for p in (cfg.only or PARTS)]
+    status = {p.name: ("up to date" if up_to_date(cfg, p) else "to run") for p in parts}
+    print(json.dumps({"scale": cfg.scale, "parts": status}, indent=1), flush=True)
+    if cfg.dry_run:
+        return status
+    inputs = Inputs(cfg)
+    for part in parts:
+        if status[part.name] == "to run":
+            print(f"running {part.name}", flush=True)
+            run_part(cfg, part, inputs)
+            status[part.name] = "done"
+    table = write_tables(cfg)
+    print(f"wrote {table}; inputs built this call: {inputs.timings}", flush=True)
+    return status
+
+
+def main(argv: list[str] | None = None) -> int:
+    return cli.run_cli(ReproduceConfig, run, argv if argv is not None else sys.argv[1:])
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
