@@ -38,6 +38,9 @@ METHOD_FLAGS = {
     "gaifo_": ["--method=gaifo"],
     # ACGD gets image representations only (paper §4.2), and no actions (it never had any here)
     "acgd_": ["--method=acgd", "--reward.variant=image"],
+    # ours with one modality of Eq. 4 (Table III)
+    "image_reward_": ["--reward.variant=image"],
+    "audio_reward_": ["--reward.variant=audio"],
 }
 SELF_BC = {"self_bc": "true", "no_self_bc": "false"}
 VARIANTS = {
@@ -50,6 +53,8 @@ PAPER_BEST = {
     "self_bc": 86.73, "no_self_bc": 69.39, "acgd_self_bc": 66.32, "acgd_no_self_bc": 43.87,
     "gaifo_self_bc": 19.39, "gaifo_no_self_bc": 16.22,
 }  # fmt: skip
+PAPER_SINGLE_MODAL = 64.24  # Table III: "our method with single modal reward" (which modality is not said)
+PAPER_BEST |= {"image_reward_self_bc": PAPER_SINGLE_MODAL, "audio_reward_self_bc": PAPER_SINGLE_MODAL}
 PAPER_GENERALIZATION = {"self_bc": 85.71, "acgd_self_bc": 65.98, "gaifo_self_bc": 18.56}  # Table II
 
 

@@ -68,6 +68,7 @@ PARTS = {
         Part("table2_generic_ours", ("self_bc", "no_self_bc"), "generic", "Table II, ours on the generic encoder"),
         Part("table2_generic_acgd", ("acgd_self_bc", "acgd_no_self_bc"), "generic", "Table II, ACGD, generic encoder"),
         Part("table2_generic_gaifo", ("gaifo_self_bc", "gaifo_no_self_bc"), "generic", "Table II, GAIfO, generic"),
+        Part("table3", ("image_reward_self_bc", "audio_reward_self_bc"), title="Table III, one-modality rewards"),
     )
 }
 
@@ -289,10 +290,51 @@ def table2_markdown(results_dir: str, scale: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_tables(cfg: ReproduceConfig) -> Path:
-    out = Path(cfg.results_dir) / f"table2_{cfg.scale}_{TASK}.md"
-    out.write_text(table2_markdown(cfg.results_dir, cfg.scale))
-    return out
+def _part_runs(results_dir: str, scale: str, name: str) -> tuple[dict, str | None]:
+    path = PARTS[name].out(results_dir, scale).with_suffix(".json")
+    if not path.exists():
+        return {}, None
+    data = json.loads(path.read_text())
+    return data["runs"], f"`{path}` (`{data['command']}`)"
+
+
+def table3_markdown(results_dir: str, scale: str) -> str:
+    """Table III from the part JSONs: the multimodal reward (Table II's ours with Self-BC) vs one modality."""
+    ours, ours_src = _part_runs(results_dir, scale, "table2_ours")
+    single, single_src = _part_runs(results_dir, scale, "table3")
+    rows = [
+        ("multimodal (Eq. 4)", ours.get("self_bc"), policy_results.PAPER_BEST["self_bc"]),
+        ("image only", single.get("image_reward_self_bc"), policy_results.PAPER_SINGLE_MODAL),
+        ("audio only", single.get("audio_reward_self_bc"), policy_results.PAPER_SINGLE_MODAL),
+    ]
+    lines = [
+        f"# Table III at {scale} scale: reward ablation, pouring water, UCMR encoder, with Self-BC",
+        "",
+        "Best: best validation success during training (the paper's measure); final: the final policy on the",
+        "test seeds; mean ± std over seeds. The paper reports one single-modal number without saying which",
+        "modality it kept; it stands beside both.",
+        "",
+        "| reward | best % | final % | paper best % |",
+        "|---|--:|--:|--:|",
+    ]
+    for label, runs, paper in rows:
+        best = _cell(runs, lambda r: r["best_val_success"])
+        final = _cell(runs, lambda r: r["test"]["success_rate"])
+        lines.append(f"| {label} | {best} | {final} | {paper} |")
+    lines += ["", "From:", "", *[f"- {s}" for s in (ours_src, single_src) if s]]
+    return "\n".join(lines) + "\n"
+
+
+TABLES = {"table2": table2_markdown, "table3": table3_markdown}
+
+
+def write_tables(cfg: ReproduceConfig) -> list[Path]:
+    written = []
+    for name, render in TABLES.items():
+        out = Path(cfg.results_dir) / f"{name}_{cfg.scale}_{TASK}.md"
+        out.write_text(render(cfg.results_dir, cfg.scale))
+        written.append(out)
+    return written
 
 
 def run(cfg: ReproduceConfig) -> dict:
@@ -307,8 +349,8 @@ def run(cfg: ReproduceConfig) -> dict:
             print(f"running {part.name}", flush=True)
             run_part(cfg, part, inputs)
             status[part.name] = "done"
-    table = write_tables(cfg)
-    print(f"wrote {table}; inputs built this call: {inputs.timings}", flush=True)
+    tables = write_tables(cfg)
+    print(f"wrote {[str(t) for t in tables]}; inputs built this call: {inputs.timings}", flush=True)
     return status
 
 

@@ -233,7 +233,7 @@ def own_success_signal(tcfg, bank, episodes: list[dict]) -> dict:
         tpr = float(said[success].mean()) if success.any() else 0.0
         tnr = float((~said[~success]).mean()) if (~success).any() else 0.0
         if (tpr + tnr) / 2 > best[0]:
-            best = ((tpr + tnr) / 2, float(threshold), tpr, tnr)
+            best = ((tpr + tnr) / 2, round(float(threshold), 3), tpr, tnr)
     return {
         "threshold": best[1], "balanced_accuracy": round(best[0], 4), "true_positive_rate": round(best[2], 4),
         "true_negative_rate": round(best[3], 4), "auc": auc(sims, success),
@@ -330,8 +330,8 @@ def markdown(summary: dict) -> str:
             "threshold with the best balanced accuracy against the simulator's verdict on these validation episodes:",
             "", "| threshold | balanced accuracy | true positive rate | true negative rate | AUC | mean success "
             "| mean failure |", "|--:|--:|--:|--:|--:|--:|--:|",
-            f"| {o['threshold']} | {o['balanced_accuracy']} | {o['true_positive_rate']} | {o['true_negative_rate']} "
-            f"| {o['auc']} | {o['mean_success']} | {o['mean_failure']} |",
+            f"| {o['threshold']:.3f} | {o['balanced_accuracy']} | {o['true_positive_rate']} "
+            f"| {o['true_negative_rate']} | {o['auc']} | {o['mean_success']} | {o['mean_failure']} |",
         ]  # fmt: skip
     return "\n".join(lines) + "\n"
 

@@ -33,6 +33,19 @@ self_bc:
   epochs: 5
   batch_size: 32
   lr: 0.0004
+gaifo:                       # method: gaifo (docs/baselines.md)
+  hidden_dims: [32, 32]
+  lr: 0.001
+  updates_per_iteration: 2
+  batch_size: 128
+curriculum:                  # method: acgd (docs/baselines.md); the authors' mechanics, rescaled
+  step: 0.02                 #   authors' code 0.002 per update with 150-step episodes
+  spread: 0.1
+  window: 20
+  raise_above: 0.6
+  lower_below: 0.4
+  success_image_sim: 0.889   # ACGD's own success signal, chosen on validation seeds
+                             #   (results/reward_landscape_cpu_water.md, last table)
 episodes: 2000               # paper: 10,000
 rounds_per_iteration: 2      # 16 episodes per PPO update
 eval:

@@ -26,6 +26,19 @@ self_bc:
   epochs: 5
   batch_size: 32
   lr: 0.0004
+gaifo:                       # method: gaifo (docs/baselines.md)
+  hidden_dims: [32, 32]
+  lr: 0.001
+  updates_per_iteration: 2
+  batch_size: 128
+curriculum:                  # method: acgd (docs/baselines.md)
+  step: 0.004                # the whole range in ~250 of the 500 updates (authors' code: 0.002)
+  spread: 0.1
+  window: 20
+  raise_above: 0.6
+  lower_below: 0.4
+  success_image_sim: 0.889   # chosen at CPU scale: rerun recipes.reward_landscape with the paper-scale
+                             #   encoder and take its "own success signal" threshold before a paper run
 episodes: 10000
 rounds_per_iteration: 1      # 20 episodes (200 transitions) per PPO update
 eval:

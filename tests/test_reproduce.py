@@ -1,0 +1,74 @@
+"""ucmr-reproduce: which parts are up to date, and the committed tables regenerate from their JSON."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from recipes import policy_results, reproduce
+
+REPO = Path(__file__).resolve().parents[1]
+RESULTS = REPO / "results"
+
+
+def committed_part_results() -> list[Path]:
+    """Every committed policy_results JSON (they record their protocol since the baselines landed)."""
+    return sorted(p for p in RESULTS.glob("*.json") if "train_configs" in json.loads(p.read_text()))
+
+
+def test_a_part_is_skipped_only_while_its_json_has_the_current_fingerprint(tmp_path, monkeypatch):
+    monkeypatch.chdir(REPO)  # the configs are read from recipes/configs
+    cfg = reproduce.ReproduceConfig(scale="cpu", results_dir=str(tmp_path))
+    part = reproduce.PARTS["table2_gaifo"]
+    path = part.out(str(tmp_path), "cpu").with_suffix(".json")
+    assert not reproduce.up_to_date(cfg, part)  # nothing there yet
+    current = reproduce.fingerprint(cfg, part)
+    path.write_text(json.dumps({"fingerprint": current}))
+    assert reproduce.up_to_date(cfg, part)
+    stale = json.loads(json.dumps(current))
+    stale["train_configs"]["gaifo_self_bc"]["gaifo"]["lr"] *= 2  # a run made with another discriminator lr
+    path.write_text(json.dumps({"fingerprint": stale}))
+    assert not reproduce.up_to_date(cfg, part)
+    # each variant's config is the method's: GAIfO runs record the discriminator, not ACGD's curriculum
+    assert "curriculum" not in current["train_configs"]["gaifo_self_bc"]
+    assert current["train_configs"]["gaifo_no_self_bc"]["self_bc"]["enabled"] is False
+
+
+def test_the_generic_encoder_parts_fingerprint_the_generic_encoder_config(monkeypatch):
+    monkeypatch.chdir(REPO)
+    cfg = reproduce.ReproduceConfig(scale="cpu")
+    ucmr = reproduce.fingerprint(cfg, reproduce.PARTS["table2_ours"])
+    generic = reproduce.fingerprint(cfg, reproduce.PARTS["table2_generic_ours"])
+    assert ucmr["encoder_config"]["mixup"]["mode"] == "blend" and generic["encoder_config"]["mixup"]["mode"] == "none"
+    assert generic["encoder_config"]["crom"]["epochs"] == 0  # no audio labels
+
+
+def test_unknown_parts_and_scales_are_named_in_one_error():
+    with pytest.raises(ValueError, match=r"scale must be one of.*; unknown part\(s\) \['table9'\]"):
+        reproduce.ReproduceConfig(scale="gpu", only=["table9"])
+
+
+@pytest.mark.parametrize("path", committed_part_results(), ids=lambda p: p.stem)
+def test_a_committed_result_table_is_its_json_rendered(path):
+    assert policy_results.markdown(json.loads(path.read_text())) == path.with_suffix(".md").read_text()
+
+
+@pytest.mark.parametrize("path", committed_part_results(), ids=lambda p: p.stem)
+def test_a_committed_part_matches_the_current_configs(path, monkeypatch):
+    """Fails when a config changes without its committed result being regenerated."""
+    monkeypatch.chdir(REPO)
+    data = json.loads(path.read_text())
+    if "fingerprint" not in data:
+        pytest.skip(f"{path.name} is not an ucmr-reproduce part")
+    part = next(p for p in reproduce.PARTS.values() if p.out("results", "cpu").name == path.stem)
+    assert reproduce.up_to_date(reproduce.ReproduceConfig(scale="cpu"), part)
+
+
+@pytest.mark.parametrize("name", sorted(reproduce.TABLES))
+def test_a_committed_table_is_rebuilt_from_the_part_json(name, monkeypatch):
+    monkeypatch.chdir(REPO)
+    table = RESULTS / f"{name}_cpu_water.md"
+    assert table.exists(), f"{table} is not committed: run ucmr-reproduce --scale cpu"
+    assert reproduce.TABLES[name]("results", "cpu") == table.read_text()
