@@ -27,6 +27,7 @@ from recipes.eval_policy import EvalPolicyConfig, PolicyPath, lerobot_eval_comma
 from recipes.eval_policy import run as run_eval
 from ucmr_policy.constants import EPISODE_MACRO_STEPS, TRUTH_INFO_KEYS
 from ucmr_policy.encoders import make_encoder
+from ucmr_policy.envs.start_states import StartStateWrapper, set_start_states
 from ucmr_policy.policies.ucmr import UCMRPolicy
 from ucmr_policy.rl.acgd import CurriculumConfig
 from ucmr_policy.rl.rollout import collect_episodes, images_of
@@ -152,6 +153,29 @@ class WithoutTruth(gym.Wrapper):
     def step(self, action):
         obs, _, term, trunc, info = self.env.step(action)
         return obs, float("nan"), term, trunc, {k: v for k, v in info.items() if k not in TRUTH_INFO_KEYS}
+
+
+def test_episodes_started_mid_way_count_their_steps_from_where_they_start(encoder_dir, demos, tmp_path):
+    """ACGD's mid-demo starts: env 0 starts at step 8 of 10 (two left), env 1 at the beginning."""
+    cfg = tiny_config(encoder_dir, demos, tmp_path / "unused")
+    policy = train_policy.build_policy(str(encoder_dir))
+    envs = train_policy.make_vector_env(cfg.env, cfg.max_steps, wrappers=(StartStateWrapper,))
+    probe = gym.make(train_policy.TASK_ENV_IDS["water"], **_env_kwargs(cfg)).unwrapped
+    probe.reset(seed=0)
+    set_start_states(envs, [probe.pour_state(), None], elapsed_steps=[8, 0])
+
+    def reward_fn(features, audio, step):  # as the real reward does, refuse steps outside the episode
+        assert 1 <= step.min() and step.max() <= EPISODE_MACRO_STEPS, step
+        return torch.as_tensor(step, dtype=torch.float32), {}
+
+    batch = collect_episodes(
+        envs, policy, reward_fn, [11, 12], EPISODE_MACRO_STEPS, torch.Generator().manual_seed(0), np.array([8, 0])
+    )
+    envs.close()
+    assert batch.valid.sum(0).tolist() == [2, EPISODE_MACRO_STEPS]
+    assert batch.rewards[:2, 0].tolist() == [9.0, 10.0]  # the reward's step numbers go on from step 8
+    assert batch.elapsed[:2, 0].tolist() == pytest.approx([0.8, 0.9])  # and so does the critic's clock
+    assert batch.dones[1, 0] == 1.0 and batch.dones[-1, 1] == 1.0
 
 
 def test_training_never_reads_the_simulators_truth(encoder_dir, demos, tmp_path, one_torch_thread):

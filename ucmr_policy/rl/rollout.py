@@ -123,7 +123,9 @@ def collect_episodes(
             done = np.asarray(terminated) | np.asarray(truncated)
             images_after, audio_after = final_view(next_obs, info, done)
             features_after = policy.features(images_after)
-            pending.append(rewarder.submit(reward_fn, features_after, audio_after, start + t + 1))
+            # An env that already ended (masked) would count past the episode's last step: hold it there.
+            steps = np.minimum(start + t + 1, max_steps)
+            pending.append(rewarder.submit(reward_fn, features_after, audio_after, steps))
             rows["features"].append(features)
             rows["next_features"].append(features_after)
             rows["actions"].append(actions)
