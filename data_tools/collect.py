@@ -61,6 +61,7 @@ class CollectConfig:
     root: str = "outputs/datasets"  # task t goes to <root>/<t>
     repo_prefix: str = "local/ucmr_"  # repo_id of task t: <repo_prefix><t> (push may rename)
     cup: str = DEFAULT_CUP
+    scene: str = "none"  # per-episode scene variation preset (ucmr_policy.envs.variation): none | train | test
     # Counts. demos=None: the paper's count for the task (water 100, quantitative 30, sand 100).
     demos: int | None = None
     success_fraction: float = 0.5  # §4.1.4: 50 successful, 50 failed
@@ -113,6 +114,10 @@ class CollectConfig:
         for name in ("explore_steps", "aux_steps", "max_demo_steps", "flush_every"):
             if getattr(self, name) < 1:
                 problems.append(f"{name} must be >= 1")
+        from ucmr_policy.envs.variation import SCENE_PRESETS
+
+        if self.scene not in SCENE_PRESETS:
+            problems.append(f"scene must be one of {sorted(SCENE_PRESETS)}, got {self.scene!r}")
         if self.demos is not None and self.demos < 0:
             problems.append("demos must be >= 0 (or null for the paper's count)")
         if problems:
@@ -366,6 +371,7 @@ def collection_env(collect_config: dict, task: str):
         action_mode="continuous",
         sample_rate=c["sample_rate"],
         max_episode_steps=max(c["max_demo_steps"], c["explore_steps"], c["aux_steps"]),
+        scene=c.get("scene", "none"),  # datasets collected before scene variation: the default scene
     )
 
 

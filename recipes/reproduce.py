@@ -156,11 +156,30 @@ def fingerprint(cfg: ReproduceConfig, part: Part) -> dict:
     }
 
 
+# Config fields added after parts were committed, with the value that means what those parts ran.
+ADDED_FINGERPRINT_FIELDS = {("data_config", "scene"): "none"}
+
+
+def with_added_fields(fp: dict) -> dict:
+    """A recorded fingerprint with every later-added field set to what it meant then."""
+    from ucmr_policy.rl.train import with_added_fields as train_added
+
+    out = json.loads(json.dumps(fp))
+    for path, value in ADDED_FINGERPRINT_FIELDS.items():
+        node = out
+        for key in path[:-1]:
+            node = node.setdefault(key, {})
+        node.setdefault(path[-1], value)
+    out["train_configs"] = {v: train_added(c) for v, c in out.get("train_configs", {}).items()}
+    return out
+
+
 def up_to_date(cfg: ReproduceConfig, part: Part) -> bool:
     path = part.out(cfg.results_dir, cfg.scale).with_suffix(".json")
     if not path.exists():
         return False
-    return json.loads(path.read_text()).get("fingerprint") == fingerprint(cfg, part)
+    recorded = json.loads(path.read_text()).get("fingerprint")
+    return recorded is not None and with_added_fields(recorded) == fingerprint(cfg, part)
 
 
 class Inputs:

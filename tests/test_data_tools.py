@@ -496,3 +496,18 @@ def test_replaying_a_simulated_demo_gives_its_frames_states_and_final_volumes(wa
     tampered = dataclasses.replace(records[0], in_target_ml=(records[0].in_target_ml or 0.0) + 1.0)
     with pytest.raises(ValueError, match="the simulator changed"):
         replay_pour_states(water, tampered, env)
+
+
+def test_a_collection_records_its_scene_and_replays_in_it(water):
+    from data_tools.collect import _config_dict, collection_env
+    from data_tools.schema import read_dataset_meta
+
+    recorded = read_dataset_meta(water)["collect_config"]
+    assert recorded["scene"] == "none"
+    assert collection_env(recorded, "water").scene.is_identity
+    varied = _config_dict(small_config(water.parent, scene="train"), "water")
+    assert not collection_env(varied, "water").scene.is_identity
+    older = {k: v for k, v in recorded.items() if k != "scene"}  # collected before the field existed
+    assert collection_env(older, "water").scene.is_identity
+    with pytest.raises(SchemaError, match="scene must be one of"):
+        small_config(water.parent, scene="disco")

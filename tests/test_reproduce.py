@@ -36,6 +36,23 @@ def test_a_part_is_skipped_only_while_its_json_has_the_current_fingerprint(tmp_p
     assert current["train_configs"]["gaifo_no_self_bc"]["self_bc"]["enabled"] is False
 
 
+def test_a_part_committed_before_a_config_field_existed_is_still_up_to_date(tmp_path, monkeypatch):
+    """A field added later with the value the part ran under does not make it stale; another value does."""
+    monkeypatch.chdir(REPO)
+    cfg = reproduce.ReproduceConfig(scale="cpu", results_dir=str(tmp_path))
+    part = reproduce.PARTS["table2_ours"]
+    old = json.loads(json.dumps(reproduce.fingerprint(cfg, part)))
+    del old["data_config"]["scene"]  # as recorded before scene variation
+    for config in old["train_configs"].values():
+        del config["method"], config["ppo"]["anneal_lr"]
+    path = part.out(str(tmp_path), "cpu").with_suffix(".json")
+    path.write_text(json.dumps({"fingerprint": old}))
+    assert reproduce.up_to_date(cfg, part)
+    old["data_config"]["seed"] += 1
+    path.write_text(json.dumps({"fingerprint": old}))
+    assert not reproduce.up_to_date(cfg, part)
+
+
 def test_the_generic_encoder_parts_fingerprint_the_generic_encoder_config(monkeypatch):
     monkeypatch.chdir(REPO)
     cfg = reproduce.ReproduceConfig(scale="cpu")

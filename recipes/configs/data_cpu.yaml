@@ -17,4 +17,5 @@ image_size: 64             # encoder_cpu.yaml trains on 64 x 64
 sample_rate: 48000
 video: true
 flush_every: 10
+scene: none               # scene variation preset (none | train | test: ucmr_policy/envs/variation.py)
 seed: 0

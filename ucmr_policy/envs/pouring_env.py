@@ -57,6 +57,7 @@ from ucmr_policy.envs.scene import (
     performer_handles,
 )
 from ucmr_policy.envs.specs import MATERIALS, CupSpec, SourceSpec, resolve_cup, resolve_task
+from ucmr_policy.envs.variation import SceneHandles, SceneSample, SceneVariation, resolve_scene
 from ucmr_policy.physics import air_column_m, fill_height_m
 
 MODES = ("pour", "wave")  # holding the container, or empty-handed (auxiliary images)
@@ -117,7 +118,7 @@ class EnvSnapshot:
 # The env's own attributes that change during an episode (the rest is fixed at construction).
 SNAPSHOT_FIELDS = (
     "performer", "mode", "task", "target_ml", "tool_pos", "tool_tilt", "steps", "collided",
-    "_q_cmd", "_last_frame", "_window", "_label",
+    "_q_cmd", "_last_frame", "_window", "_label", "scene_sample",
 )  # fmt: skip
 
 
@@ -163,12 +164,15 @@ class PouringEnv(gym.Env):
         source: SourceSpec | None = None,
         config: PouringConfig | None = None,
         observe_pixels: bool = True,
+        scene: str | SceneVariation = "none",
     ):
         self.task = resolve_task(task, target_fraction)
         self.material = MATERIALS[self.task.material]
         self.cup = resolve_cup(cup)
         self.source = source or SourceSpec()
         self.config = config or PouringConfig()
+        self.scene = resolve_scene(scene)  # what may change per episode (lighting, colours, camera)
+        self.scene_sample = SceneSample()
         self._check_arguments(performer, action_mode, render_mode, image_size, sample_rate, max_episode_steps)
         self.workspace = Workspace()
         self.default_performer = performer
@@ -205,6 +209,7 @@ class PouringEnv(gym.Env):
         }
         self._performer_geom_sets = {p: set(self.handles[p].geom_ids.tolist()) for p in PERFORMERS}
         self.cup_center = CUP_POS.copy()
+        self._scene_handles = SceneHandles.of(self.model, CAMERA_NAME)
         self._renderer: mujoco.Renderer | None = None
         self._scene_option = mujoco.MjvOption()
         self._scene_option.geomgroup[HIDDEN_GROUP] = 0
@@ -297,6 +302,9 @@ class PouringEnv(gym.Env):
         if unknown:
             raise ValueError(f"unknown reset option(s) {sorted(unknown)}; expected {', '.join(RESET_OPTIONS)}")
         self._reset_state()
+        if not self.scene.is_identity:  # the default scene draws nothing: its episodes stay as they were
+            self.scene_sample = self.scene.sample(self.np_random)
+            self._scene_handles.apply(self.scene_sample)
         if "target_fraction" in options:
             self.task = resolve_task(self.task.name, options["target_fraction"])
             self.target_ml = self.task.target_ml(self.cup)
@@ -379,6 +387,8 @@ class PouringEnv(gym.Env):
         self.np_random.bit_generator.state = copy.deepcopy(snapshot.rng_state)
         for k, v in snapshot.fields.items():
             setattr(self, k, copy.deepcopy(v))
+        if not self.scene.is_identity:
+            self._scene_handles.apply(self.scene_sample)
         self._apply_visibility()
         return self._observation()
 
