@@ -19,20 +19,33 @@ from data_tools.schema import FORMANTS_KEY, SchemaError, read_episode_records, s
 from ucmr_policy.rewards.multimodal import DemoBank
 
 
-def successful_demo_indices(root: str | Path) -> list[int]:
-    """Episode indices of the human demonstrations recorded as successful."""
+def successful_demo_indices(root: str | Path, target_fraction: float | None = None) -> list[int]:
+    """Episode indices of the human demonstrations recorded as successful (of this target fraction, if
+    given: a quantitative dataset holds demos of several, and the robot imitates those of its own)."""
+
+    def wanted_fraction(record) -> bool:
+        if target_fraction is None:
+            return True
+        return record.target_fraction is not None and abs(record.target_fraction - target_fraction) < 1e-9
+
     records = read_episode_records(root)
-    return sorted(r.episode_index for r in records if r.kind == "demo" and r.performer == "human" and r.success)
+    return sorted(
+        r.episode_index
+        for r in records
+        if r.kind == "demo" and r.performer == "human" and r.success and wanted_fraction(r)
+    )
 
 
-def load_demo_start_states(root: str | Path | None = None, repo_id: str | None = None) -> list[list]:
+def load_demo_start_states(
+    root: str | Path | None = None, repo_id: str | None = None, target_fraction: float | None = None
+) -> list[list]:
     """Per successful human demo, the `PourState` at each of its frames (ACGD's demo resets),
     from a replay of the simulated episode (a real recording has no simulator state: one clear error)."""
     from data_tools.collect import collection_env, replay_pour_states
     from data_tools.schema import read_dataset_meta
 
     path = resolve_root(root) if root is not None else resolve_root(repo_id=repo_id)
-    wanted = set(successful_demo_indices(path))
+    wanted = set(successful_demo_indices(path, target_fraction))
     records = [r for r in read_episode_records(path) if r.episode_index in wanted]
     if not records:
         raise SchemaError(f"{path} has no successful human demonstration to start episodes from")
@@ -53,6 +66,7 @@ def load_demo_bank(
     encode: Callable[[np.ndarray], np.ndarray],
     image_size: int | None = None,
     sample_rate: int | None = None,
+    target_fraction: float | None = None,
 ) -> DemoBank:
     """The `DemoBank` of a dataset's successful human demos; `encode` maps (T, H, W, 3) uint8 -> (T, D)."""
     path = resolve_root(root) if root is not None else resolve_root(repo_id=repo_id)
@@ -68,10 +82,12 @@ def load_demo_bank(
             f"{path} was recorded at {sample_rate_of(features)} Hz but the robot hears {sample_rate} Hz: "
             "formants of different rates are not comparable"
         )
-    wanted = successful_demo_indices(path)
+    wanted = successful_demo_indices(path, target_fraction)
     if not wanted:
         problems.append(
-            f"{path} has no human demonstration recorded as successful (meta episodes: "
+            f"{path} has no human demonstration recorded as successful"
+            + (f" at target fraction {target_fraction}" if target_fraction is not None else "")
+            + " (meta episodes: "
             f"{info.get('episodes', '?')}); record outcomes with ucmr-convert --success or collect successful demos"
         )
     if problems:

@@ -77,6 +77,7 @@ class PolicyResultsConfig:
     # The generalization test (paper Table II): the final policies of the variants with Self-BC also
     # on these cups, which training never showed them.
     generalization_cups: list[str] = field(default_factory=list)
+    paper_best: dict[str, float] = field(default_factory=lambda: dict(PAPER_BEST))  # shown beside ours
 
     def __post_init__(self) -> None:
         problems = []
@@ -273,6 +274,7 @@ def protocol(cfg: PolicyResultsConfig) -> dict:
         "test_seed_start": cfg.test_seed_start,
         "success_goal": cfg.success_goal,
         "generalization_cups": list(cfg.generalization_cups),
+        "paper_best": dict(cfg.paper_best),
         "train_configs": train_configs(cfg),
     }
 
@@ -311,7 +313,7 @@ def markdown(results: dict) -> str:
         lines.append(
             f"| {v} | {_pm([t['success_rate'] for t in test])} | {_pm([t['in_target_ml'] for t in test], 1)} | "
             f"{_pm([t['spilled_ml'] for t in test], 1)} | {_pm([r['best_val_success'] for r in runs])} | {reach} "
-            f"| {PAPER_BEST.get(v, '')} |"
+            f"| {results.get('paper_best', PAPER_BEST).get(v, '')} |"
         )
     for name, row in results["floor_ceiling"].items():
         lines.append(

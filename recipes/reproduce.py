@@ -52,11 +52,33 @@ class Part:
     encoder: str = "ucmr"
     title: str = ""
     other_cups: bool = False
+    task: str = TASK  # each task has its own dataset and encoders
+    target_fraction: float | None = None  # quantitative pouring
+    paper_best: tuple[tuple[str, float], ...] = ()  # variant -> the paper's best success %, when not Table II's
 
     def out(self, results_dir: str, scale: str) -> Path:
         # "ours" on the UCMR encoder is the policy result itself (results/policy_<scale>_water)
-        stem = f"policy_{scale}_{TASK}" if self.name == "table2_ours" else f"{self.name}_{scale}_{TASK}"
+        stem = f"policy_{scale}_{TASK}" if self.name == "table2_ours" else f"{self.name}_{scale}_{self.task}"
         return Path(results_dir) / stem
+
+    @property
+    def runs(self) -> str:
+        """Where its training runs live: runs of the same task, encoder and target share a folder."""
+        suffix = "" if self.task == TASK else f"_{self.task}"
+        if self.target_fraction is not None:
+            suffix += f"_{round(100 * self.target_fraction)}"
+        return f"runs_{self.encoder}{suffix}"
+
+    def train_flags(self) -> list[str]:
+        flags = [] if self.task == TASK else [f"--env.task={self.task}"]
+        if self.target_fraction is not None:
+            flags.append(f"--env.target_fraction={self.target_fraction}")
+        return flags
+
+
+# Fig. 9 (quantitative, success within +-5 ml) and Table IV (sand): best success %
+PAPER_QUANTITATIVE = {0.1: (86.13, 55.45), 0.5: (84.16, 50.50), 1.0: (85.15, 47.52)}  # multimodal, image only
+PAPER_SAND = (("self_bc", 81.19), ("acgd_no_self_bc", 45.54))
 
 
 PARTS = {
@@ -69,7 +91,25 @@ PARTS = {
         Part("table2_generic_acgd", ("acgd_self_bc", "acgd_no_self_bc"), "generic", "Table II, ACGD, generic encoder"),
         Part("table2_generic_gaifo", ("gaifo_self_bc", "gaifo_no_self_bc"), "generic", "Table II, GAIfO, generic"),
         Part("table3", ("image_reward_self_bc", "audio_reward_self_bc"), title="Table III, one-modality rewards"),
-    )
+        *(
+            Part(
+                f"fig9_quantitative_{round(100 * f)}",
+                ("self_bc", "image_reward_self_bc"),
+                title=f"Fig. 9, quantitative pouring to {round(100 * f)} % (+-5 ml): multimodal vs image-only reward",
+                task="quantitative",
+                target_fraction=f,
+                paper_best=(("self_bc", PAPER_QUANTITATIVE[f][0]), ("image_reward_self_bc", PAPER_QUANTITATIVE[f][1])),
+            )
+            for f in sorted(PAPER_QUANTITATIVE)
+        ),
+        Part(
+            "table4_sand",
+            ("self_bc", "acgd_no_self_bc"),
+            title="Table IV, pouring sand",
+            task="sand",
+            paper_best=PAPER_SAND,
+        ),
+    )  # fmt: skip
 }
 
 
@@ -136,12 +176,14 @@ def results_config(cfg: ReproduceConfig, part: Part, encoder_path: str, dataset_
         encoder_path=encoder_path,
         dataset_root=dataset_root,
         variants=list(part.variants),
-        runs_dir=str(cfg.work / f"runs_{part.encoder}"),
+        train_overrides=part.train_flags(),
+        runs_dir=str(cfg.work / part.runs),
         parallel=cfg.parallel,
         lerobot_eval_check=part.name == "table2_ours",
         generalization_cups=OTHER_CUPS if part.other_cups else [],
         out=str(part.out(cfg.results_dir, cfg.scale)),
-        title=f"{part.title}, PourWater-v0 ({cfg.scale} scale; encoder: {ENCODER_LABELS[part.encoder]})",
+        title=f"{part.title}, task {part.task} ({cfg.scale} scale; encoder: {ENCODER_LABELS[part.encoder]})",
+        paper_best=dict(part.paper_best) or dict(policy_results.PAPER_BEST),
     )
 
 
@@ -152,7 +194,7 @@ def fingerprint(cfg: ReproduceConfig, part: Part) -> dict:
         "data_config": data_config(cfg.scale),
         "encoder": part.encoder,
         "encoder_config": encoder_config(part.encoder, cfg.scale),
-        **{k: v for k, v in policy_results.protocol(rc).items() if k != "title"},
+        **{k: v for k, v in policy_results.protocol(rc).items() if k not in ("title", "paper_best")},
     }
 
 
@@ -183,49 +225,48 @@ def up_to_date(cfg: ReproduceConfig, part: Part) -> bool:
 
 
 class Inputs:
-    """The dataset and encoders, built on first use (each stage resumes)."""
+    """The datasets and encoders, built on first use (each stage resumes)."""
 
     def __init__(self, cfg: ReproduceConfig):
         self.cfg, self.timings = cfg, {}
-        self._dataset, self._encoders = (
-            cfg.dataset_root,
-            {"ucmr": cfg.encoder_path, "generic": cfg.generic_encoder_path},
-        )
+        # --dataset_root / --encoder_path / --generic_encoder_path stand for the water task's
+        self._datasets = {TASK: cfg.dataset_root}
+        self._encoders = {("ucmr", TASK): cfg.encoder_path, ("generic", TASK): cfg.generic_encoder_path}
 
-    def dataset(self) -> str:
-        if self._dataset is None:
+    def dataset(self, task: str) -> str:
+        if self._datasets.get(task) is None:
             from data_tools.collect import CollectConfig, collect_task
 
             root = self.cfg.work / "datasets"
             ccfg = cli.parse_config(
                 CollectConfig,
-                [f"--config_path={config_file('data', self.cfg.scale)}", f"--tasks=[{TASK}]", f"--root={root}"],
+                [f"--config_path={config_file('data', self.cfg.scale)}", f"--tasks=[{task}]", f"--root={root}"],
             )
             start = time.perf_counter()
-            self._dataset = collect_task(ccfg, TASK)["root"]
-            self.timings["collect_s"] = round(time.perf_counter() - start, 1)
-        return self._dataset
+            self._datasets[task] = collect_task(ccfg, task)["root"]
+            self.timings[f"collect_{task}_s"] = round(time.perf_counter() - start, 1)
+        return self._datasets[task]
 
-    def encoder(self, name: str) -> str:
-        if self._encoders[name] is None:
+    def encoder(self, name: str, task: str) -> str:
+        if self._encoders.get((name, task)) is None:
             from recipes import train_encoder
 
             kind = "encoder" if name == "ucmr" else "encoder_generic"
-            out = self.cfg.work / f"encoder_{name}"
+            out = self.cfg.work / (f"encoder_{name}" if task == TASK else f"encoder_{name}_{task}")
             ecfg = cli.parse_config(
                 train_encoder.TrainEncoderConfig,
-                [f"--config_path={config_file(kind, self.cfg.scale)}", f"--dataset.root={self.dataset()}",
+                [f"--config_path={config_file(kind, self.cfg.scale)}", f"--dataset.root={self.dataset(task)}",
                  f"--output_dir={out}"],
             )  # fmt: skip
             start = time.perf_counter()
             train_encoder.run(ecfg)
-            self.timings[f"encoder_{name}_s"] = round(time.perf_counter() - start, 1)
-            self._encoders[name] = str(out / "encoder")
-        return self._encoders[name]
+            self.timings[f"encoder_{name}_{task}_s"] = round(time.perf_counter() - start, 1)
+            self._encoders[(name, task)] = str(out / "encoder")
+        return self._encoders[(name, task)]
 
 
 def run_part(cfg: ReproduceConfig, part: Part, inputs: Inputs) -> dict:
-    rc = results_config(cfg, part, inputs.encoder(part.encoder), inputs.dataset())
+    rc = results_config(cfg, part, inputs.encoder(part.encoder, part.task), inputs.dataset(part.task))
     argv = [f"--{k}={v}" for k, v in (("scale", cfg.scale), ("only", f"[{part.name}]"))]
     start = time.perf_counter()
     results = policy_results.run(rc, argv=[])
@@ -344,13 +385,58 @@ def table3_markdown(results_dir: str, scale: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-TABLES = {"table2": table2_markdown, "table3": table3_markdown}
+def _rows_table(title: str, header: str, rows: list[tuple[str, list[dict] | None, float]], sources) -> str:
+    lines = [
+        f"# {title}",
+        "",
+        "Best: best validation success during training (the paper's measure); final: the final policy on the",
+        "test seeds; mean ± std over seeds.",
+        "",
+        f"| {header} | best % | final % | paper best % |",
+        "|---|--:|--:|--:|",
+    ]
+    for label, runs, paper in rows:
+        best = _cell(runs, lambda r: r["best_val_success"])
+        final = _cell(runs, lambda r: r["test"]["success_rate"])
+        lines.append(f"| {label} | {best} | {final} | {paper} |")
+    lines += ["", "From:", "", *[f"- {s}" for s in sources if s]]
+    return "\n".join(lines) + "\n"
+
+
+def fig9_markdown(results_dir: str, scale: str) -> str:
+    """Quantitative pouring (success: within +-5 ml of the target) from the three fig9 parts."""
+    rows, sources = [], []
+    for f, (multi, image) in sorted(PAPER_QUANTITATIVE.items()):
+        runs, src = _part_runs(results_dir, scale, f"fig9_quantitative_{round(100 * f)}")
+        rows += [(f"{round(100 * f)} %, multimodal", runs.get("self_bc"), multi),
+                 (f"{round(100 * f)} %, image only", runs.get("image_reward_self_bc"), image)]  # fmt: skip
+        sources.append(src)
+    return _rows_table(
+        f"Fig. 9 at {scale} scale: quantitative pouring to 10 / 50 / 100 % of the 200 ml cup, with Self-BC",
+        "target, reward", rows, sources,
+    )  # fmt: skip
+
+
+def table4_markdown(results_dir: str, scale: str) -> str:
+    runs, src = _part_runs(results_dir, scale, "table4_sand")
+    paper = dict(PAPER_SAND)
+    rows = [("ours with Self-BC", runs.get("self_bc"), paper["self_bc"]),
+            ("ACGD without Self-BC", runs.get("acgd_no_self_bc"), paper["acgd_no_self_bc"])]  # fmt: skip
+    return _rows_table(f"Table IV at {scale} scale: pouring sand, UCMR encoder", "method", rows, [src])
+
+
+TABLES = {"table2": table2_markdown, "table3": table3_markdown, "fig9": fig9_markdown, "table4": table4_markdown}
+TABLE_TASKS = {"table2": TASK, "table3": TASK, "fig9": "quantitative", "table4": "sand"}
+
+
+def table_path(results_dir: str, name: str, scale: str) -> Path:
+    return Path(results_dir) / f"{name}_{scale}_{TABLE_TASKS[name]}.md"
 
 
 def write_tables(cfg: ReproduceConfig) -> list[Path]:
     written = []
     for name, render in TABLES.items():
-        out = Path(cfg.results_dir) / f"{name}_{cfg.scale}_{TASK}.md"
+        out = table_path(cfg.results_dir, name, cfg.scale)
         out.write_text(render(cfg.results_dir, cfg.scale))
         written.append(out)
     return written

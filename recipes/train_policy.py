@@ -109,6 +109,7 @@ def build_demo_bank(cfg: PolicyTrainConfig, policy) -> DemoBank:
         encode=encode_frames(policy),
         image_size=cfg.env.image_size,
         sample_rate=cfg.env.sample_rate,
+        target_fraction=cfg.env.target_fraction,
     )
     logger.info("reward against %d successful human demos", len(bank.image_features))
     return bank
@@ -125,7 +126,7 @@ def build_method(cfg: PolicyTrainConfig, bank: DemoBank) -> dict:
     if cfg.method == "acgd":
         from data_tools.policy_data import load_demo_start_states
 
-        states = load_demo_start_states(cfg.dataset.root, cfg.dataset.repo_id)
+        states = load_demo_start_states(cfg.dataset.root, cfg.dataset.repo_id, cfg.env.target_fraction)
         logger.info("ACGD starts along %d successful demos (%d frames)", len(states), sum(map(len, states)))
         return {"demo_states": states}
     return {}

@@ -511,3 +511,15 @@ def test_a_collection_records_its_scene_and_replays_in_it(water):
     assert collection_env(older, "water").scene.is_identity
     with pytest.raises(SchemaError, match="scene must be one of"):
         small_config(water.parent, scene="disco")
+
+
+def test_a_quantitative_robot_imitates_only_the_demos_of_its_target_fraction(tmp_path):
+    from data_tools.policy_data import successful_demo_indices
+
+    cfg = small_config(tmp_path, demos=3, success_fraction=1.0, kinds=["demo", "aux"], aux_episodes=1)
+    root = Path(collect_task(cfg, "quantitative")["root"])
+    by_fraction = {r.episode_index: r.target_fraction for r in read_episode_records(root) if r.kind == "demo"}
+    assert sorted(by_fraction.values()) == [0.1, 0.5, 1.0]
+    for fraction in (0.1, 0.5, 1.0):
+        assert [by_fraction[i] for i in successful_demo_indices(root, fraction)] == [fraction]
+    assert len(successful_demo_indices(root)) == 3

@@ -86,6 +86,6 @@ def test_a_committed_part_matches_the_current_configs(path, monkeypatch):
 @pytest.mark.parametrize("name", sorted(reproduce.TABLES))
 def test_a_committed_table_is_rebuilt_from_the_part_json(name, monkeypatch):
     monkeypatch.chdir(REPO)
-    table = RESULTS / f"{name}_cpu_water.md"
+    table = reproduce.table_path(str(RESULTS), name, "cpu")
     assert table.exists(), f"{table} is not committed: run ucmr-reproduce --scale cpu"
     assert reproduce.TABLES[name]("results", "cpu") == table.read_text()
