@@ -43,6 +43,11 @@ ENCODER_LABELS = {
     "ucmr": "UCMR",
     "generic": "generic stand-in for pretrained ResNet50 (SimSiam on unmixed frames, no audio labels)",
 }
+ROW_LABELS = {
+    "ucmr": "UCMR",
+    "generic": "generic (ResNet50 stand-in)",
+    "simple_cnn": "simple CNN, end to end (reward through UCMR)",
+}
 
 
 @dataclass(frozen=True)
@@ -54,6 +59,7 @@ class Part:
     other_cups: bool = False
     task: str = TASK  # each task has its own dataset and encoders
     target_fraction: float | None = None  # quantitative pouring
+    policy_encoder: str = "frozen"  # "simple_cnn": the actor and critic train their own CNN end to end
     paper_best: tuple[tuple[str, float], ...] = ()  # variant -> the paper's best success %, when not Table II's
 
     def out(self, results_dir: str, scale: str) -> Path:
@@ -62,15 +68,23 @@ class Part:
         return Path(results_dir) / stem
 
     @property
+    def row(self) -> str:
+        """Its row of Table II: the encoder the policy looks through."""
+        return "simple_cnn" if self.policy_encoder == "simple_cnn" else self.encoder
+
+    @property
     def runs(self) -> str:
-        """Where its training runs live: runs of the same task, encoder and target share a folder."""
-        suffix = "" if self.task == TASK else f"_{self.task}"
+        """Where its training runs live: runs of the same task, encoders and target share a folder."""
+        suffix = "_simple_cnn" if self.policy_encoder == "simple_cnn" else ""
+        suffix += "" if self.task == TASK else f"_{self.task}"
         if self.target_fraction is not None:
             suffix += f"_{round(100 * self.target_fraction)}"
         return f"runs_{self.encoder}{suffix}"
 
     def train_flags(self) -> list[str]:
         flags = [] if self.task == TASK else [f"--env.task={self.task}"]
+        if self.policy_encoder != "frozen":
+            flags.append(f"--policy_encoder={self.policy_encoder}")
         if self.target_fraction is not None:
             flags.append(f"--env.target_fraction={self.target_fraction}")
         return flags
@@ -90,6 +104,18 @@ PARTS = {
         Part("table2_generic_ours", ("self_bc", "no_self_bc"), "generic", "Table II, ours on the generic encoder"),
         Part("table2_generic_acgd", ("acgd_self_bc", "acgd_no_self_bc"), "generic", "Table II, ACGD, generic encoder"),
         Part("table2_generic_gaifo", ("gaifo_self_bc", "gaifo_no_self_bc"), "generic", "Table II, GAIfO, generic"),
+        Part(
+            "table2_cnn_ours",
+            ("self_bc", "no_self_bc"),
+            title="Table II, ours on a simple CNN trained end to end",
+            policy_encoder="simple_cnn",
+        ),
+        Part(
+            "table2_cnn_acgd",
+            ("acgd_self_bc", "acgd_no_self_bc"),
+            title="Table II, ACGD on a simple CNN, end to end",
+            policy_encoder="simple_cnn",
+        ),
         Part("table3", ("image_reward_self_bc", "audio_reward_self_bc"), title="Table III, one-modality rewards"),
         *(
             Part(
@@ -285,23 +311,30 @@ TABLE2_COLUMNS = ("self_bc", "no_self_bc", "acgd_self_bc", "acgd_no_self_bc", "g
 TABLE2_PAPER = {"ucmr": policy_results.PAPER_BEST, "generic": dict.fromkeys(TABLE2_COLUMNS, 0.0)}
 
 
-def _cell(runs: list[dict] | None, key) -> str:
+def _cell(runs: list[dict] | None, key, applies: bool = True) -> str:
+    if not applies:
+        return "-"
     if not runs:
         return "not run"
     values = np.array([key(r) for r in runs], float) * 100
     return f"{values.mean():.1f} ± {values.std():.1f}"
 
 
+def applies(row: str, variant: str) -> bool:
+    """GAIfO's discriminator reads the policy's features: it has no end-to-end CNN row."""
+    return not (row == "simple_cnn" and variant.startswith("gaifo"))
+
+
 def table2_markdown(results_dir: str, scale: str) -> str:
     """Table II from the part JSONs (pure: reads only them): best validation success, the paper's measure,
     and the final policy's test success beside it."""
-    runs: dict[str, dict[str, list[dict]]] = {"ucmr": {}, "generic": {}}
+    runs: dict[str, dict[str, list[dict]]] = {row: {} for row in ROW_LABELS}
     sources, seconds = [], {}
     for part in PARTS.values():
         path = part.out(results_dir, scale).with_suffix(".json")
-        if path.exists():
+        if part.name.startswith("table2") and path.exists():
             data = json.loads(path.read_text())
-            runs[part.encoder].update(data["runs"])
+            runs[part.row].update(data["runs"])
             sources.append(f"`{path}` (`{data['command']}`)")
             seconds[part.name] = sum(r.get("train_s", 0.0) for v in data["runs"].values() for r in v)
     header = "| encoder | measure | " + " | ".join(TABLE2_COLUMNS) + " |"
@@ -311,25 +344,22 @@ def table2_markdown(results_dir: str, scale: str) -> str:
         "Best: the best validation success during training (the paper's measure); final: the final policy on",
         "the test seeds. Methods: ours (multimodal reward), ACGD (image reward, demo-state curriculum with its",
         "own-reward success signal), GAIfO (discriminator reward); each with and without Self-BC.",
-        f"Encoders: UCMR; {ENCODER_LABELS['generic']} (ImageNet weights cannot be fetched here).",
+        f"Encoders: UCMR; {ENCODER_LABELS['generic']} (ImageNet weights cannot be fetched here); a simple",
+        "3-layer CNN trained end to end with the policy (its reward still sees through UCMR; not in the paper's",
+        "table, GAIfO needs a frozen encoder).",
         "",
         header,
         "|---|---|" + "--:|" * len(TABLE2_COLUMNS),
     ]
-    for enc, label in (("ucmr", "UCMR"), ("generic", "generic (ResNet50 stand-in)")):
+    measures = {"best": lambda r: r["best_val_success"], "final": lambda r: r["test"]["success_rate"]}
+    for enc, label in ROW_LABELS.items():
         got = runs[enc]
-        lines.append(
-            f"| {label} | best | "
-            + " | ".join(_cell(got.get(c), lambda r: r["best_val_success"]) for c in TABLE2_COLUMNS)
-            + " |"
-        )  # noqa: E501
-        lines.append(
-            f"| {label} | final | "
-            + " | ".join(_cell(got.get(c), lambda r: r["test"]["success_rate"]) for c in TABLE2_COLUMNS)
-            + " |"
-        )  # noqa: E501
-        paper = TABLE2_PAPER[enc]
-        lines.append(f"| {label} | paper best | " + " | ".join(f"{paper[c]}" for c in TABLE2_COLUMNS) + " |")
+        for name, key in measures.items():
+            cells = [_cell(got.get(c), key, applies(enc, c)) for c in TABLE2_COLUMNS]
+            lines.append(f"| {label} | {name} | " + " | ".join(cells) + " |")
+        paper = TABLE2_PAPER.get(enc)
+        if paper:
+            lines.append(f"| {label} | paper best | " + " | ".join(f"{paper[c]}" for c in TABLE2_COLUMNS) + " |")
     general = runs["ucmr"]
     cells = []
     for c in TABLE2_COLUMNS:

@@ -271,7 +271,7 @@ def run(cfg: RewardLandscapeConfig, argv: list[str] | None = None) -> dict:
         fixed_eps = play(envs, policy, tcfg.env.sample_rate, fixed, fixed_seeds)
         random_eps = play(envs, policy, tcfg.env.sample_rate, rand, rand_seeds)
         everything = fixed_eps + random_eps
-        bank = build_demo_bank(tcfg, policy)  # the demos' features through this encoder, once
+        bank = build_demo_bank(tcfg, policy.features)  # the demos' features through this encoder, once
         trained = policy_rows(tcfg, bank, policy, envs, cfg, everything) if cfg.policies else []
     finally:
         envs.close()

@@ -88,25 +88,48 @@ def build_policy(encoder_path: str):
     return policy
 
 
-def encode_frames(policy, batch_size: int = 256):
+SIMPLE_CNN_MIN_SIZE = 36  # the smallest input its three convolutions (8/4, 4/2, 3/1) leave a map of
+
+
+def build_end_to_end_policy(image_size: int):
+    """A fresh policy on a randomly initialised simple CNN that trains with the actor and critic."""
+    from ucmr_policy.constants import ENCODER_FEATURE_DIM
+    from ucmr_policy.policies.ucmr import UCMRConfig, UCMRPolicy
+
+    config = UCMRConfig(
+        encoder_type="simple_cnn",
+        encoder_image_size=max(image_size, SIMPLE_CNN_MIN_SIZE),  # smaller frames are upsampled to it
+        encoder_feature_dim=ENCODER_FEATURE_DIM,
+        train_encoder=True,
+        device="cpu",
+    )
+    config.default_features((3, image_size, image_size))
+    return UCMRPolicy(config).eval()
+
+
+def encode_frames(encode_images, batch_size: int = 256):
+    """(T, H, W, 3) uint8 frames -> (T, D) features through `encode_images` ((B, 3, H, W) -> (B, D))."""
+
     def encode(frames: np.ndarray) -> np.ndarray:
         out = []
-        for i in range(0, len(frames), batch_size):
-            images = torch.as_tensor(frames[i : i + batch_size]).permute(0, 3, 1, 2).contiguous()
-            out.append(policy.features(images).numpy())
+        with torch.no_grad():
+            for i in range(0, len(frames), batch_size):
+                images = torch.as_tensor(frames[i : i + batch_size]).permute(0, 3, 1, 2).contiguous()
+                out.append(encode_images(images).numpy())
         return np.concatenate(out)
 
     return encode
 
 
-def build_demo_bank(cfg: PolicyTrainConfig, policy) -> DemoBank:
-    """Features and formants of the dataset's successful human demos, through the policy's encoder."""
+def build_demo_bank(cfg: PolicyTrainConfig, encode_images) -> DemoBank:
+    """Features and formants of the dataset's successful human demos, through `encode_images` (a
+    frozen policy's `features`, or the reward encoder of an end-to-end policy)."""
     from data_tools.policy_data import load_demo_bank
 
     bank = load_demo_bank(
         cfg.dataset.root,
         cfg.dataset.repo_id,
-        encode=encode_frames(policy),
+        encode=encode_frames(encode_images),
         image_size=cfg.env.image_size,
         sample_rate=cfg.env.sample_rate,
         target_fraction=cfg.env.target_fraction,
@@ -116,7 +139,7 @@ def build_demo_bank(cfg: PolicyTrainConfig, policy) -> DemoBank:
 
 
 def build_reward(cfg: PolicyTrainConfig, policy) -> MultimodalReward:
-    return MultimodalReward(build_demo_bank(cfg, policy), cfg.reward)
+    return MultimodalReward(build_demo_bank(cfg, policy.features), cfg.reward)
 
 
 def build_method(cfg: PolicyTrainConfig, bank: DemoBank) -> dict:
@@ -148,9 +171,18 @@ def train(cfg: PolicyTrainConfig, wrappers=()) -> dict:
     check_inputs(cfg)
     torch.set_num_threads(1)
     torch.manual_seed(cfg.seed)  # the actor's and critic's initial weights
-    policy = build_policy(cfg.encoder_path)
-    bank = build_demo_bank(cfg, policy)
-    extra = build_method(cfg, bank)
+    extra = {}
+    if cfg.policy_encoder == "frozen":
+        policy = build_policy(cfg.encoder_path)
+        bank = build_demo_bank(cfg, policy.features)
+    else:  # end to end: the policy's CNN trains; the reward (and demo bank) see through the frozen encoder
+        from ucmr_policy.encoders import make_encoder
+
+        policy = build_end_to_end_policy(cfg.env.image_size)
+        reward_encoder = make_encoder("ucmr", path=cfg.encoder_path).eval().requires_grad_(False)
+        bank = build_demo_bank(cfg, reward_encoder)
+        extra["reward_encoder"] = reward_encoder
+    extra |= build_method(cfg, bank)
     if cfg.method == "acgd":
         wrappers = (*wrappers, StartStateWrapper)
     trainer = PolicyTrainer(

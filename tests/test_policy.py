@@ -136,6 +136,28 @@ def test_a_baseline_run_stopped_and_resumed_ends_with_the_same_weights(
         assert np.allclose([m["reward_mean"] for m in metrics], multimodal, atol=1e-5)
 
 
+def test_an_end_to_end_policy_trains_its_cnn_and_resumes_exactly(encoder_dir, demos, tmp_path, one_torch_thread):
+    """The simple-CNN baseline: PPO's and Self-BC's gradients reach the CNN; the run resumes exactly;
+    the saved folder acts; the reward is still the frozen encoder's (reward = 0.5 audio + 0.5 image)."""
+    kw = dict(policy_encoder="simple_cnn")
+    train_policy.train(tiny_config(encoder_dir, demos, tmp_path / "straight", **kw))
+    resumed = tiny_config(encoder_dir, demos, tmp_path / "resumed", stop_after_iterations=1, **kw)
+    train_policy.train(resumed)
+    train_policy.train(dataclasses.replace(resumed, stop_after_iterations=None))
+    a, b = final_state(tmp_path / "straight"), final_state(tmp_path / "resumed")
+    assert_same_state(a, b)
+    torch.manual_seed(0)  # what train() seeds before building the policy
+    initial = train_policy.build_end_to_end_policy(IMAGE_SIZE).state_dict()
+    assert not torch.equal(a["policy.encoder.convs.0.weight"], initial["encoder.convs.0.weight"])
+    assert a["self_bc.features"].shape[-1] == 3 * IMAGE_SIZE * IMAGE_SIZE  # Self-BC clones on the frames too
+    policy = UCMRPolicy.from_pretrained(str(tmp_path / "straight" / CHECKPOINT_DIR / POLICY_DIR))
+    assert torch.equal(policy.state_dict()["encoder.convs.0.weight"], a["policy.encoder.convs.0.weight"])
+    frames = torch.randint(0, 256, (3, 3, IMAGE_SIZE, IMAGE_SIZE), dtype=torch.uint8)
+    assert policy.select_action({policy.config.image_key: frames}).shape == (3, policy.config.n_actions)
+    m = json.loads((tmp_path / "straight" / "metrics.jsonl").read_text().splitlines()[0])
+    assert m["reward_mean"] == pytest.approx(0.5 * m["audio_sim_mean"] + 0.5 * m["image_sim_mean"], abs=1e-5)
+
+
 def test_the_multimodal_method_is_paid_what_its_reward_logs(encoder_dir, demos, tmp_path, one_torch_thread):
     """The control for the GAIfO check above: without a discriminator, reward = 0.5 audio + 0.5 image."""
     train_policy.train(tiny_config(encoder_dir, demos, tmp_path / "run", episodes=4))

@@ -75,7 +75,7 @@ def greedy_actions(policy, envs) -> Callable[[dict], np.ndarray]:
 
     def act(obs: dict) -> np.ndarray:
         with torch.no_grad():
-            index = policy.actor(policy.features(images_of(obs))).argmax(-1)
+            index = policy.actor(policy.observe(images_of(obs))).argmax(-1)
         return env_actions(envs, index)
 
     return act

@@ -36,7 +36,7 @@ class EpisodeBatch:
     """(T, N) tensors of one rollout; `valid` masks the steps after an env's episode ended."""
 
     features: torch.Tensor  # (T, N, D) features of the observation the action was chosen on
-    next_features: torch.Tensor  # (T, N, D) features of what the robot saw after the action (GAIfO's s')
+    next_features: torch.Tensor  # (T, N, D') reward-space features of what the robot saw after the action
     actions: torch.Tensor  # (T, N) long
     logprobs: torch.Tensor
     values: torch.Tensor
@@ -92,11 +92,14 @@ def collect_episodes(
     max_steps: int,
     generator: torch.Generator,
     start_steps: np.ndarray | None = None,
+    reward_features: Callable[[torch.Tensor], torch.Tensor] | None = None,
 ) -> EpisodeBatch:
     """Run one episode per env, sampling actions from `policy`; reward each step with `reward_fn`.
 
-    `policy` needs `features(images)`, `distribution(features)` and `value(features, elapsed)`;
-    `reward_fn(features_after, audio_after, step_number)` returns (rewards, parts). `start_steps`
+    `policy` needs `observe(images)` (what its heads take), `distribution(x)` and `value(x, elapsed)`;
+    `reward_fn(features_after, audio_after, step_number)` returns (rewards, parts), where the features
+    are `reward_features(images)` (default: what the policy observes, i.e. its frozen encoder's
+    features; a policy that trains its encoder end to end is rewarded through a frozen one). `start_steps`
     (per env, default 0) are the steps an episode starts at: an ACGD start mid-demo begins at step k
     of the episode (the env was reset with `elapsed_steps=k`), so its clock and step numbers do too.
     """
@@ -107,7 +110,7 @@ def collect_episodes(
     if start.shape != (n,) or start.min() < 0 or start.max() >= max_steps:
         raise ValueError(f"start_steps must be one step in [0, {max_steps}) per env, got {start.tolist()}")
     obs, _ = envs.reset(seed=list(seeds))
-    features = policy.features(images_of(obs))
+    features = policy.observe(images_of(obs))
     rows: dict[str, list[torch.Tensor]] = {
         k: [] for k in ("features", "next_features", "actions", "logprobs", "values")
     }
@@ -122,12 +125,13 @@ def collect_episodes(
             next_obs, _, terminated, truncated, info = envs.step(env_actions(envs, actions))
             done = np.asarray(terminated) | np.asarray(truncated)
             images_after, audio_after = final_view(next_obs, info, done)
-            features_after = policy.features(images_after)
+            features_after = policy.observe(images_after)
+            rewarded = features_after if reward_features is None else reward_features(images_after)
             # An env that already ended (masked) would count past the episode's last step: hold it there.
             steps = np.minimum(start + t + 1, max_steps)
-            pending.append(rewarder.submit(reward_fn, features_after, audio_after, steps))
+            pending.append(rewarder.submit(reward_fn, rewarded, audio_after, steps))
             rows["features"].append(features)
-            rows["next_features"].append(features_after)
+            rows["next_features"].append(rewarded)
             rows["actions"].append(actions)
             rows["logprobs"].append(dist.log_prob(actions))
             rows["values"].append(values)

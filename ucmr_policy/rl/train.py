@@ -61,7 +61,8 @@ CONFIG_FILE = "train_config.json"
 RESUME_FREE_FIELDS = ("progress", "tensorboard", "stop_after_iterations", "output_dir")
 # Fields added after runs were saved, with the value that means what those runs did: a run saved
 # without the field resumes under that value (and is refused under another).
-ADDED_FIELDS = {("ppo", "anneal_lr"): False, ("method",): "ucmr"}
+ADDED_FIELDS = {("ppo", "anneal_lr"): False, ("method",): "ucmr", ("policy_encoder",): "frozen"}
+POLICY_ENCODERS = ("frozen", "simple_cnn")
 # A method's own section, recorded (and compared on resume) only for runs of that method.
 METHOD_SECTIONS = {"gaifo": "gaifo", "acgd": "curriculum"}
 
@@ -114,6 +115,9 @@ class PolicyTrainConfig:
     method: str = "ucmr"  # "gaifo" / "acgd": the Table II baselines (see the module docstring)
     gaifo: GAIfOConfig = field(default_factory=GAIfOConfig)
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
+    # What the actor and critic look through: "frozen" (the encoder at encoder_path) or "simple_cnn"
+    # (a 3-layer CNN trained end to end with them; the reward still sees through the frozen encoder).
+    policy_encoder: str = "frozen"
     episodes: int = 10_000  # paper §4.2: 10,000 training episodes
     rounds_per_iteration: int = 2  # episodes per PPO update = env.num_envs * rounds_per_iteration
     max_steps: int = EPISODE_MACRO_STEPS  # paper §4.1.3: at most 10 macro actions
@@ -139,6 +143,10 @@ class PolicyTrainConfig:
                 )
         if self.method == "acgd":
             problems += self.curriculum.problems()
+        if self.policy_encoder not in POLICY_ENCODERS:
+            problems.append(f"policy_encoder must be one of {POLICY_ENCODERS}, got {self.policy_encoder!r}")
+        elif self.policy_encoder != "frozen" and self.method == "gaifo":
+            problems.append("method gaifo needs policy_encoder frozen (its discriminator reads the policy's features)")
         if self.env.task not in TASK_NAMES:
             problems.append(f"env.task must be one of {TASK_NAMES}, got {self.env.task!r}")
         if self.env.vector not in VECTOR_KINDS:
@@ -228,11 +236,15 @@ class PolicyTrainer:
         make_envs: Callable[[], object],
         gaifo: GAIfOReward | None = None,
         demo_states: list[list] | None = None,
+        reward_encoder: Callable[[torch.Tensor], torch.Tensor] | None = None,
     ):
         """`gaifo` (method "gaifo") is the discriminator reward; `demo_states` (method "acgd") the
         `PourState` of every frame of each successful demo, where the curriculum's starts come from
-        (the envs must then be `StartStateWrapper`s)."""
-        if reward.feature_dim != policy.config.encoder_feature_dim:
+        (the envs must then be `StartStateWrapper`s); `reward_encoder` the frozen encoder the reward
+        sees through when the policy trains its own (`policy_encoder` "simple_cnn")."""
+        if (cfg.policy_encoder != "frozen") != (reward_encoder is not None):
+            raise ValueError("a reward encoder goes with a policy that trains its own encoder, and only with it")
+        if reward_encoder is None and reward.feature_dim != policy.config.encoder_feature_dim:
             raise ValueError(
                 f"the reward's demo features are {reward.feature_dim}-d but the policy's encoder gives "
                 f"{policy.config.encoder_feature_dim}-d"
@@ -242,13 +254,15 @@ class PolicyTrainer:
         if (cfg.method == "acgd") != bool(demo_states):
             raise ValueError(f"method {cfg.method!r}: demo start states go with method 'acgd' and only with it")
         self.cfg, self.policy, self.reward, self.make_envs = cfg, policy, reward, make_envs
-        self.gaifo, self.demo_states = gaifo, demo_states
+        self.gaifo, self.demo_states, self.reward_encoder = gaifo, demo_states, reward_encoder
         self.curriculum = Curriculum(cfg.curriculum) if cfg.method == "acgd" else None
         self.start_rng = np.random.default_rng(cfg.seed + START_SEED_OFFSET)
         self.out = Path(cfg.output_dir)
         self.generator = torch.Generator().manual_seed(cfg.seed)
         self.optimizer = torch.optim.Adam(policy.get_optim_params(), lr=cfg.ppo.lr, eps=cfg.ppo.adam_eps)
-        self.pool = SelfBCPool(cfg.self_bc, policy.config.encoder_feature_dim)
+        # The pool holds what the actor takes: features, or (end to end) the pixels
+        input_dim = int(np.prod(policy.config.image_shape())) if policy.config.train_encoder else None
+        self.pool = SelfBCPool(cfg.self_bc, input_dim or policy.config.encoder_feature_dim)
         self.iteration, self.episodes_done = 0, 0
         self.history: list[dict] = []  # validation success over training: the learning curve
 
@@ -287,7 +301,16 @@ class PolicyTrainer:
             seeds = list(range(first, first + cfg.env.num_envs))
             start_steps, from_demo = self._curriculum_starts(envs)
             rounds.append(
-                collect_episodes(envs, self.policy, self._reward, seeds, cfg.max_steps, self.generator, start_steps)
+                collect_episodes(
+                    envs,
+                    self.policy,
+                    self._reward,
+                    seeds,
+                    cfg.max_steps,
+                    self.generator,
+                    start_steps,
+                    self._reward_features if self.reward_encoder is not None else None,
+                )  # fmt: skip
             )
             starts.append(from_demo)
         batch = _cat_rollouts([_pad_steps(b, cfg.max_steps) for b in rounds])
@@ -393,6 +416,10 @@ class PolicyTrainer:
         seeds = list(range(WARMUP_SEED_BASE, WARMUP_SEED_BASE + self.cfg.warmup_episodes))
         evaluate_without_truth(envs, act, seeds, self.cfg.max_steps)
         return torch.cat(frames)
+
+    @torch.no_grad()
+    def _reward_features(self, images: torch.Tensor) -> torch.Tensor:
+        return self.reward_encoder(images)
 
     def _reward(self, features: torch.Tensor, audio: np.ndarray, step: np.ndarray):
         return self.reward(features, step_formants(audio, self.cfg.env.sample_rate), step)

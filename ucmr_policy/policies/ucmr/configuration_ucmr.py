@@ -26,6 +26,9 @@ class UCMRConfig(PreTrainedConfig):
     encoder_proj_dim: int = 2048
     encoder_pred_dim: int = 512
     encoder_source: str | None = None  # where the encoder weights came from (provenance only)
+    # End to end: the encoder trains with the actor and critic (the paper's simple-CNN baseline);
+    # otherwise it is frozen.
+    train_encoder: bool = False
     # Actor [512x256] -> [256x64] -> [64x6] (paper §4.1.3); the critic has the same trunk and one output.
     hidden_dims: list[int] = field(default_factory=lambda: [256, 64])
     n_actions: int = N_MACRO_ACTIONS
@@ -66,6 +69,12 @@ class UCMRConfig(PreTrainedConfig):
                 "pred_dim": self.encoder_pred_dim,
             }
         return {"image_size": self.encoder_image_size, "feature_dim": self.encoder_feature_dim}
+
+    def image_shape(self) -> tuple[int, int, int]:
+        """(C, H, W) of the camera frames the policy is given (its input feature)."""
+        if not self.input_features or self.image_key not in self.input_features:
+            raise ValueError(f"the policy's input features name no {self.image_key!r}: call default_features")
+        return tuple(self.input_features[self.image_key].shape)
 
     def validate_features(self) -> None:
         if self.input_features and self.image_key not in self.input_features:

@@ -1,9 +1,12 @@
-"""The UCMR policy: a frozen image encoder, a PPO actor over the six macro actions, and a critic.
+"""The UCMR policy: an image encoder, a PPO actor over the six macro actions, and a critic.
 
 `select_action(batch)` maps a LeRobot observation batch to one-hot macro actions (B, 6): what the env
 plugin (`--env.type=ucmr`, `discrete_onehot`) takes. Training (PPO + Self-BC) lives in
-`ucmr_policy.rl` and works on `features()` of the images, computed once per observation; `forward`
-is the behavioural-cloning cross-entropy on one-hot actions, what `lerobot-train` can optimise offline.
+`ucmr_policy.rl` and works on `observe()` of the images, computed once per observation: the frozen
+encoder's features, or, for a policy that trains its encoder end to end (`train_encoder`, the
+paper's simple-CNN baseline), the pixels, which the actor and critic encode with their shared
+encoder. `forward` is the behavioural-cloning cross-entropy on one-hot actions, what `lerobot-train`
+can optimise offline.
 """
 
 from __future__ import annotations
@@ -50,20 +53,39 @@ class FeatureStandardizer(nn.Module):
         return (x - self.mean) / self.std
 
 
+class PixelFeatures(nn.Module):
+    """Flattened pixels (B, 3 * H * W) -> encoder features, for a policy that trains its encoder end to
+    end: its PPO and Self-BC batches then hold the frames themselves, so the gradient reaches the encoder."""
+
+    def __init__(self, encoder: nn.Module, image_shape: tuple[int, int, int]):
+        super().__init__()
+        self.encoder, self.image_shape = encoder, tuple(image_shape)
+
+    def forward(self, pixels: torch.Tensor) -> torch.Tensor:
+        images = pixels.reshape(len(pixels), *self.image_shape).round().clamp(0, 255).to(torch.uint8)
+        return self.encoder(images)
+
+
 class TimeAwareCritic(nn.Module):
     """V(features, elapsed fraction of the episode): in a 10-step episode the same picture (the
     container upright over the table) comes at the start and at the end, with very different rewards
     still to come, so the value needs the time (Pardo et al. 2018, "Time limits in RL"). The actor
     does not: it acts on the image alone, as in the paper."""
 
-    def __init__(self, standardizer: FeatureStandardizer, dim: int, hidden: list[int]):
+    def __init__(
+        self, standardizer: FeatureStandardizer, dim: int, hidden: list[int], pixels: PixelFeatures | None = None
+    ):
         super().__init__()
         self.standardizer = standardizer
         self.head = mlp(dim + 1, hidden, 1, head_std=1.0)
+        if pixels is not None:  # end to end: the inputs are pixels, encoded here (the actor's encoder)
+            self.pixels = pixels
 
     def forward(self, inputs: torch.Tensor) -> torch.Tensor:
-        """(B, D + 1) `clocked` features -> (B, 1)."""
+        """(B, D + 1) `clocked` features (or pixels, end to end) -> (B, 1)."""
         features, elapsed = inputs[:, :-1], inputs[:, -1:]
+        if hasattr(self, "pixels"):
+            features = self.pixels(features)
         return self.head(torch.cat([self.standardizer(features), elapsed], -1))
 
 
@@ -76,19 +98,26 @@ class UCMRPolicy(PreTrainedPolicy):
         config.validate_features()
         self.config = config
         self.encoder = make_encoder(config.encoder_type, **config.encoder_kwargs())
-        self.encoder.requires_grad_(False)
+        self.encoder.requires_grad_(config.train_encoder)
         self.encoder.eval()
         dim = config.encoder_feature_dim
         if self.encoder.feature_dim != dim:
             raise ValueError(f"encoder gives {self.encoder.feature_dim}-d features, config says {dim}")
         # One standardiser in front of both heads (shared, so the actor and critic see the same inputs).
         self.standardizer = FeatureStandardizer(dim)
-        self.actor = nn.Sequential(self.standardizer, mlp(dim, config.hidden_dims, config.n_actions, head_std=0.01))
-        self.critic = TimeAwareCritic(self.standardizer, dim, config.hidden_dims)
+        head = mlp(dim, config.hidden_dims, config.n_actions, head_std=0.01)
+        if config.train_encoder:  # the actor and critic share the encoder as their trunk (CleanRL's Atari PPO)
+            pixels = PixelFeatures(self.encoder, config.image_shape())
+            self.actor = nn.Sequential(pixels, self.standardizer, head)
+            self.critic = TimeAwareCritic(self.standardizer, dim, config.hidden_dims, pixels)
+        else:
+            self.actor = nn.Sequential(self.standardizer, head)
+            self.critic = TimeAwareCritic(self.standardizer, dim, config.hidden_dims)
 
     def train(self, mode: bool = True):
         super().train(mode)
-        self.encoder.eval()  # frozen: its BatchNorm statistics never move
+        if not self.config.train_encoder:
+            self.encoder.eval()  # frozen: its BatchNorm statistics never move
         return self
 
     def load_encoder_weights(self, encoder: nn.Module) -> None:
@@ -112,7 +141,9 @@ class UCMRPolicy(PreTrainedPolicy):
         self.standardizer.set_stats(features)
 
     def get_optim_params(self):
-        return list(self.actor.parameters()) + list(self.critic.parameters())
+        """The actor's and critic's parameters, each once (end to end they share the encoder)."""
+        unique = {id(p): p for p in [*self.actor.parameters(), *self.critic.parameters()]}
+        return list(unique.values())
 
     def reset(self) -> None:
         """Nothing to reset: the policy is reactive (one image in, one action out)."""
@@ -121,6 +152,14 @@ class UCMRPolicy(PreTrainedPolicy):
     def features(self, images: torch.Tensor) -> torch.Tensor:
         """(B, 3, H, W) uint8 or [0, 1] float images -> (B, D) frozen encoder features."""
         return self.encoder(images.to(next(self.actor.parameters()).device))
+
+    @torch.no_grad()
+    def observe(self, images: torch.Tensor) -> torch.Tensor:
+        """What the actor and critic take for these images: the frozen encoder's features, or (end to
+        end) the flattened pixels, which they encode themselves so that PPO's gradient reaches the encoder."""
+        if not self.config.train_encoder:
+            return self.features(images)
+        return images.to(next(self.actor.parameters()).device).reshape(len(images), -1).float()
 
     def distribution(self, features: torch.Tensor) -> Categorical:
         return Categorical(logits=self.actor(features))
@@ -131,7 +170,7 @@ class UCMRPolicy(PreTrainedPolicy):
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, torch.Tensor], **kwargs) -> torch.Tensor:
-        dist = self.distribution(self.features(batch[self.config.image_key]))
+        dist = self.distribution(self.observe(batch[self.config.image_key]))
         index = dist.probs.argmax(-1) if self.config.deterministic else dist.sample()
         return F.one_hot(index, self.config.n_actions).float()
 
@@ -140,7 +179,7 @@ class UCMRPolicy(PreTrainedPolicy):
 
     def forward(self, batch: dict[str, torch.Tensor], reduction: str = "mean"):
         """Behavioural cloning: cross-entropy of the actor against the one-hot `action` of each frame."""
-        logits = self.actor(self.features(batch[self.config.image_key]))
+        logits = self.actor(self.observe(batch[self.config.image_key]))
         target = batch[ACTION_KEY].reshape(len(logits), -1).argmax(-1)
         loss = F.cross_entropy(logits, target, reduction="none")
         if reduction == "none":
