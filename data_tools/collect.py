@@ -14,6 +14,7 @@ labeler is fitted on the dataset's formants and writes the audio labels (data_to
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -204,21 +205,17 @@ def run_episode(env, spec: EpisodeSpec) -> tuple[EpisodeArrays, EpisodeRecord]:
     """Simulate one whole episode in memory; frames pair each observation with the action then sent."""
     from ucmr_policy.audio.formants import formant_features_batch
 
-    obs, info, driver = _start_episode(env, spec)
     robot = PERFORMER_CODES[spec.performer] == ROBOT
     images, audio, state, actions, gt = [], [], [], [], []
-    label = info["audio_label"]
-    for _ in range(spec.steps):
-        action = driver.act()
+
+    def record(obs: dict, info: dict, action: np.ndarray) -> None:
         images.append(obs[OBS_PIXELS])
         audio.append(obs[OBS_AUDIO])
         state.append(obs[OBS_AGENT_POS])
         actions.append(action if robot else np.zeros_like(action))  # human demos carry no actions
-        gt.append(label)
-        obs, _, terminated, truncated, info = env.step(action)
-        label = info["audio_label"]
-        if driver.done or terminated or truncated:
-            break
+        gt.append(info["audio_label"])
+
+    info = _drive(env, spec, record)
     t = len(images)
     audio_arr = np.stack(audio).astype(np.float32)
     arrays = EpisodeArrays(
@@ -233,6 +230,19 @@ def run_episode(env, spec: EpisodeSpec) -> tuple[EpisodeArrays, EpisodeRecord]:
         task=task_string(env.task.name, spec.kind, env.material.name, spec.target_fraction),
     )
     return arrays, _episode_record(env, spec, info, t)
+
+
+def _drive(env, spec: EpisodeSpec, record: Callable[[dict, dict, np.ndarray], None]) -> dict:
+    """Play `spec`'s scripted performer from its reset to its end; `record(obs, info, action)` sees each
+    frame (its observation and info, and the action then sent) before the step. Returns the last info."""
+    obs, info, driver = _start_episode(env, spec)
+    for _ in range(spec.steps):
+        action = driver.act()
+        record(obs, info, action)
+        obs, _, terminated, truncated, info = env.step(action)
+        if driver.done or terminated or truncated:
+            break
+    return info
 
 
 def _start_episode(env, spec: EpisodeSpec):
@@ -391,14 +401,8 @@ def replay_pour_states(root: str | Path, record: EpisodeRecord, env=None) -> lis
     env = env or collection_env(meta["collect_config"], record.task)
     spec = EpisodeSpec(record.key, record.kind, record.performer, record.seed, record.length, record.outcome,
                        record.target_fraction)  # fmt: skip
-    _, info, driver = _start_episode(env, spec)
     states = []
-    for _ in range(spec.steps):
-        action = driver.act()
-        states.append(env.pour_state())
-        _, _, terminated, truncated, info = env.step(action)
-        if driver.done or terminated or truncated:
-            break
+    info = _drive(env, spec, lambda obs, info, action: states.append(env.pour_state()))
     got = (round(info["in_target_ml"], 6), round(info["spilled_ml"], 6))
     want = (round(record.in_target_ml or 0.0, 6), round(record.spilled_ml or 0.0, 6))
     if len(states) != record.length or got != want:
