@@ -79,21 +79,28 @@ def candidate_rewards(base) -> list:
     ]
 
 
-def play(envs, policy, sample_rate: int, sequences: list[list[int]], seeds: list[int]) -> list[dict]:
-    """Each sequence from its seed: per-step features (T, D), formants (T, W, F), and the outcome."""
+def play(envs, policy, sample_rate: int, seeds: list[int], sequences=None, actor=None) -> list[dict]:
+    """Each episode from its seed, driven by its fixed macro-action sequence or by `actor(obs)` (env
+    actions, e.g. a trained policy's greedy ones): the sequence, per-step features (T, D) and formants
+    (T, W, F) through `policy`'s encoder, and the outcome."""
     from ucmr_policy.rewards.multimodal import step_formants
     from ucmr_policy.rl.rollout import final_view
 
+    if (sequences is None) == (actor is None):
+        raise ValueError("play needs either fixed sequences or an actor")
     n, out = envs.num_envs, []
-    for start in range(0, len(sequences), n):
-        seqs, sds = sequences[start : start + n], seeds[start : start + n]
-        pad = n - len(seqs)
-        seqs, sds = seqs + [seqs[-1]] * pad, sds + [sds[-1]] * pad
-        envs.reset(seed=sds)
+    for start in range(0, len(seeds), n):
+        sds = seeds[start : start + n]
+        count, pad = len(sds), n - len(sds)
+        sds = sds + [sds[-1]] * pad
+        seqs = None if sequences is None else sequences[start : start + n] + [sequences[start + count - 1]] * pad
+        obs, _ = envs.reset(seed=sds)
         alive, fin = np.ones(n, bool), [None] * n
-        feats, forms, lengths = [], [], np.zeros(n, int)
+        feats, forms, taken, lengths = [], [], [], np.zeros(n, int)
         for t in range(EPISODE_MACRO_STEPS):
-            obs, _, term, trunc, info = envs.step(np.array([s[t] for s in seqs]))
+            action = np.array([s[t] for s in seqs]) if seqs is not None else actor(obs)
+            taken.append(action.argmax(-1) if action.ndim == 2 else action)
+            obs, _, term, trunc, info = envs.step(action)
             done = np.asarray(term) | np.asarray(trunc)
             images, audio = final_view(obs, info, done)
             feats.append(policy.features(images))
@@ -105,39 +112,24 @@ def play(envs, policy, sample_rate: int, sequences: list[list[int]], seeds: list
             alive &= ~done
             if not alive.any():
                 break
-        feats, forms = torch.stack(feats, 1), np.stack(forms, 1)
-        for i in range(n - pad):
-            out.append({"sequence": seqs[i], "seed": sds[i], "success": fin[i][0], "in_target_ml": fin[i][1],
+        feats, forms, taken = torch.stack(feats, 1), np.stack(forms, 1), np.stack(taken, 1)
+        for i in range(count):
+            sequence = seqs[i] if seqs is not None else [int(a) for a in taken[i, : lengths[i]]]
+            out.append({"sequence": sequence, "seed": sds[i], "success": fin[i][0], "in_target_ml": fin[i][1],
                         "spilled_ml": fin[i][2], "features": feats[i, : lengths[i]],
                         "formants": forms[i, : lengths[i]]})  # fmt: skip
     return out
 
 
-def greedy_sequences(envs, policy_dir: str, seeds: list[int]) -> list[list[int]]:
-    """The macro actions a trained policy's greedy actor takes from each seed (reset-to-end)."""
+def greedy_actor(envs, policy_dir: str):
+    """A trained run's (or policy folder's) greedy actions, in the envs' action format."""
     from ucmr_policy.policies.ucmr import UCMRPolicy
     from ucmr_policy.rl.evaluate import greedy_actions
 
     path = Path(policy_dir)
     if (path / "checkpoint" / "policy").is_dir():
         path = path / "checkpoint" / "policy"
-    act = greedy_actions(UCMRPolicy.from_pretrained(str(path)).eval(), envs)
-    n, out = envs.num_envs, []
-    for start in range(0, len(seeds), n):
-        chunk = seeds[start : start + n]
-        obs, _ = envs.reset(seed=chunk + [chunk[-1]] * (n - len(chunk)))
-        actions, alive = [], np.ones(n, bool)
-        for _ in range(EPISODE_MACRO_STEPS):
-            a = act(obs)
-            index = a.argmax(-1) if a.ndim == 2 else a
-            actions.append(np.where(alive, index, -1))
-            obs, _, term, trunc, _ = envs.step(a)
-            alive &= ~(np.asarray(term) | np.asarray(trunc))
-            if not alive.any():
-                break
-        rows = np.stack(actions, 1)[: len(chunk)]
-        out += [[int(x) for x in r if x >= 0] for r in rows]
-    return out
+    return greedy_actions(UCMRPolicy.from_pretrained(str(path)).eval(), envs)
 
 
 def policy_rows(tcfg, bank, policy, envs, cfg: RewardLandscapeConfig, everything: list[dict]) -> list[dict]:
@@ -152,10 +144,8 @@ def policy_rows(tcfg, bank, policy, envs, cfg: RewardLandscapeConfig, everything
     seeds = [VALIDATION_SEED_START + i for i in range(cfg.policy_episodes)]
     rows = []
     for run_dir in cfg.policies:
-        sequences = greedy_sequences(envs, run_dir, seeds)
-        # Replaying the same actions from the same seeds gives the same episodes, now with features.
-        played = play(envs, policy, tcfg.env.sample_rate, [s + [0] * (EPISODE_MACRO_STEPS - len(s)) for s in sequences],
-                      seeds)  # fmt: skip
+        played = play(envs, policy, tcfg.env.sample_rate, seeds, actor=greedy_actor(envs, run_dir))
+        sequences = [e["sequence"] for e in played]
         totals = episode_rewards(reward, played)
         common = collections.Counter(tuple(s) for s in sequences).most_common(1)[0]
         rows.append({
@@ -268,8 +258,8 @@ def run(cfg: RewardLandscapeConfig, argv: list[str] | None = None) -> dict:
     rand += [rng.integers(len(MACRO_ACTIONS), size=EPISODE_MACRO_STEPS).tolist() for _ in range(cfg.uniform_episodes)]
     rand_seeds = [VALIDATION_SEED_START + i for i in range(len(rand))]
     try:
-        fixed_eps = play(envs, policy, tcfg.env.sample_rate, fixed, fixed_seeds)
-        random_eps = play(envs, policy, tcfg.env.sample_rate, rand, rand_seeds)
+        fixed_eps = play(envs, policy, tcfg.env.sample_rate, fixed_seeds, sequences=fixed)
+        random_eps = play(envs, policy, tcfg.env.sample_rate, rand_seeds, sequences=rand)
         everything = fixed_eps + random_eps
         bank = build_demo_bank(tcfg, policy.features)  # the demos' features through this encoder, once
         trained = policy_rows(tcfg, bank, policy, envs, cfg, everything) if cfg.policies else []
