@@ -89,3 +89,10 @@ def test_a_committed_table_is_rebuilt_from_the_part_json(name, monkeypatch):
     table = reproduce.table_path(str(RESULTS), name, "cpu")
     assert table.exists(), f"{table} is not committed: run ucmr-reproduce --scale cpu"
     assert reproduce.TABLES[name]("results", "cpu") == table.read_text()
+
+
+def test_the_committed_scene_probe_table_is_its_json_rendered():
+    from recipes import scene_probe
+
+    path = RESULTS / "scene_probe_cpu_water.json"
+    assert scene_probe.markdown(json.loads(path.read_text())) == path.with_suffix(".md").read_text()
