@@ -30,6 +30,7 @@ class SceneProbeConfig:
     encoder_path: str | None = None
     default_root: str | None = None  # a dataset of the default scene
     varied_root: str | None = None  # the same collection config with --scene train
+    varied_encoder_path: str | None = None  # optional: a UCMR encoder trained on the varied collection
     figures_dir: str = "results/figures"
     tag: str = "encoder_cpu_water"
     out: str = "results/scene_probe_cpu_water"
@@ -40,12 +41,13 @@ class SceneProbeConfig:
             raise ValueError(f"--{', --'.join(missing)} required")
 
 
-def figures(cfg: SceneProbeConfig, root: str, name: str) -> dict:
+def figures(cfg: SceneProbeConfig, root: str, name: str, encoder_path: str | None = None) -> dict:
     from recipes import encoder_figures
 
     out_dir = Path(cfg.figures_dir) / name
     if not (out_dir / "figures.json").exists():
-        argv = [f"--encoder_path={cfg.encoder_path}", f"--dataset.root={root}", f"--out_dir={out_dir}"]
+        encoder = encoder_path or cfg.encoder_path
+        argv = [f"--encoder_path={encoder}", f"--dataset.root={root}", f"--out_dir={out_dir}"]
         encoder_figures.main(argv)
     return json.loads((out_dir / "figures.json").read_text())
 
@@ -59,7 +61,8 @@ def markdown(summary: dict) -> str:
         "",
         "Held-out-episode accuracy of a logistic-regression probe for the audio class (and, in brackets, the",
         "balanced accuracy of one for the performer: 50 % = the features do not tell who performs). The UCMR",
-        "encoder was trained on the default scene only; the ResNet50 and the simple CNN are random init.",
+        "encoder was trained on the default scene only, except in the row that says otherwise; the ResNet50",
+        "and the simple CNN are random init (the same weights in every row).",
         "",
         "| scene | " + " | ".join(names) + " |",
         "|---|" + "--:|" * len(names),
@@ -79,6 +82,10 @@ def run(cfg: SceneProbeConfig, argv: list[str]) -> dict:
         "default": figures(cfg, cfg.default_root, cfg.tag),
         "varied (--scene train)": figures(cfg, cfg.varied_root, f"{cfg.tag}_on_scene_train"),
     }
+    if cfg.varied_encoder_path:
+        scenes["varied, UCMR trained on varied scenes"] = figures(
+            cfg, cfg.varied_root, f"{cfg.tag}_scene_train", encoder_path=cfg.varied_encoder_path
+        )
     summary = {"command": "python -m recipes.scene_probe " + shlex.join(argv), "scenes": scenes}
     out = Path(cfg.out)
     out.with_suffix(".json").write_text(json.dumps(summary, indent=1))
