@@ -149,10 +149,22 @@ def has_self_bc(variant: str) -> bool:
     return variant.endswith("self_bc") and not variant.endswith("no_self_bc")
 
 
+# What the last training iteration says about how a method's learning went (where the method logs it).
+DIAGNOSTICS = ("reward_mean", "disc_expert_acc", "disc_agent_acc", "difficulty", "demo_start_share", "pool_size")
+
+
+def metrics_rows(path: Path) -> list[dict]:
+    return [json.loads(line) for line in (path / METRICS_FILE).read_text().splitlines() if line]
+
+
 def train_seconds(path: Path) -> float:
     """Wall seconds the run's iterations took (summed over its calls; validation included)."""
-    rows = [json.loads(line) for line in (path / METRICS_FILE).read_text().splitlines() if line]
-    return round(sum(r.get("iteration_s", 0.0) for r in rows), 1)
+    return round(sum(r.get("iteration_s", 0.0) for r in metrics_rows(path)), 1)
+
+
+def last_iteration(path: Path) -> dict:
+    last = metrics_rows(path)[-1]
+    return {k: last[k] for k in DIAGNOSTICS if k in last}
 
 
 def evaluate_runs(cfg: PolicyResultsConfig) -> dict:
@@ -191,6 +203,7 @@ def evaluate_runs(cfg: PolicyResultsConfig) -> dict:
                 "final_val_success": hist[-1]["success_rate"] if hist else float("nan"),
                 "episodes_to_goal": episodes_to_reach(hist, cfg.success_goal),
                 "train_s": train_seconds(path),
+                "last_iteration": last_iteration(path),
                 "history": hist,
             }
             if has_self_bc(v) and cfg.generalization_cups:
@@ -333,6 +346,13 @@ def markdown(results: dict) -> str:
         for v, runs in general.items():
             cells = [_pm([r["test_other_cups"][c]["success_rate"] for r in runs]) for c in cups]
             lines.append(f"| {v} | " + " | ".join(cells) + f" | {PAPER_GENERALIZATION.get(v, '')} |")
+    diagnosed = {v: runs for v, runs in results["runs"].items() if all(r.get("last_iteration") for r in runs)}
+    if diagnosed:
+        lines += ["", "Last training iteration, mean over seeds (what the method's own signals ended at):", ""]
+        for v, runs in diagnosed.items():
+            keys = [k for k in DIAGNOSTICS if all(k in r["last_iteration"] for r in runs)]
+            cells = [f"{k} {np.mean([r['last_iteration'][k] for r in runs]):.4g}" for k in keys]
+            lines.append(f"- {v}: " + ", ".join(cells))
     if "lerobot_eval" in results:
         c = results["lerobot_eval"]
         lines += [

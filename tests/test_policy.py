@@ -417,6 +417,7 @@ def test_policy_results_recipe_trains_evaluates_and_writes_table_and_curve(encod
     assert results["lerobot_eval"]["episodes_agreeing"] == "2/2"
     table = (tmp_path / "results" / "ablation.md").read_text()
     assert "| self_bc |" in table and "| scripted | 100.0 |" in table and "86.73" in table
+    assert "reward_mean" in results["runs"]["self_bc"][0]["last_iteration"] and "Last training iteration" in table
     assert (tmp_path / "results" / "ablation.png").stat().st_size > 1000
     again = run_results(cfg, argv=["--seeds=[0]"])  # rerun: nothing retrained, the same numbers back
     assert again["runs"]["self_bc"][0]["test"] == results["runs"]["self_bc"][0]["test"]
