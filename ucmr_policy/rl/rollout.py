@@ -35,7 +35,7 @@ AUDIO_CHUNK_KEY = "audio_chunk"
 class EpisodeBatch:
     """(T, N) tensors of one rollout; `valid` masks the steps after an env's episode ended."""
 
-    features: torch.Tensor  # (T, N, D) features of the observation the action was chosen on
+    features: torch.Tensor  # (T, N, D) what the policy observed (`observe`) when it chose the action
     next_features: torch.Tensor  # (T, N, D') reward-space features of what the robot saw after the action
     actions: torch.Tensor  # (T, N) long
     logprobs: torch.Tensor
