@@ -1,7 +1,12 @@
 """Do today's scenes tell good representations from bad? Linear probes on default vs varied scenes.
 
+    ucmr-collect --config_path recipes/configs/data_cpu.yaml --tasks '[water]' --scene train \
+        --root outputs/datasets/cpu_scene_train
+    python recipes/train_encoder.py --config_path recipes/configs/encoder_cpu.yaml \
+        --dataset.root outputs/datasets/cpu_scene_train/water --output_dir outputs/encoder_cpu_scene_train
     python -m recipes.scene_probe --encoder_path outputs/encoder_cpu/encoder \
-        --default_root outputs/datasets/cpu/water --varied_root outputs/datasets/cpu_scene_train/water
+        --default_root outputs/datasets/cpu/water --varied_root outputs/datasets/cpu_scene_train/water \
+        --varied_encoder_path outputs/encoder_cpu_scene_train/encoder
 
 Table I's caveat: a linear probe on *random* ResNet50 features scored ~94 % on the default scene's
 frames, as high as UCMR, so the default scene cannot separate good representations from bad. This
