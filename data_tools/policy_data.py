@@ -19,9 +19,9 @@ from data_tools.schema import FORMANTS_KEY, SchemaError, read_episode_records, s
 from ucmr_policy.rewards.multimodal import DemoBank
 
 
-def successful_demo_indices(root: str | Path, target_fraction: float | None = None) -> list[int]:
-    """Episode indices of the human demonstrations recorded as successful (of this target fraction, if
-    given: a quantitative dataset holds demos of several, and the robot imitates those of its own)."""
+def successful_demos(root: str | Path, target_fraction: float | None = None) -> list:
+    """Records of the human demonstrations recorded as successful, by episode index (of this target
+    fraction, if given: a quantitative dataset holds demos of several, and the robot imitates its own)."""
 
     def wanted_fraction(record) -> bool:
         if target_fraction is None:
@@ -29,11 +29,13 @@ def successful_demo_indices(root: str | Path, target_fraction: float | None = No
         return record.target_fraction is not None and abs(record.target_fraction - target_fraction) < 1e-9
 
     records = read_episode_records(root)
-    return sorted(
-        r.episode_index
-        for r in records
-        if r.kind == "demo" and r.performer == "human" and r.success and wanted_fraction(r)
-    )
+    wanted = [r for r in records if r.kind == "demo" and r.performer == "human" and r.success and wanted_fraction(r)]
+    return sorted(wanted, key=lambda r: r.episode_index)
+
+
+def successful_demo_indices(root: str | Path, target_fraction: float | None = None) -> list[int]:
+    """Episode indices of `successful_demos`."""
+    return [r.episode_index for r in successful_demos(root, target_fraction)]
 
 
 def load_demo_start_states(
@@ -45,8 +47,7 @@ def load_demo_start_states(
     from data_tools.schema import read_dataset_meta
 
     path = resolve_root(root) if root is not None else resolve_root(repo_id=repo_id)
-    wanted = set(successful_demo_indices(path, target_fraction))
-    records = [r for r in read_episode_records(path) if r.episode_index in wanted]
+    records = successful_demos(path, target_fraction)
     if not records:
         raise SchemaError(f"{path} has no successful human demonstration to start episodes from")
     meta = read_dataset_meta(path)

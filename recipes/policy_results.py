@@ -157,14 +157,13 @@ def metrics_rows(path: Path) -> list[dict]:
     return [json.loads(line) for line in (path / METRICS_FILE).read_text().splitlines() if line]
 
 
-def train_seconds(path: Path) -> float:
-    """Wall seconds the run's iterations took (summed over its calls; validation included)."""
-    return round(sum(r.get("iteration_s", 0.0) for r in metrics_rows(path)), 1)
+def train_seconds(rows: list[dict]) -> float:
+    """Wall seconds a run's iterations took (its metrics rows, summed over its calls; validation included)."""
+    return round(sum(r.get("iteration_s", 0.0) for r in rows), 1)
 
 
-def last_iteration(path: Path) -> dict:
-    last = metrics_rows(path)[-1]
-    return {k: last[k] for k in DIAGNOSTICS if k in last}
+def last_iteration(rows: list[dict]) -> dict:
+    return {k: rows[-1][k] for k in DIAGNOSTICS if k in rows[-1]}
 
 
 def evaluate_runs(cfg: PolicyResultsConfig) -> dict:
@@ -195,15 +194,15 @@ def evaluate_runs(cfg: PolicyResultsConfig) -> dict:
     for v in cfg.variants:
         for s in cfg.seeds:
             path = run_dir(cfg, v, s)
-            hist = history_of(path)
+            hist, metrics = history_of(path), metrics_rows(path)
             row = {
                 "seed": s,
                 "test": test(path, env.cup, "test_eval"),
                 "best_val_success": max((h["success_rate"] for h in hist), default=float("nan")),
                 "final_val_success": hist[-1]["success_rate"] if hist else float("nan"),
                 "episodes_to_goal": episodes_to_reach(hist, cfg.success_goal),
-                "train_s": train_seconds(path),
-                "last_iteration": last_iteration(path),
+                "train_s": train_seconds(metrics),
+                "last_iteration": last_iteration(metrics),
                 "history": hist,
             }
             if has_self_bc(v) and cfg.generalization_cups:
@@ -292,10 +291,14 @@ def protocol(cfg: PolicyResultsConfig) -> dict:
     }
 
 
-def write(cfg: PolicyResultsConfig, results: dict, argv: list[str]) -> dict:
+def write(
+    cfg: PolicyResultsConfig, results: dict, argv: list[str], command: str | None = None, extra: dict | None = None
+) -> dict:
+    """`<out>.json`, `.md` and `.png`; `command` (default: this recipe with `argv`) and `extra` go into the JSON."""
     out = Path(cfg.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    results = {"command": "python -m recipes.policy_results " + shlex.join(argv), **protocol(cfg), **results}
+    command = command or "python -m recipes.policy_results " + shlex.join(argv)
+    results = {"command": command, **protocol(cfg), **results, **(extra or {})}
     out.with_suffix(".json").write_text(json.dumps(results, indent=1))
     out.with_suffix(".md").write_text(markdown(results))
     plot_curves(results, out.with_suffix(".png"))
@@ -399,13 +402,18 @@ def plot_curves(results: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def run(cfg: PolicyResultsConfig, argv: list[str] | None = None) -> dict:
-    argv = list(sys.argv[1:] if argv is None else argv)
+def collect(cfg: PolicyResultsConfig) -> dict:
+    """Train what is missing, test every final policy, and (optionally) check lerobot-eval agrees."""
     train_all(cfg)
     results = evaluate_runs(cfg)
     if cfg.lerobot_eval_check:
         results["lerobot_eval"] = lerobot_eval_check(cfg, results)
-    return write(cfg, results, argv)
+    return results
+
+
+def run(cfg: PolicyResultsConfig, argv: list[str] | None = None) -> dict:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    return write(cfg, collect(cfg), argv)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -230,14 +230,10 @@ ADDED_FINGERPRINT_FIELDS = {("data_config", "scene"): "none"}
 
 def with_added_fields(fp: dict) -> dict:
     """A recorded fingerprint with every later-added field set to what it meant then."""
+    from ucmr_policy.rl.train import fill_added_fields
     from ucmr_policy.rl.train import with_added_fields as train_added
 
-    out = json.loads(json.dumps(fp))
-    for path, value in ADDED_FINGERPRINT_FIELDS.items():
-        node = out
-        for key in path[:-1]:
-            node = node.setdefault(key, {})
-        node.setdefault(path[-1], value)
+    out = fill_added_fields(fp, ADDED_FINGERPRINT_FIELDS)
     out["train_configs"] = {v: train_added(c) for v, c in out.get("train_configs", {}).items()}
     return out
 
@@ -295,15 +291,14 @@ def run_part(cfg: ReproduceConfig, part: Part, inputs: Inputs) -> dict:
     rc = results_config(cfg, part, inputs.encoder(part.encoder, part.task), inputs.dataset(part.task))
     argv = [f"--{k}={v}" for k, v in (("scale", cfg.scale), ("only", f"[{part.name}]"))]
     start = time.perf_counter()
-    results = policy_results.run(rc, argv=[])
-    results["command"] = "ucmr-reproduce " + shlex.join(argv)
-    results["fingerprint"] = fingerprint(cfg, part)
-    results["encoder_path"], results["dataset_root"] = rc.encoder_path, rc.dataset_root
-    results["wall_s_this_call"] = round(time.perf_counter() - start, 1)
-    out = Path(rc.out)
-    out.with_suffix(".json").write_text(json.dumps(results, indent=1))
-    out.with_suffix(".md").write_text(policy_results.markdown(results))
-    return results
+    results = policy_results.collect(rc)
+    extra = {
+        "fingerprint": fingerprint(cfg, part),
+        "encoder_path": rc.encoder_path,
+        "dataset_root": rc.dataset_root,
+        "wall_s_this_call": round(time.perf_counter() - start, 1),
+    }
+    return policy_results.write(rc, results, argv, command="ucmr-reproduce " + shlex.join(argv), extra=extra)
 
 
 # -- Table II from the parts ---------------------------------------------------------------------

@@ -93,6 +93,18 @@ def assert_same_state(a: dict, b: dict) -> None:
         assert torch.equal(a[k], b[k]), k
 
 
+def straight_and_resumed(encoder_dir: Path, demos: Path, tmp_path: Path, **kw) -> dict[str, torch.Tensor]:
+    """Train `tmp_path/straight` in one go and `tmp_path/resumed` stopped after one iteration, then
+    resumed; assert both end in the same state (weights, optimizers, pools, RNGs) and return it."""
+    train_policy.train(tiny_config(encoder_dir, demos, tmp_path / "straight", **kw))
+    resumed = tiny_config(encoder_dir, demos, tmp_path / "resumed", stop_after_iterations=1, **kw)
+    train_policy.train(resumed)
+    train_policy.train(dataclasses.replace(resumed, stop_after_iterations=None))
+    a, b = final_state(tmp_path / "straight"), final_state(tmp_path / "resumed")
+    assert_same_state(a, b)
+    return a
+
+
 def test_training_stopped_and_resumed_ends_with_the_same_weights(encoder_dir, demos, tmp_path, one_torch_thread):
     train_policy.train(tiny_config(encoder_dir, demos, tmp_path / "straight"))
     resumed = tiny_config(encoder_dir, demos, tmp_path / "resumed", stop_after_iterations=1)
@@ -116,12 +128,7 @@ def test_a_baseline_run_stopped_and_resumed_ends_with_the_same_weights(
 ):
     """GAIfO's discriminator and ACGD's curriculum (difficulty, outcomes, start sampler) resume too."""
     kw = dict(method=method, curriculum=CurriculumConfig(window=2, success_image_sim=-1.0))
-    train_policy.train(tiny_config(encoder_dir, demos, tmp_path / "straight", **kw))
-    resumed = tiny_config(encoder_dir, demos, tmp_path / "resumed", stop_after_iterations=1, **kw)
-    train_policy.train(resumed)
-    train_policy.train(dataclasses.replace(resumed, stop_after_iterations=None))
-    a, b = final_state(tmp_path / "straight"), final_state(tmp_path / "resumed")
-    assert_same_state(a, b)
+    a = straight_and_resumed(encoder_dir, demos, tmp_path, **kw)
     state = [json.loads((tmp_path / d / CHECKPOINT_DIR / "state.json").read_text()) for d in ("straight", "resumed")]
     assert state[0] == state[1]
     metrics = [json.loads(line) for line in (tmp_path / "resumed" / "metrics.jsonl").read_text().splitlines()]
@@ -140,12 +147,7 @@ def test_an_end_to_end_policy_trains_its_cnn_and_resumes_exactly(encoder_dir, de
     """The simple-CNN baseline: PPO's and Self-BC's gradients reach the CNN; the run resumes exactly;
     the saved folder acts; the reward is still the frozen encoder's (reward = 0.5 audio + 0.5 image)."""
     kw = dict(policy_encoder="simple_cnn")
-    train_policy.train(tiny_config(encoder_dir, demos, tmp_path / "straight", **kw))
-    resumed = tiny_config(encoder_dir, demos, tmp_path / "resumed", stop_after_iterations=1, **kw)
-    train_policy.train(resumed)
-    train_policy.train(dataclasses.replace(resumed, stop_after_iterations=None))
-    a, b = final_state(tmp_path / "straight"), final_state(tmp_path / "resumed")
-    assert_same_state(a, b)
+    a = straight_and_resumed(encoder_dir, demos, tmp_path, **kw)
     torch.manual_seed(0)  # what train() seeds before building the policy
     initial = train_policy.build_end_to_end_policy(IMAGE_SIZE).state_dict()
     assert not torch.equal(a["policy.encoder.convs.0.weight"], initial["encoder.convs.0.weight"])

@@ -67,15 +67,21 @@ POLICY_ENCODERS = ("frozen", "simple_cnn")
 METHOD_SECTIONS = {"gaifo": "gaifo", "acgd": "curriculum"}
 
 
-def with_added_fields(saved: dict) -> dict:
-    """A saved run config with every later-added field set to the value that means what the run did."""
+def fill_added_fields(saved: dict, added: dict[tuple[str, ...], object]) -> dict:
+    """A copy of a saved (JSON) config with each field of `added` (a key path -> the value that means
+    what was done before the field existed) set where it is missing."""
     out = json.loads(json.dumps(saved))
-    for path, value in ADDED_FIELDS.items():
+    for path, value in added.items():
         node = out
         for key in path[:-1]:
             node = node.setdefault(key, {})
         node.setdefault(path[-1], json.loads(json.dumps(value)))
     return out
+
+
+def with_added_fields(saved: dict) -> dict:
+    """A saved run config with every later-added field set to the value that means what the run did."""
+    return fill_added_fields(saved, ADDED_FIELDS)
 
 
 @dataclass
