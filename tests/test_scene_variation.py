@@ -12,10 +12,13 @@ def frame(env, seed):
     return obs["pixels"].astype(int)
 
 
-def test_the_default_scene_renders_what_it_did_and_draws_nothing_from_the_seed():
+def test_the_default_scene_renders_what_it_did_and_draws_nothing_from_the_seed(monkeypatch):
     plain, named = PouringEnv(image_size=32), PouringEnv(image_size=32, scene="none")
     assert np.array_equal(frame(plain, 3), frame(named, 3))
     assert plain.np_random.bit_generator.state == named.np_random.bit_generator.state
+    # the two above are the same code path; what guarantees old episodes is that nothing is drawn
+    monkeypatch.setattr(SceneVariation, "sample", lambda self, rng: pytest.fail("the default scene drew a sample"))
+    frame(plain, 3)
 
 
 def test_a_varied_scene_changes_the_frame_per_seed_and_repeats_for_the_same_seed():
