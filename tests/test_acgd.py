@@ -69,3 +69,26 @@ def test_curriculum_state_round_trips_through_json():
 def test_bad_curriculum_config_names_every_problem():
     with pytest.raises(ValueError, match="step.*window.*lower_below"):
         Curriculum(CurriculumConfig(step=0, window=0, lower_below=0.9, raise_above=0.1))
+
+
+def test_a_curriculum_start_takes_the_demo_moment_and_counts_its_steps_as_taken(monkeypatch):
+    """The trainer maps a start fraction f to the demo frame round(f * (frames - 1)) and to
+    min(round(f * K), K - 1) elapsed macro steps of K; a regular start gets neither."""
+    from types import SimpleNamespace
+
+    from ucmr_policy.rl import train
+
+    fractions = iter([0.5, None, 1.0])
+    trainer = object.__new__(train.PolicyTrainer)
+    trainer.cfg = SimpleNamespace(env=SimpleNamespace(num_envs=3), max_steps=10)
+    trainer.curriculum = SimpleNamespace(sample_start=lambda rng: next(fractions))
+    trainer.start_rng = np.random.default_rng(0)
+    trainer.demo_states = [[f"frame{i}" for i in range(21)]]
+    placed = {}
+    monkeypatch.setattr(
+        train, "set_start_states", lambda envs, states, steps: placed.update(states=states, steps=steps)
+    )
+    steps, from_demo = trainer._curriculum_starts(envs=None)
+    assert placed["states"] == ["frame10", None, "frame20"]
+    assert steps.tolist() == placed["steps"] == [5, 0, 9]  # the last moment still leaves one step to act
+    assert from_demo.tolist() == [True, False, True]
