@@ -125,21 +125,34 @@ def _contents_lines(meta: dict, info: dict) -> list[str]:
     ]
 
 
+ROBUSTNESS_FILE = Path(__file__).resolve().parents[1] / "results" / "labeler_robustness.json"
+CITATION_BIBTEX = """```bibtex
+@article{xu_ucmr,
+  title  = {Robot imitation from multimodal observation with unsupervised cross-modal representation},
+  author = {Xu, Xuanhui and You, Mingyu and Zhou, Hongjun and He, Bin}
+}
+```"""
+
+
 def _label_lines(meta: dict) -> list[str]:
-    """How the labels were made, and their agreement with the simulator where it is known."""
+    """How the labels were made, how robust that labeler measured, and its agreement with the simulator."""
     lab = meta.get("labeler") or {}
     acc = lab.get("accuracy_vs_simulator") or {}
+    kinds = lab.get("kinds_found")
     lines = [
-        f"An unsupervised labeler (`ucmr_policy/audio/labeler.py`, saved in `{LABELER_FILE}`) "
-        "clusters the formant features: quiet windows are noise; a loud cluster whose lowest resonance "
-        "climbs within an episode (the air column shortens as the cup fills) is pour-in; loud without "
-        "a climbing resonance is pour-out. "
+        f"An unsupervised labeler (`ucmr_policy/audio/labeler.py`, version {lab.get('version', 1)}, saved in "
+        f"`{LABELER_FILE}`) labels each window from the recording itself: windows near the recording's own "
+        "noise floor are noise; a loud window whose resonance climbs within its episode (the air column "
+        "shortens as the vessel fills) is pour-in; loud without a climbing resonance is pour-out; a "
+        "Viterbi pass keeps labels from flickering. "
+        + (f"It found these kinds of loud sound here: {', '.join(kinds)}. " if kinds else "")
         + (
             "It was fitted on this dataset."
             if lab.get("fitted_here")
             else f"It was fitted elsewhere: `{lab.get('source')}`."
         )
     ]
+    lines += _robustness_lines()
     if not acc:
         return lines
     lines += [
@@ -154,6 +167,29 @@ def _label_lines(meta: dict) -> list[str]:
         cells = [f"{rec[n]:.3f}" if rec[n] is not None else "-" for n in LABEL_NAMES]
         lines.append(f"| {part} | {table['n_windows']} | {table['accuracy']:.4f} | " + " | ".join(cells) + " |")
     return [*lines, "", "(per-class columns are recalls)"]
+
+
+def _robustness_lines() -> list[str]:
+    """The labeler's measured held-out accuracy (results/labeler_robustness.json), where the repo has it."""
+    if not ROBUSTNESS_FILE.exists():
+        return []
+
+    data = json.loads(ROBUSTNESS_FILE.read_text())
+    cells = []
+    for source, r in data.get("sources", {}).items():
+        clean, phone = (r["presets"].get(p, {}).get("accuracy") for p in ("clean", "phone"))
+        if clean is not None and phone is not None:
+            cells.append(f"{source} {100 * clean:.1f} % clean / {100 * phone:.1f} % phone-like")
+    if not cells:
+        return []
+    return [
+        "",
+        "Measured robustness of this labeler version on held-out episodes (`"
+        + data.get("command", "")
+        + "`): "
+        + "; ".join(cells)
+        + ".",
+    ]
 
 
 _USAGE_LINES = [
@@ -191,6 +227,7 @@ def make_card(
         repo_id=repo_id,
         dataset_description=card_description(root, license),
         paper=PAPER,
+        citation_bibtex=CITATION_BIBTEX,
     )
 
 

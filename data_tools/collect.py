@@ -63,6 +63,7 @@ class CollectConfig:
     repo_prefix: str = "local/ucmr_"  # repo_id of task t: <repo_prefix><t> (push may rename)
     cup: str = DEFAULT_CUP
     scene: str = "none"  # per-episode scene variation preset (ucmr_policy.envs.variation): none | train | test
+    audio_realism: str = "clean"  # what a phone adds to the sound (ucmr_policy.audio.realism presets)
     # Counts. demos=None: the paper's count for the task (water 100, quantitative 30, sand 100).
     demos: int | None = None
     success_fraction: float = 0.5  # §4.1.4: 50 successful, 50 failed
@@ -119,10 +120,17 @@ class CollectConfig:
 
         if self.scene not in SCENE_PRESETS:
             problems.append(f"scene must be one of {sorted(SCENE_PRESETS)}, got {self.scene!r}")
+        from ucmr_policy.audio.realism import REALISM_PRESETS
+
+        if self.audio_realism not in REALISM_PRESETS:
+            problems.append(f"audio_realism must be one of {sorted(REALISM_PRESETS)}, got {self.audio_realism!r}")
         if self.demos is not None and self.demos < 0:
             problems.append("demos must be >= 0 (or null for the paper's count)")
         if problems:
             raise SchemaError("invalid collect config:\n  - " + "\n  - ".join(problems))
+
+
+REALISM_STREAM = 0xA0D10  # second seed word of the realism generator (apart from the episode's own)
 
 
 @dataclass(frozen=True)
@@ -201,9 +209,12 @@ def task_string(task: str, kind: str, material: str, target_fraction: float | No
     return f"pour {material} into the cup"
 
 
-def run_episode(env, spec: EpisodeSpec) -> tuple[EpisodeArrays, EpisodeRecord]:
-    """Simulate one whole episode in memory; frames pair each observation with the action then sent."""
+def run_episode(env, spec: EpisodeSpec, realism: str = "clean") -> tuple[EpisodeArrays, EpisodeRecord]:
+    """Simulate one whole episode in memory; frames pair each observation with the action then sent.
+    The episode's sound goes through the `realism` preset's recording chain (seeded by the episode)
+    before its formants are taken; the simulator's labels stay those of the clean sound."""
     from ucmr_policy.audio.formants import formant_features_batch
+    from ucmr_policy.audio.realism import realism_preset
 
     robot = PERFORMER_CODES[spec.performer] == ROBOT
     images, audio, state, actions, gt = [], [], [], [], []
@@ -218,6 +229,9 @@ def run_episode(env, spec: EpisodeSpec) -> tuple[EpisodeArrays, EpisodeRecord]:
     info = _drive(env, spec, record)
     t = len(images)
     audio_arr = np.stack(audio).astype(np.float32)
+    chain = realism_preset(realism)
+    if not chain.is_identity:
+        audio_arr = chain.apply_windows(audio_arr, env.sample_rate, np.random.default_rng([spec.seed, REALISM_STREAM]))
     arrays = EpisodeArrays(
         image=np.stack(images),
         audio=audio_arr,
@@ -346,7 +360,7 @@ def _simulate_and_store(
     try:
         bar = tqdm(todo, desc=f"collect {task}", unit="ep", disable=not cfg.progress)
         for spec in bar:
-            arrays, record = run_episode(env, spec)
+            arrays, record = run_episode(env, spec, cfg.audio_realism)
             store.journal_episode(arrays, record)
             crash_point("journaled")
             frames += len(arrays)

@@ -205,7 +205,8 @@ def main(argv: list[str] | None = None) -> int:
 
     def body(cfg: ConvertConfig) -> None:
         report = convert(cfg)
-        print(json.dumps({k: report[k] for k in ("root", "episodes", "frames", "label_counts")}))
+        keys = ("root", "episodes", "frames", "label_counts", "kinds_found", "label_counts_by_episode")
+        print(json.dumps({k: report[k] for k in keys}))
 
     return run_cli(ConvertConfig, body, argv)
 

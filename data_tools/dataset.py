@@ -12,6 +12,7 @@ against (benchmarks/data_speed.py), and what loading a whole training set needs.
 from __future__ import annotations
 
 import io
+import json
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +28,6 @@ from data_tools.schema import (
     read_episode_records,
     sample_rate_of,
 )
-from ucmr_policy.audio.labeler import AudioLabeler, LabelerError
 from ucmr_policy.constants import (
     DATASET_FILE,
     EPISODES_FILE,
@@ -122,10 +122,10 @@ def _labeler_problems(root: Path, sample_rate: int, require_finalized: bool) -> 
     path = root / LABELER_FILE
     if not path.exists():
         return [f"no fitted labeler saved ({LABELER_FILE})"] if require_finalized else []
-    try:
-        labeler_sr = AudioLabeler.load(path).sample_rate
-    except (LabelerError, KeyError, TypeError) as err:
-        return [f"{LABELER_FILE} is unreadable: {err}"]
+    try:  # any labeler version: the labels it wrote stay valid data after the labeler changes
+        labeler_sr = int(json.loads(path.read_text())["sample_rate"])
+    except (ValueError, KeyError, TypeError) as err:
+        return [f"{LABELER_FILE} is unreadable: {err!r}"]
     if labeler_sr != sample_rate:
         return [
             f"wrong sample rate: the saved labeler was fitted on {labeler_sr} Hz audio, the dataset is {sample_rate} Hz"

@@ -33,10 +33,11 @@ from data_tools.schema import (
     write_dataset_meta,
 )
 from data_tools.store import crash_point
-from ucmr_policy.audio.labeler import AudioLabeler, LabelerConfig, accuracy_table
+from ucmr_policy.audio.labeler import AudioLabeler, LabelerConfig, WindowTracks, accuracy_table, track_windows
+from ucmr_policy.audio.resonance import ResonanceConfig
 from ucmr_policy.constants import (
+    AUDIO_KEY,
     EPISODES_FILE,
-    FORMANTS_KEY,
     GT_LABEL_KEY,
     IMAGE_KEY,
     LABEL_KEY,
@@ -70,6 +71,44 @@ def read_columns(root: str | Path, columns: list[str]) -> dict[str, np.ndarray]:
             out[name] = col.to_numpy(zero_copy_only=False)
     order = np.argsort(out["index"], kind="stable")
     return {k: v[order] for k, v in out.items()}
+
+
+def read_tracks(root: str | Path, config: ResonanceConfig | None = None) -> WindowTracks:
+    """The resonance tracks of every frame, in `index` order, reading one data file's audio at a time
+    (an episode split over two files is tracked whole once its last file is read)."""
+    from lerobot.datasets import LeRobotDatasetMetadata
+
+    sample_rate = sample_rate_of(LeRobotDatasetMetadata(f"local/{Path(root).name}", root=Path(root)).features)
+    parts, pending = [], None
+    for path in data_files(Path(root)):
+        table = pq.read_table(path, columns=["index", "episode_index", "frame_index", AUDIO_KEY])
+        audio = table.column(AUDIO_KEY).combine_chunks()
+        chunk = {
+            "index": table.column("index").to_numpy(),
+            "episode_index": table.column("episode_index").to_numpy(),
+            "frame_index": table.column("frame_index").to_numpy(),
+            "audio": audio.flatten().to_numpy(zero_copy_only=False).reshape(len(audio), -1),
+        }
+        if pending is not None:
+            chunk = {k: np.concatenate((pending[k], chunk[k])) for k in chunk}
+        done = chunk["episode_index"] != chunk["episode_index"][np.argmax(chunk["index"])]
+        pending = {k: v[~done] for k, v in chunk.items()}
+        if done.any():
+            parts.append(_tracks_of(chunk, done, sample_rate, config))
+    if pending is not None and len(pending["index"]):
+        parts.append(_tracks_of(pending, np.ones(len(pending["index"]), bool), sample_rate, config))
+    if not parts:
+        raise SchemaError(f"{root} has no data files (data/*/*.parquet): is it a LeRobot v3 dataset?")
+    index = np.concatenate([i for i, _ in parts])
+    order = np.argsort(index, kind="stable")
+    return WindowTracks.concat([t for _, t in parts]).select(order)
+
+
+def _tracks_of(chunk: dict, rows: np.ndarray, sample_rate: int, config) -> tuple[np.ndarray, WindowTracks]:
+    tracks = track_windows(
+        chunk["audio"][rows], chunk["episode_index"][rows], chunk["frame_index"][rows], sample_rate, config
+    )
+    return chunk["index"][rows], tracks
 
 
 def _replace_file(path: Path, transform) -> None:
@@ -144,12 +183,12 @@ def finalize_dataset(
     meta = LeRobotDatasetMetadata(repo_id or f"local/{root.name}", root=root)
     check_features(meta.features)
     sample_rate = sample_rate_of(meta.features)
-    cols = read_columns(root, ["episode_index", "frame_index", FORMANTS_KEY, GT_LABEL_KEY])
+    cols = read_columns(root, ["episode_index", GT_LABEL_KEY])
     if len(cols["index"]) != meta.total_frames:
         raise SchemaError(
             f"{root}: data files hold {len(cols['index'])} frames, meta/info.json says {meta.total_frames}"
         )
-    labels = _label_every_frame(root, meta, cols, sample_rate, labeler_path, labeler_config)
+    labels, labeler = _label_every_frame(root, meta, cols, sample_rate, labeler_path, labeler_config)
     images = root / "images"  # LeRobot's per-frame staging PNGs; empty once every episode is saved
     if images.is_dir() and not any(p.is_file() for p in images.rglob("*")):
         shutil.rmtree(images)
@@ -160,7 +199,15 @@ def finalize_dataset(
     kind_of = np.array([r.kind for r in sorted(records, key=lambda r: r.episode_index)])
     accuracy = _accuracy(labels, cols[GT_LABEL_KEY], kind_of[cols["episode_index"]])
     dataset_meta = _finalized_meta(
-        root, meta, records, labels, accuracy, repo_id=repo_id, labeler_path=labeler_path, extra_meta=extra_meta
+        root,
+        meta,
+        records,
+        labels,
+        accuracy,
+        labeler,
+        repo_id=repo_id,
+        labeler_path=labeler_path,
+        extra_meta=extra_meta,
     )
     write_dataset_meta(root, dataset_meta)
     if write_card:
@@ -179,6 +226,8 @@ def finalize_dataset(
         "labeler_accuracy": overall,
         "accuracy": accuracy,
         "label_counts": dataset_meta["label_counts"],
+        "label_counts_by_episode": _counts_by_episode(labels, cols["episode_index"]),
+        "kinds_found": dataset_meta["labeler"]["kinds_found"],
     }
 
 
@@ -189,23 +238,25 @@ def _label_every_frame(
     sample_rate: int,
     labeler_path: str | Path | None,
     labeler_config: LabelerConfig | None,
-) -> np.ndarray:
-    """Fit the labeler on the dataset's windows (or load `labeler_path`), write its labels and save it.
+) -> tuple[np.ndarray, AudioLabeler]:
+    """Fit the labeler on the dataset's audio (or load `labeler_path`), write its labels and save it.
 
-    Returns the labels in the order of `cols`.
+    Returns the labels in the order of `cols` (frame `index` order) and the labeler.
     """
     if labeler_path:
         labeler = AudioLabeler.load(labeler_path)
+        labeler.check_sample_rate(sample_rate)
+        tracks = read_tracks(root, labeler.resonance_config())
     else:
-        labeler = AudioLabeler.fit(
-            cols[FORMANTS_KEY], cols["episode_index"], cols["frame_index"], sample_rate, labeler_config
-        )
-    labels = labeler.predict(cols[FORMANTS_KEY], sample_rate=sample_rate)
+        labeler_config = labeler_config or LabelerConfig()
+        tracks = read_tracks(root, labeler_config.resonance)
+        labeler = AudioLabeler.fit(tracks, sample_rate, labeler_config)
+    labels = labeler.predict(tracks)
     labels_by_index = np.full(int(cols["index"].max()) + 1, PLACEHOLDER_LABEL, dtype=np.int64)
     labels_by_index[cols["index"]] = labels
     write_labels(root, labels_by_index, meta.features[LABEL_KEY])
     labeler.save(root / LABELER_FILE)
-    return labels
+    return labels, labeler
 
 
 def _finalized_meta(
@@ -214,6 +265,7 @@ def _finalized_meta(
     records: list[EpisodeRecord],
     labels: np.ndarray,
     accuracy: dict,
+    labeler: AudioLabeler,
     *,
     repo_id: str | None,
     labeler_path: str | Path | None,
@@ -237,11 +289,22 @@ def _finalized_meta(
         "label_counts": {LABEL_NAMES[i]: int(c) for i, c in enumerate(np.bincount(labels, minlength=NUM_CLASSES))},
         "labeler": {
             "file": LABELER_FILE,
+            "version": labeler.version,
             "fitted_here": not labeler_path,
             "source": str(labeler_path) if labeler_path else None,
+            "kinds_found": labeler.report.get("kinds_found"),
             "accuracy_vs_simulator": accuracy,
         },
     }
+
+
+def _counts_by_episode(labels: np.ndarray, episodes: np.ndarray) -> dict[str, dict[str, int]]:
+    """Windows of each class per episode: what a user checks first on their own recordings."""
+    out = {}
+    for e in np.unique(episodes):
+        counts = np.bincount(labels[episodes == e], minlength=NUM_CLASSES)
+        out[str(int(e))] = {LABEL_NAMES[i]: int(c) for i, c in enumerate(counts)}
+    return out
 
 
 def _accuracy(labels: np.ndarray, gt: np.ndarray, kinds: np.ndarray) -> dict:

@@ -45,6 +45,7 @@ class InspectConfig:
     max_pngs: int = 50
     n_frames: int = 8  # frames in each PNG's strip
     png: bool = True
+    html: bool = False  # also a static page per episode: video, audio player, spectrogram, bands, cursor
 
 
 def summarize(root: str | Path) -> dict:
@@ -250,7 +251,41 @@ def inspect(cfg: InspectConfig) -> dict:
             )
     summary["out"] = str(out)
     summary["pngs"] = pngs
+    summary["html"] = [str(p) for p in write_html(root, out / "html", summary, cfg)] if cfg.html else []
     return summary
+
+
+def write_html(root: Path, out: Path, summary: dict, cfg: InspectConfig) -> list[Path]:
+    """`inspect_html` pages for the wanted episodes (up to max_pngs) and the index linking them."""
+    from tqdm.auto import tqdm
+
+    from data_tools.inspect_html import write_episode_page, write_index
+
+    dataset = open_dataset(root=root)
+    sample_rate = int(read_dataset_meta(root)["sample_rate"])
+    records = {r.episode_index: r for r in read_episode_records(root)}
+    labeler = read_dataset_meta(root).get("labeler") or {}
+    by_index = {e["episode_index"]: e for e in summary["episodes"]}
+    wanted = cfg.episodes if cfg.episodes is not None else list(by_index)
+    pages = []
+    for ep in tqdm(wanted[: cfg.max_pngs], desc="inspect html", unit="page"):
+        cols = read_episode_columns(root, ep, [AUDIO_KEY, LABEL_KEY, GT_LABEL_KEY])
+        start = int(dataset.meta.episodes[ep]["dataset_from_index"])
+        frames = np.stack([
+            (dataset[start + i][IMAGE_KEY].permute(1, 2, 0).numpy() * 255).round().clip(0, 255).astype(np.uint8)
+            for i in range(len(cols["frame_index"]))
+        ])  # fmt: skip
+        bands = [("labeler", cols[LABEL_KEY])]
+        if np.any(cols[GT_LABEL_KEY] >= 0):
+            bands.append(("simulator", cols[GT_LABEL_KEY]))
+        record = records.get(ep)
+        recorded = {k: v for k, v in vars(record).items() if v is not None} if record else {}
+        metadata = {**by_index[ep], **recorded, "labeler version": labeler.get("version"),
+                    "labeler kinds found": labeler.get("kinds_found")}  # fmt: skip
+        pages.append(write_episode_page(out, by_index[ep], frames, cols[AUDIO_KEY].reshape(-1), sample_rate,
+                                        bands, metadata))  # fmt: skip
+    write_index(out, summary, pages)
+    return pages
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -259,8 +294,8 @@ def main(argv: list[str] | None = None) -> int:
     def body(cfg: InspectConfig) -> None:
         summary = inspect(cfg)
         print(summary_markdown(summary))
-        keys = {"out": summary["out"], "pngs": len(summary["pngs"]), "episodes": len(summary["episodes"]),
-                "labeler_accuracy": summary["labeler_accuracy"]}  # fmt: skip
+        keys = {"out": summary["out"], "pngs": len(summary["pngs"]), "html_pages": len(summary["html"]),
+                "episodes": len(summary["episodes"]), "labeler_accuracy": summary["labeler_accuracy"]}  # fmt: skip
         print(json.dumps(keys))
 
     return run_cli(InspectConfig, body, argv)

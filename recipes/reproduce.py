@@ -150,6 +150,7 @@ class ReproduceConfig:
     generic_encoder_path: str | None = None
     parallel: int = 2
     dry_run: bool = False  # say what is up to date and what would run, run nothing
+    strict: bool = False  # also rerun parts whose data an older labeler labelled (LABELER_CHANGES)
 
     def __post_init__(self) -> None:
         problems = []
@@ -225,7 +226,7 @@ def fingerprint(cfg: ReproduceConfig, part: Part) -> dict:
 
 
 # Config fields added after parts were committed, with the value that means what those parts ran.
-ADDED_FINGERPRINT_FIELDS = {("data_config", "scene"): "none"}
+ADDED_FINGERPRINT_FIELDS = {("data_config", "scene"): "none", ("data_config", "audio_realism"): "clean"}
 
 
 def with_added_fields(fp: dict) -> dict:
@@ -238,12 +239,39 @@ def with_added_fields(fp: dict) -> dict:
     return out
 
 
+# Labeler changes whose effect on the committed parts' data was measured (frame agreement of the old
+# labels with the new labeler's on the very dataset those parts trained on). A part whose data the
+# older labeler labelled counts as current unless --strict, and every table that uses it says so.
+LABELER_CHANGE_EVIDENCE = "results/labeler_change_cpu_water.json"
+
+
+def labelled_by_older_labeler(fp: dict) -> bool:
+    """The formant labeler (version 1) had no resonance settings; the current one does."""
+    labeler = (fp.get("data_config") or {}).get("labeler")
+    return labeler is not None and "resonance" not in labeler
+
+
 def up_to_date(cfg: ReproduceConfig, part: Part) -> bool:
     path = part.out(cfg.results_dir, cfg.scale).with_suffix(".json")
     if not path.exists():
         return False
     recorded = json.loads(path.read_text()).get("fingerprint")
-    return recorded is not None and with_added_fields(recorded) == fingerprint(cfg, part)
+    if recorded is None:
+        return False
+    recorded, current = with_added_fields(recorded), fingerprint(cfg, part)
+    if labelled_by_older_labeler(recorded):
+        if cfg.strict:
+            return False
+        recorded["data_config"]["labeler"] = current["data_config"]["labeler"]
+    return recorded == current
+
+
+def _source(path: Path, data: dict) -> str:
+    """A table's "From:" line for one part JSON."""
+    line = f"`{path}` (`{data['command']}`)"
+    if labelled_by_older_labeler(data.get("fingerprint") or {}):
+        line += f"; its data were labelled by the formant labeler (v1), accepted as current: {LABELER_CHANGE_EVIDENCE}"
+    return line
 
 
 class Inputs:
@@ -330,7 +358,7 @@ def table2_markdown(results_dir: str, scale: str) -> str:
         if part.name.startswith("table2") and path.exists():
             data = json.loads(path.read_text())
             runs[part.row].update(data["runs"])
-            sources.append(f"`{path}` (`{data['command']}`)")
+            sources.append(_source(path, data))
             seconds[part.name] = sum(r.get("train_s", 0.0) for v in data["runs"].values() for r in v)
     header = "| encoder | measure | " + " | ".join(TABLE2_COLUMNS) + " |"
     lines = [
@@ -380,7 +408,7 @@ def _part_runs(results_dir: str, scale: str, name: str) -> tuple[dict, str | Non
     if not path.exists():
         return {}, None
     data = json.loads(path.read_text())
-    return data["runs"], f"`{path}` (`{data['command']}`)"
+    return data["runs"], _source(path, data)
 
 
 def table3_markdown(results_dir: str, scale: str) -> str:

@@ -224,36 +224,39 @@ def test_labeler_accuracy_on_simulated_water(water):
 
 @pytest.mark.parametrize("task", ["quantitative", "sand"])
 def test_labeler_accuracy_on_other_tasks(task):
-    """Fit on two demos' windows (no ground truth used), score against the simulator's labels."""
+    """Fit on two successes and two spills (no ground truth used), score a third pair against the simulator."""
     from ucmr_policy.audio.labeler import AudioLabeler, accuracy_table
 
     env = _env(task, pixels=False, size=16)
-    plan = make_plan(CollectConfig(demos=2, kinds=["demo"], failure_outcomes=["spill"]), task)
+    plan = make_plan(CollectConfig(demos=6, kinds=["demo"], failure_outcomes=["spill"]), task)
     eps = [run_episode(env, s)[0] for s in plan]
-    feats = np.concatenate([e.formants for e in eps])
-    episode = np.concatenate([np.full(len(e), i) for i, e in enumerate(eps)])
-    frame = np.concatenate([np.arange(len(e)) for e in eps])
-    gt = np.concatenate([e.gt_label for e in eps])
-    labeler = AudioLabeler.fit(feats, episode, frame, env.sample_rate)
-    assert accuracy_table(labeler.predict(feats), gt)["accuracy"] >= 0.95
+    fit, held = eps[:4], eps[4:]  # the plan alternates spill, success
+
+    def windows(part):
+        audio = np.concatenate([e.audio for e in part])
+        episode = np.concatenate([np.full(len(e.audio), i) for i, e in enumerate(part)])
+        frame = np.concatenate([np.arange(len(e.audio)) for e in part])
+        return audio, episode, frame
+
+    labeler = AudioLabeler.fit_audio(*windows(fit), env.sample_rate)
+    gt = np.concatenate([e.gt_label for e in held])
+    assert accuracy_table(labeler.label_audio(*windows(held), env.sample_rate), gt)["accuracy"] >= 0.95
 
 
 def test_labeler_refuses_single_class_and_wrong_sample_rate(water, tmp_path):
-    from data_tools.finalize import read_columns
+    from data_tools.finalize import read_columns, read_tracks
     from ucmr_policy.audio.labeler import AudioLabeler, LabelerError
 
-    cols = read_columns(water, [FORMANTS_KEY, "episode_index", "frame_index", LABEL_KEY])
-    quiet = cols[LABEL_KEY] == 0
+    tracks = read_tracks(water)
+    cols = read_columns(water, [LABEL_KEY])
     with pytest.raises(LabelerError, match="single-class"):
-        AudioLabeler.fit(
-            cols[FORMANTS_KEY][quiet], cols["episode_index"][quiet], cols["frame_index"][quiet], DEFAULT_SAMPLE_RATE
-        )
+        AudioLabeler.fit(tracks.select(cols[LABEL_KEY] == 0), DEFAULT_SAMPLE_RATE)
     labeler = AudioLabeler.load(water / LABELER_FILE)  # plain JSON, no pickle
     labeler.save(tmp_path / "l.json")
     again = AudioLabeler.load(tmp_path / "l.json")
-    np.testing.assert_array_equal(again.predict(cols[FORMANTS_KEY]), cols[LABEL_KEY])
+    np.testing.assert_array_equal(again.predict(tracks), cols[LABEL_KEY])
     with pytest.raises(LabelerError, match="wrong sample rate"):
-        labeler.predict(cols[FORMANTS_KEY], sample_rate=16_000)
+        labeler.check_sample_rate(16_000)
 
 
 # ---------------------------------------------------------------------------------------------- converter
@@ -523,3 +526,101 @@ def test_a_quantitative_robot_imitates_only_the_demos_of_its_target_fraction(tmp
     for fraction in (0.1, 0.5, 1.0):
         assert [by_fraction[i] for i in successful_demo_indices(root, fraction)] == [fraction]
     assert len(successful_demo_indices(root)) == 3
+
+
+def chromium() -> str:
+    """Headless Chromium (Debian package `chromium`; .ci/run installs it when missing)."""
+    import shutil
+
+    found = shutil.which("chromium") or shutil.which("chromium-browser")
+    if found is None:
+        pytest.skip("no chromium on PATH (.ci/run installs the Debian package)")
+    return found
+
+
+class HeadlessPage:
+    """A page open in headless Chromium, driven over the DevTools protocol (real time, not virtual:
+    media plays on the wall clock)."""
+
+    def __init__(self, url: str):
+        import re
+        import urllib.request
+
+        from websockets.sync.client import connect
+
+        args = [chromium(), "--headless=new", "--no-sandbox", "--disable-gpu", "--mute-audio",
+                "--autoplay-policy=no-user-gesture-required", "--window-size=1100,900",
+                "--remote-debugging-port=0", "--user-data-dir=" + str(Path(os.environ.get("TMPDIR", "/tmp"))
+                / f"ucmr-chromium-{os.getpid()}"), url]  # fmt: skip
+        self.process = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        for line in self.process.stderr:
+            found = re.search(r"DevTools listening on ws://([^/]+)/", line)
+            if found:
+                break
+        else:
+            raise RuntimeError("chromium did not start its DevTools endpoint")
+        targets = json.loads(urllib.request.urlopen(f"http://{found.group(1)}/json/list", timeout=30).read())
+        page = next(t for t in targets if t["type"] == "page")
+        import contextlib
+
+        self.resources = contextlib.ExitStack()
+        self.socket = self.resources.enter_context(connect(page["webSocketDebuggerUrl"], max_size=2**26))
+        self.next_id = 0
+
+    def call(self, method: str, **params) -> dict:
+        self.next_id += 1
+        self.socket.send(json.dumps({"id": self.next_id, "method": method, "params": params}))
+        while True:
+            reply = json.loads(self.socket.recv(timeout=60))
+            if reply.get("id") == self.next_id:
+                return reply["result"]
+
+    def evaluate(self, expression: str):
+        return self.call("Runtime.evaluate", expression=expression, returnByValue=True)["result"].get("value")
+
+    def close(self) -> None:
+        self.resources.close()
+        self.process.kill()
+        self.process.wait()
+
+
+def test_the_html_page_plays_and_shows_the_label_bands(water, tmp_path):
+    """In a real browser: the page loads its video, audio and spectrogram, playback runs (the page
+    reports the seconds played), and a screenshot shows the labeler's and the simulator's bands."""
+    from PIL import Image
+
+    from data_tools.finalize import read_columns
+    from data_tools.inspect_dataset import InspectConfig, inspect
+    from data_tools.inspect_html import LABEL_COLORS
+    from ucmr_policy.constants import LABEL_NAMES
+
+    summary = inspect(InspectConfig(root=str(water), out=str(tmp_path / "look"), png=False, html=True, episodes=[0]))
+    page = Path(summary["html"][0])
+    for suffix in (".webm", ".wav", "_spectrogram.png"):
+        assert (page.parent / f"{page.stem}{suffix}").stat().st_size > 0
+    assert page.name in (page.parent / "index.html").read_text()
+    import base64
+    import io
+    import time
+
+    browser = HeadlessPage(page.resolve().as_uri() + "?autoplay")
+    try:
+        played, deadline = 0.0, time.monotonic() + 30
+        while played < 0.5 and time.monotonic() < deadline:  # the audio clock runs: playback is real
+            time.sleep(0.2)
+            played = float(browser.evaluate("document.body.dataset.played") or 0)
+        assert played >= 0.5, browser.evaluate("JSON.stringify(document.body.dataset)")
+        assert browser.evaluate("document.querySelectorAll('.band').length") == 2  # labeler and simulator
+        cursor = browser.evaluate("parseFloat(document.getElementById('cursor').style.left)")
+        assert cursor > 0  # the cursor left the start with the sound
+        shot = base64.b64decode(browser.call("Page.captureScreenshot", format="png")["data"])
+    finally:
+        browser.close()
+    pixels = np.asarray(Image.open(io.BytesIO(shot)).convert("RGB")).reshape(-1, 3)
+    cols = read_columns(water, ["episode_index", LABEL_KEY, GT_LABEL_KEY])
+    mine = cols["episode_index"] == 0
+    present = set(cols[LABEL_KEY][mine].tolist()) | set(cols[GT_LABEL_KEY][mine].tolist())
+    for code, colour in enumerate(LABEL_COLORS):
+        rgb = np.array([int(colour[i : i + 2], 16) for i in (1, 3, 5)])
+        seen = int(np.sum(np.all(pixels == rgb, axis=1)))
+        assert (seen > 250) == (code in present), (LABEL_NAMES[code], seen)  # a band segment beyond the legend key

@@ -96,3 +96,27 @@ def test_the_committed_scene_probe_table_is_its_json_rendered():
 
     path = RESULTS / "scene_probe_cpu_water.json"
     assert scene_probe.markdown(json.loads(path.read_text())) == path.with_suffix(".md").read_text()
+
+
+def test_a_part_whose_data_the_formant_labeler_labelled_counts_as_current_unless_strict(tmp_path, monkeypatch):
+    """The labeler change is accepted on measured evidence (committed), said in every table, and
+    --strict reruns such parts; any other difference still makes the part stale."""
+    import dataclasses
+
+    monkeypatch.chdir(REPO)
+    cfg = reproduce.ReproduceConfig(scale="cpu", results_dir=str(tmp_path))
+    part = reproduce.PARTS["table3"]
+    path = part.out(str(tmp_path), "cpu").with_suffix(".json")
+    recorded = reproduce.fingerprint(cfg, part)
+    recorded["data_config"]["labeler"] = {"cluster_features": ["centroid_hz"], "max_loud_components": 3,
+                                          "min_loud_gap_db": 10.0, "climb_threshold": 0.3, "seed": 0}  # fmt: skip
+    path.write_text(json.dumps({"fingerprint": recorded}))
+    assert reproduce.up_to_date(cfg, part)
+    assert not reproduce.up_to_date(dataclasses.replace(cfg, strict=True), part)
+    recorded["data_config"]["demos"] += 1
+    path.write_text(json.dumps({"fingerprint": recorded}))
+    assert not reproduce.up_to_date(cfg, part)
+    line = reproduce._source(path, {"fingerprint": recorded, "command": "ucmr-reproduce"})
+    assert "formant labeler (v1)" in line and reproduce.LABELER_CHANGE_EVIDENCE in line
+    evidence = json.loads((REPO / reproduce.LABELER_CHANGE_EVIDENCE).read_text())
+    assert evidence["stored_labeler_version"] == 1 and evidence["agreement"] > 0.95

@@ -2,7 +2,7 @@
 # outputs/datasets/cpu/<task>, in a few minutes on 2 CPU cores. Counts are scaled down; the schema,
 # the 20 Hz frames with 50 ms audio windows and the 50/50 success/failure split are the paper's.
 #   python -m data_tools.collect --config_path recipes/configs/data_cpu.yaml
-#   python -m data_tools.labeler_accuracy --config_path recipes/configs/data_cpu.yaml   # -> results/labeler_accuracy.json
+#   python -m data_tools.labeler_robustness   # held-out labeler accuracy (audio only) -> results/labeler_robustness.json
 tasks: [water, quantitative, sand]
 root: outputs/datasets/cpu
 demos: 20                  # paper: water 100, quantitative 30, sand 100

@@ -1,9 +1,11 @@
 """Audio of the pouring task, from the simulated flow to the labels the encoder learns from.
 
 `synthesis` turns each control tick's flow into one window of sound, `formants` describes a window
-by its resonances, `labeler` names windows noise / pour-in / pour-out from those features alone (no
-ground truth), and `labels` gives the simulator's ground truth of a window, used only to evaluate
-the labeler. The three categories are contract constants (`ucmr_policy.constants`).
+by its resonances (the reward's audio features), `resonance` tracks a recording's cavity resonance
+across windows in gain-free units, `labeler` names windows noise / pour-in / pour-out from those
+tracks alone (no ground truth), `realism` puts a recording through what a phone adds (gain, room,
+background, codec, clipping), and `labels` gives the simulator's ground truth of a window, used only
+to evaluate the labeler. The three categories are contract constants (`ucmr_policy.constants`).
 """
 
 from ucmr_policy.audio.formants import (

@@ -1,22 +1,29 @@
-"""Unsupervised audio labeler: noise / pour-in / pour-out from formant features, no ground truth.
+"""Unsupervised audio labeler: noise / pour-in / pour-out from the physics of pouring, no ground truth.
 
-The paper (§3.1, Fig. 3) labels each 50 ms window from its formants. We fit that labeling on a
-dataset's own windows and name the clusters by physics, not by people:
+The paper (§3.1, Fig. 3) labels each 50 ms window from its formants. A label that must hold on phone
+recordings cannot lean on one synthesizer's spectrum or on absolute levels, so the labeler reads
+what the physics guarantees, per recording (`resonance.py`): how far a window stands above the
+recording's own noise floor, and whether a resonance ridge runs through it. It is fitted on a
+dataset's own windows:
 
-1. noise is quiet. The energy histogram of the non-silent windows is split in two (Otsu); if the
-   two sides are not clearly apart (`min_loud_gap_db`) the set holds no pouring at all, and fitting
-   fails with a clear error rather than inventing classes.
-2. the loud windows are clustered (diagonal Gaussian mixture on standardised spectral features,
-   1..`max_loud_components` components chosen by BIC);
-3. each loud cluster is named by what its lowest resonance does inside an episode: pouring into a
-   cup shortens the air column, so f1 climbs (Spearman rank correlation of f1 with time within each
-   episode, averaged over episodes); a stream on the table has no air column, so nothing climbs.
-   Climbing clusters are pour-in, the others pour-out. A cluster too small to judge in any episode
-   takes the name of the nearest judged one.
-4. a fit that calls every window the same class is refused: it has found nothing to learn from.
+1. noise is quiet: the levels above each recording's floor split in two (Otsu); if the two sides are
+   not `min_loud_gap_db` apart the set holds no pouring, and fitting fails with a clear error
+   rather than inventing classes.
+2. how many kinds of loud sound: the ridge salience of the loud windows is modelled with one or two
+   Gaussians (BIC, and two only if they are `min_kind_separation` apart, Ashman's D, and the smaller
+   holds `min_kind_share` of the loud windows). A dataset with one kind of pour gets one kind.
+3. each kind is named by what its resonance does inside an episode: pouring into a vessel shortens
+   the air column, so the resonance climbs (Spearman rank correlation with time of where each
+   window's sound is densest, within each episode, combined over episodes); a stream on a table has
+   no column, nothing climbs.
+   A climbing kind is pour-in, the other pour-out; two kinds must be one of each, else they are one.
+4. labels: per recording, a Viterbi pass over the classes found, with Gaussian emissions (level,
+   salience), a `switch_penalty` per change and no segment shorter than `min_segment_frames`
+   (a recording shorter than that is one segment), so labels do not flicker window to window.
+5. a fit that calls every window the same class is refused: it has found nothing to learn from.
 
-Prediction needs no episode context (one window is enough), so the same fitted labeler labels a
-simulated set, a converted phone video or live audio. It saves as plain JSON numbers, no pickle.
+Gain, distance and a phone's automatic level cancel in step 1's floor and in the ridge salience, so
+a labeler fitted on one recording chain applies to another. It saves as plain JSON, no pickle.
 """
 
 from __future__ import annotations
@@ -27,52 +34,388 @@ from pathlib import Path
 
 import numpy as np
 
-from ucmr_policy.audio.formants import FORMANT_FEATURE_NAMES, SILENCE_DB
+from ucmr_policy.audio.resonance import ResonanceConfig, ResonanceTrack, track_resonance
 from ucmr_policy.constants import LABEL_NAMES, NOISE, POUR_IN, POUR_OUT
 
-LABELER_VERSION = 1
+LABELER_VERSION = 2
+EMISSION_FEATURES = ("level_db", "salience_db", "share_db")  # what each class's Gaussian is over
+KIND_FEATURES = (2,)
+QUIETEST_LEVEL_DB = 10.0  # features: levels below the recording's floor are clamped to -this
+MIN_STDS = (0.5, 0.5, 0.5)  # no class model narrower than this in any feature
+_LOG_2PI = float(np.log(2 * np.pi))
 
 
 class LabelerError(ValueError):
-    """The features cannot support a labeling (too few windows, a single class, bad input)."""
+    """The audio cannot support a labeling (too few windows, a single class, bad input)."""
 
 
 @dataclass
 class LabelerConfig:
-    """Fit settings; defaults checked on all three simulated tasks (results/labeler_accuracy.json)."""
+    """Fit settings. Defaults chosen on a development water dataset, then frozen before scoring
+    (results/labeler_robustness.json scores held-out episodes of every task)."""
 
-    cluster_features: tuple[str, ...] = ("centroid_hz",)
-    max_loud_components: int = 3
-    min_loud_gap_db: float = 10.0  # quiet and loud modes must be at least this far apart
+    resonance: ResonanceConfig = field(default_factory=ResonanceConfig)
+    min_loud_gap_db: float = 6.0  # quiet and loud modes must be at least this far apart
     min_loud_windows: int = 10
-    climb_threshold: float = 0.3  # mean Spearman(f1, time) of a pour-in cluster ...
+    max_loud_kinds: int = 2
+    min_kind_separation: float = 2.0  # Ashman's D between two salience modes to call them two kinds
+    min_kind_share: float = 0.05  # ... and the smaller must hold this share of the loud windows
+    climb_threshold: float = 0.5  # mean Spearman(ridge Hz, time) of a pour-in kind ...
     climb_min_z: float = 3.0  # ... and its evidence: combined z of the per-episode correlations
-    min_windows_per_episode: int = 5  # an episode must show this many windows of a cluster to judge it
+    min_ridge_salience_db: float = 7.0  # a climbing ridge names a kind pour-in only if it stands out
+    same_kind_climb_ratio: float = 0.8  # two climbing kinds are one if the lesser climbs this steadily
+    min_windows_per_episode: int = 5  # an episode must show this many windows of a kind to judge it
+    min_segment_frames: int = 3  # no label segment shorter than this (150 ms at 20 Hz)
+    switch_penalty: float = 4.0  # nats per label change
     seed: int = 0
 
     def __post_init__(self) -> None:
-        self.cluster_features = tuple(self.cluster_features)
-        unknown = [f for f in self.cluster_features if f not in FORMANT_FEATURE_NAMES]
-        if unknown or not self.cluster_features:
+        if isinstance(self.resonance, dict):
+            self.resonance = ResonanceConfig(**self.resonance)
+        problems = list(self.resonance.problems())
+        if self.max_loud_kinds not in (1, 2):
+            problems.append(f"max_loud_kinds must be 1 or 2, got {self.max_loud_kinds}")
+        if self.min_segment_frames < 1:
+            problems.append(f"min_segment_frames must be >= 1, got {self.min_segment_frames}")
+        if self.switch_penalty < 0:
+            problems.append(f"switch_penalty must be >= 0, got {self.switch_penalty}")
+        if not 0 < self.min_kind_share < 0.5:
+            problems.append(f"min_kind_share must be in (0, 0.5), got {self.min_kind_share}")
+        if problems:
+            raise LabelerError("bad labeler config: " + "; ".join(problems))
+
+
+@dataclass(frozen=True)
+class WindowTracks:
+    """`ResonanceTrack` numbers of many windows with their episode and frame, in the caller's order."""
+
+    level_db: np.ndarray
+    salience_db: np.ndarray
+    share_db: np.ndarray
+    ridge_hz: np.ndarray
+    peak_hz: np.ndarray
+    episode_index: np.ndarray
+    frame_index: np.ndarray
+
+    def features(self) -> np.ndarray:
+        """(N, 3) float64: the `EMISSION_FEATURES` columns; a window far below the recording's floor
+        (digital silence at a reset) counts as just below it, so it cannot stretch the noise model."""
+        x = np.stack([getattr(self, f) for f in EMISSION_FEATURES], axis=1).astype(np.float64)
+        x[:, 0] = np.maximum(x[:, 0], -QUIETEST_LEVEL_DB)
+        return x
+
+    def __len__(self) -> int:
+        return len(self.level_db)
+
+    @classmethod
+    def concat(cls, parts: list[WindowTracks]) -> WindowTracks:
+        return cls(*(np.concatenate([getattr(p, f) for p in parts]) for f in cls.__dataclass_fields__))
+
+    def select(self, mask: np.ndarray) -> WindowTracks:
+        return WindowTracks(*(getattr(self, f)[mask] for f in self.__dataclass_fields__))
+
+    def episodes(self):
+        """(positions, in frame order) of each episode's windows."""
+        for ep in np.unique(self.episode_index):
+            where = np.flatnonzero(self.episode_index == ep)
+            yield where[np.argsort(self.frame_index[where], kind="stable")]
+
+
+def track_windows(
+    audio: np.ndarray,
+    episode_index: np.ndarray,
+    frame_index: np.ndarray,
+    sample_rate: int,
+    config: ResonanceConfig | None = None,
+) -> WindowTracks:
+    """Track every episode of (N, samples) consecutive audio windows (any order) -> WindowTracks."""
+    audio = np.asarray(audio)
+    if audio.ndim != 2 or len(audio) == 0:
+        raise LabelerError(f"audio must be (N, samples_per_window) with N >= 1, got shape {audio.shape}")
+    if not np.all(np.isfinite(audio)):
+        raise LabelerError("audio contains NaN or inf samples")
+    episode_index, frame_index = _check_window_indices(len(audio), episode_index, frame_index)
+    out = {f: np.zeros(len(audio), np.float32) for f in ResonanceTrack.__dataclass_fields__}
+    skeleton = WindowTracks(**out, episode_index=episode_index, frame_index=frame_index)
+    for where in skeleton.episodes():
+        track = track_resonance(audio[where], sample_rate, config)
+        for f in out:
+            out[f][where] = getattr(track, f)
+    return skeleton
+
+
+def tracks_of_episode(track: ResonanceTrack, episode: int) -> WindowTracks:
+    n = len(track.level_db)
+    return WindowTracks(**asdict(track), episode_index=np.full(n, episode), frame_index=np.arange(n))
+
+
+@dataclass
+class AudioLabeler:
+    """A fitted labeler: per class found a diagonal Gaussian over `EMISSION_FEATURES`, the smoother."""
+
+    sample_rate: int
+    resonance: dict  # the ResonanceConfig the tracks must be computed with
+    classes: list[int]  # label codes present (noise first)
+    means: list[list[float]]  # per class in `classes`, per feature in EMISSION_FEATURES
+    stds: list[list[float]]
+    min_segment_frames: int
+    switch_penalty: float
+    report: dict = field(default_factory=dict)
+    version: int = LABELER_VERSION
+
+    # ------------------------------------------------------------------ fitting
+    @classmethod
+    def fit(cls, tracks: WindowTracks, sample_rate: int, config: LabelerConfig | None = None) -> AudioLabeler:
+        """Fit on the tracks of whole episodes (see the module docstring); no labels are used."""
+        config = config or LabelerConfig()
+        if len(tracks) == 0:
+            raise LabelerError("no windows to label")
+        x = tracks.features()
+        threshold, gap = _split_quiet_loud(tracks.level_db.astype(np.float64), config)
+        loud = tracks.level_db > threshold
+        kinds = _loud_kinds(x[loud], config)
+        names, evidence = _name_kinds(kinds, tracks.select(loud), config)
+        if len(kinds) == 2 and sorted(names) != [POUR_IN, POUR_OUT]:
+            kinds = _loud_kinds(x[loud], config, force_one=True)
+            names, evidence = _name_kinds(kinds, tracks.select(loud), config)
+        members = [~loud] + [_expand(loud, k.member) for k in kinds]
+        means, stds = [x[m].mean(axis=0) for m in members], [_std(x[m]) for m in members]
+        for k in range(1, len(members)):  # every loud kind: the level of all loud windows
+            means[k][0], stds[k][0] = x[loud, 0].mean(), _std(x[loud])[0]
+        labeler = cls(
+            sample_rate=int(sample_rate),
+            resonance=asdict(config.resonance),
+            classes=[NOISE, *names],
+            means=[m.tolist() for m in means],
+            stds=[s.tolist() for s in stds],
+            min_segment_frames=config.min_segment_frames,
+            switch_penalty=config.switch_penalty,
+        )
+        labels = labeler.predict(tracks)
+        counts = np.bincount(labels, minlength=len(LABEL_NAMES))
+        _refuse_single_class(counts)
+        labeler.report = {
+            "n_windows": len(tracks),
+            "n_episodes": len(np.unique(tracks.episode_index)),
+            "loud_threshold_db": threshold,
+            "loud_quiet_gap_db": gap,
+            "kinds_found": [LABEL_NAMES[n] for n in names],
+            "kinds": [
+                {"label": LABEL_NAMES[n], "share_of_loud": k.weight, **asdict(ev)}
+                for n, k, ev in zip(names, kinds, evidence, strict=True)
+            ],
+            "label_counts": {LABEL_NAMES[i]: int(c) for i, c in enumerate(counts)},
+            "config": asdict(config),
+        }
+        return labeler
+
+    @classmethod
+    def fit_audio(
+        cls, audio, episode_index, frame_index, sample_rate: int, config: LabelerConfig | None = None
+    ) -> AudioLabeler:
+        """`fit` on raw (N, samples) windows."""
+        config = config or LabelerConfig()
+        return cls.fit(
+            track_windows(audio, episode_index, frame_index, sample_rate, config.resonance), sample_rate, config
+        )
+
+    # ------------------------------------------------------------------ prediction
+    def resonance_config(self) -> ResonanceConfig:
+        return ResonanceConfig(**self.resonance)
+
+    def log_emissions(self, tracks: WindowTracks) -> np.ndarray:
+        """(N, classes) log-likelihood of each window's features under each class found."""
+        x = tracks.features()[:, None, :]
+        mean, std = np.asarray(self.means)[None], np.asarray(self.stds)[None]
+        return np.sum(-0.5 * ((x - mean) / std) ** 2 - np.log(std) - 0.5 * _LOG_2PI, axis=2)
+
+    def predict(self, tracks: WindowTracks) -> np.ndarray:
+        """Labels (N,) int64, smoothed per episode (segments of >= min_segment_frames)."""
+        emissions = self.log_emissions(tracks)
+        codes = np.asarray(self.classes, dtype=np.int64)
+        labels = np.empty(len(tracks), dtype=np.int64)
+        for where in tracks.episodes():
+            labels[where] = codes[segment_viterbi(emissions[where], self.min_segment_frames, self.switch_penalty)]
+        return labels
+
+    def label_audio(self, audio, episode_index, frame_index, sample_rate: int) -> np.ndarray:
+        """Labels of raw (N, samples) windows recorded at this labeler's sample rate."""
+        self.check_sample_rate(sample_rate)
+        return self.predict(track_windows(audio, episode_index, frame_index, sample_rate, self.resonance_config()))
+
+    def check_sample_rate(self, sample_rate: int) -> None:
+        if int(sample_rate) != self.sample_rate:
             raise LabelerError(
-                f"cluster_features must be a non-empty subset of {FORMANT_FEATURE_NAMES}, got {self.cluster_features}"
+                f"wrong sample rate: this labeler was fitted on {self.sample_rate} Hz audio, got {sample_rate} Hz"
             )
-        if self.max_loud_components < 1:
-            raise LabelerError("max_loud_components must be >= 1")
+
+    # ------------------------------------------------------------------ persistence
+    def to_dict(self) -> dict:
+        return {**asdict(self), "label_names": list(LABEL_NAMES)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> AudioLabeler:
+        if d.get("version") != LABELER_VERSION:
+            raise LabelerError(
+                f"unsupported labeler version {d.get('version')!r} (expected {LABELER_VERSION}): "
+                "refit it on the dataset (finalize without --labeler_path)"
+            )
+        if list(d.get("label_names", LABEL_NAMES)) != list(LABEL_NAMES):
+            raise LabelerError(f"labeler classes {d.get('label_names')} differ from {list(LABEL_NAMES)}")
+        return cls(**{k: v for k, v in d.items() if k != "label_names"})
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(self.to_dict(), indent=2))
+
+    @classmethod
+    def load(cls, path: str | Path) -> AudioLabeler:
+        path = Path(path)
+        if not path.exists():
+            raise LabelerError(f"no labeler file at {path}")
+        return cls.from_dict(json.loads(path.read_text()))
 
 
-def _transform(features: np.ndarray, names: tuple[str, ...], feature_names: tuple[str, ...]) -> np.ndarray:
-    """Frequencies on a log scale (octaves), bandwidths in units of 100 Hz, energies in 10 dB."""
-    cols = []
-    for name in names:
-        x = features[:, feature_names.index(name)].astype(np.float64)
-        if name.startswith("f") or name == "centroid_hz":
-            cols.append(np.log2(np.maximum(x, 50.0)))
-        elif name.startswith("b"):
-            cols.append(x / 100.0)
-        else:
-            cols.append(x / 10.0)
-    return np.stack(cols, axis=1)
+def segment_viterbi(log_emission: np.ndarray, min_segment: int, switch_penalty: float) -> np.ndarray:
+    """Most likely class sequence (T,) for (T, K) log emissions, every segment >= `min_segment` long.
+
+    Each class is a chain of `min_segment` states walked to its end before the class may change (the
+    last state loops); a path starts at a chain's first state and ends at a chain's last, and each
+    change costs `switch_penalty`. A sequence shorter than `min_segment` is one segment.
+    """
+    n, k = log_emission.shape
+    m = int(min_segment)
+    if n < m:
+        return np.full(n, int(np.argmax(log_emission.sum(axis=0))))
+    states = k * m  # state c * m + s: class c, s windows into its segment (capped at m - 1)
+    move = np.full((states, states), -np.inf)  # move[from, to]
+    for c in range(k):
+        last = c * m + m - 1
+        for s in range(1, m):
+            move[c * m + s - 1, c * m + s] = 0.0
+        move[last, last] = 0.0
+        for d in range(k):
+            if d != c:
+                move[last, d * m] = -switch_penalty
+    state_class = np.repeat(np.arange(k), m)
+    score = np.where(np.arange(states) % m == 0, log_emission[0][state_class], -np.inf)
+    came_from = np.zeros((n, states), dtype=np.int64)
+    for t in range(1, n):
+        candidates = score[:, None] + move
+        came_from[t] = np.argmax(candidates, axis=0)
+        score = candidates[came_from[t], np.arange(states)] + log_emission[t][state_class]
+    state = int(np.argmax(np.where(np.arange(states) % m == m - 1, score, -np.inf)))
+    labels = np.empty(n, dtype=np.int64)
+    for t in range(n - 1, -1, -1):
+        labels[t] = state_class[state]
+        state = came_from[t, state]
+    return labels
+
+
+@dataclass(frozen=True)
+class _Kind:
+    weight: float  # share of the loud windows
+    member: np.ndarray  # (loud windows,) bool
+
+
+def _std(x: np.ndarray) -> np.ndarray:
+    """Per-feature std, at least MIN_STDS (a class seen in few windows must not become a spike)."""
+    return np.maximum(np.std(x, axis=0), MIN_STDS) if len(x) else np.ones(x.shape[1])
+
+
+def _expand(mask: np.ndarray, member: np.ndarray) -> np.ndarray:
+    out = np.zeros(len(mask), bool)
+    out[np.flatnonzero(mask)[member]] = True
+    return out
+
+
+def _loud_kinds(x: np.ndarray, config: LabelerConfig, force_one: bool = False) -> list[_Kind]:
+    """Step 2: one or two Gaussian kinds of loud window, by ridge salience and share."""
+    from sklearn.mixture import GaussianMixture  # fit-time only; prediction is plain numpy
+
+    z = x[:, KIND_FEATURES]
+    whole = [_Kind(1.0, np.ones(len(z), bool))]
+    if force_one or config.max_loud_kinds == 1 or len(z) < 2 * config.min_loud_windows:
+        return whole
+    one = GaussianMixture(1, covariance_type="diag", random_state=config.seed).fit(z)
+    two = GaussianMixture(2, covariance_type="diag", random_state=config.seed, n_init=3).fit(z)
+    mu, var, w = two.means_, two.covariances_, two.weights_
+    separation = float(np.sqrt(np.sum(2 * (mu[0] - mu[1]) ** 2 / (var[0] + var[1]))))
+    if two.bic(z) >= one.bic(z) or separation < config.min_kind_separation or w.min() < config.min_kind_share:
+        return whole
+    member = two.predict(z)
+    return [_Kind(float(w[i]), member == i) for i in range(2)]
+
+
+@dataclass(frozen=True)
+class ClimbEvidence:
+    """How consistently a kind's resonance rises with time inside episodes (see `_climb_score`)."""
+
+    climb_score: float  # mean Spearman r with the frame index of where the sound is densest ...
+    climb_z: float  # ... and the episodes' combined evidence
+    ridge_climb_score: float  # the same for the tracked ridge ...
+    ridge_climb_z: float
+    ridge_salience_db: float  # ... which counts only if the ridge stands out (median salience)
+    episodes_judged: int  # episodes with enough windows of the kind to judge
+
+    def climbs(self, config: LabelerConfig) -> bool:
+        densest = self.climb_score >= config.climb_threshold and self.climb_z >= config.climb_min_z
+        ridge = self.ridge_climb_score >= config.climb_threshold and self.ridge_climb_z >= config.climb_min_z
+        return densest or (ridge and self.ridge_salience_db >= config.min_ridge_salience_db)
+
+    @property
+    def score(self) -> float:
+        return max(self.climb_score, self.ridge_climb_score)
+
+
+def _name_kinds(kinds: list[_Kind], loud: WindowTracks, config: LabelerConfig):
+    """Step 3: POUR_IN for a kind whose resonance climbs steadily, POUR_OUT otherwise.
+
+    A resonance climbs if the frequency where each window's sound is densest rises within episodes,
+    or, when splash hides it there, if the tracked ridge rises and stands out (median salience >=
+    `min_ridge_salience_db`: a ridge kept continuous through a featureless splash can drift upwards,
+    but it does not stand out). When both of two kinds climb but one far less steadily (below
+    `same_kind_climb_ratio` of the other), only the steadier is pour-in; two equally steady climbs
+    are one kind split in two, and `fit` merges them.
+    """
+    evidence = []
+    for kind in kinds:
+        mine = loud.select(kind.member)
+        densest = _climb_score(mine, mine.peak_hz, config.min_windows_per_episode)
+        ridge = _climb_score(mine, mine.ridge_hz, config.min_windows_per_episode)
+        salience = float(np.median(mine.salience_db)) if len(mine) else 0.0
+        evidence.append(ClimbEvidence(densest[0], densest[1], ridge[0], ridge[1], salience, densest[2]))
+    if all(ev.episodes_judged == 0 for ev in evidence):
+        raise LabelerError(f"cannot name the loud sounds: no episode has {config.min_windows_per_episode} loud windows")
+    climbs = [ev.climbs(config) for ev in evidence]
+    if len(kinds) == 2 and all(climbs):
+        scores = [ev.score for ev in evidence]
+        if min(scores) < config.same_kind_climb_ratio * max(scores):
+            climbs = [k == int(np.argmax(scores)) for k in range(2)]
+    return [POUR_IN if c else POUR_OUT for c in climbs], evidence
+
+
+def _climb_score(tracks: WindowTracks, hz: np.ndarray, min_windows: int) -> tuple[float, float, int]:
+    """Mean Spearman r of `hz` with time over episodes, Stouffer's combined z, episodes judged."""
+    rs, ns = [], []
+    for where in tracks.episodes():
+        if len(where) < min_windows:
+            continue
+        rs.append(_spearman(tracks.frame_index[where], hz[where]))
+        ns.append(len(where))
+    if not rs:
+        return 0.0, 0.0, 0
+    rs, ns = np.asarray(rs), np.asarray(ns)
+    z = float(np.sum(rs * np.sqrt(ns - 1)) / np.sqrt(len(rs)))
+    return float(np.average(rs, weights=ns)), z, len(rs)
+
+
+def _spearman(a: np.ndarray, b: np.ndarray) -> float:
+    ra = np.argsort(np.argsort(a)).astype(float)
+    rb = np.argsort(np.argsort(b)).astype(float)
+    ra -= ra.mean()
+    rb -= rb.mean()
+    denom = np.sqrt((ra * ra).sum() * (rb * rb).sum())
+    return float((ra * rb).sum() / denom) if denom > 0 else 0.0
 
 
 def _otsu(x: np.ndarray, bins: int = 256) -> float:
@@ -87,320 +430,40 @@ def _otsu(x: np.ndarray, bins: int = 256) -> float:
     return float(edges[int(np.argmax(between)) + 1])
 
 
-def _spearman(a: np.ndarray, b: np.ndarray) -> float:
-    ra = np.argsort(np.argsort(a)).astype(float)
-    rb = np.argsort(np.argsort(b)).astype(float)
-    ra -= ra.mean()
-    rb -= rb.mean()
-    denom = np.sqrt((ra * ra).sum() * (rb * rb).sum())
-    return float((ra * rb).sum() / denom) if denom > 0 else 0.0
-
-
-@dataclass
-class AudioLabeler:
-    """A fitted labeler: energy threshold + Gaussian mixture + a name per mixture component."""
-
-    sample_rate: int
-    energy_threshold_db: float
-    cluster_features: tuple[str, ...]
-    mean: list[float]  # standardisation of the transformed cluster features
-    scale: list[float]
-    weights: list[float]  # mixture, one entry per component
-    means: list[list[float]]
-    variances: list[list[float]]
-    component_labels: list[int]
-    feature_names: tuple[str, ...] = FORMANT_FEATURE_NAMES
-    report: dict = field(default_factory=dict)
-    version: int = LABELER_VERSION
-
-    # ------------------------------------------------------------------ fitting
-    @classmethod
-    def fit(
-        cls,
-        features: np.ndarray,
-        episode_index: np.ndarray,
-        frame_index: np.ndarray,
-        sample_rate: int,
-        config: LabelerConfig | None = None,
-        feature_names: tuple[str, ...] = FORMANT_FEATURE_NAMES,
-    ) -> AudioLabeler:
-        """Fit on (N, F) formant features of whole episodes; no labels are used.
-
-        The steps are those of the module docstring: split quiet from loud by energy, cluster the
-        loud windows, name each cluster by whether its f1 climbs, and refuse a single-class result.
-        """
-        config = config or LabelerConfig()
-        feature_names = tuple(feature_names)
-        features = _check_features(features, feature_names)
-        episode_index, frame_index = _check_window_indices(len(features), episode_index, frame_index)
-        energy = features[:, feature_names.index("energy_db")]
-        threshold, gap = _split_quiet_loud(energy, config)
-        loud = energy > threshold
-        x = _transform(features[loud], config.cluster_features, feature_names)
-        mean, scale = x.mean(axis=0), x.std(axis=0) + 1e-6
-        z = (x - mean) / scale
-        mixture = _cluster_loud_windows(z, config)
-        labeler = cls(
-            sample_rate=int(sample_rate),
-            energy_threshold_db=threshold,
-            cluster_features=config.cluster_features,
-            mean=mean.tolist(),
-            scale=scale.tolist(),
-            weights=mixture.weights_.tolist(),
-            means=mixture.means_.tolist(),
-            variances=mixture.covariances_.tolist(),
-            component_labels=[POUR_OUT] * mixture.n_components,  # placeholder until named by climb below
-            feature_names=feature_names,
-        )
-        evidence = _climb_evidence(
-            features[loud, feature_names.index("f1")],
-            episode_index[loud],
-            frame_index[loud],
-            labeler._components(z),
-            mixture.n_components,
-            config.min_windows_per_episode,
-        )
-        labeler.component_labels = _name_clusters_by_climb(evidence, mixture.means_, config)
-        counts = np.bincount(labeler.predict(features), minlength=len(LABEL_NAMES))
-        _refuse_single_class(counts)
-        labeler.report = labeler._fit_report(
-            n_windows=len(features),
-            n_episodes=len(np.unique(episode_index)),
-            loud_quiet_gap_db=gap,
-            evidence=evidence,
-            counts=counts,
-            config=config,
-        )
-        return labeler
-
-    def _fit_report(
-        self,
-        *,
-        n_windows: int,
-        n_episodes: int,
-        loud_quiet_gap_db: float,
-        evidence: list[ClimbEvidence],
-        counts: np.ndarray,
-        config: LabelerConfig,
-    ) -> dict:
-        """What the fit saw and decided, saved with the labeler so a dataset explains its labels."""
-        centres = np.asarray(self.means) * np.asarray(self.scale) + np.asarray(self.mean)
-        return {
-            "n_windows": int(n_windows),
-            "n_episodes": int(n_episodes),
-            "energy_threshold_db": self.energy_threshold_db,
-            "loud_quiet_gap_db": loud_quiet_gap_db,
-            "components": [
-                {
-                    "weight": float(self.weights[k]),
-                    "climb_score": evidence[k].score,
-                    "climb_z": evidence[k].z,
-                    "episodes_judged": evidence[k].episodes,
-                    "label": LABEL_NAMES[self.component_labels[k]],
-                    "mean_features": dict(zip(self.cluster_features, centres[k].tolist(), strict=True)),
-                }
-                for k in range(len(self.weights))
-            ],
-            "label_counts": {LABEL_NAMES[i]: int(c) for i, c in enumerate(counts)},
-            "config": asdict(config),
-        }
-
-    # ------------------------------------------------------------------ prediction
-    def _components(self, z: np.ndarray) -> np.ndarray:
-        means, var = np.asarray(self.means), np.asarray(self.variances)
-        log_p = (
-            np.log(np.asarray(self.weights))[None, :]
-            - 0.5 * np.sum(np.log(2 * np.pi * var), axis=1)[None, :]
-            - 0.5 * np.sum((z[:, None, :] - means[None]) ** 2 / var[None], axis=2)
-        )
-        return np.argmax(log_p, axis=1)
-
-    def predict(self, features: np.ndarray, sample_rate: int | None = None) -> np.ndarray:
-        """Labels (N,) int64 for (N, F) formant features (computed at this labeler's sample rate)."""
-        if sample_rate is not None and int(sample_rate) != self.sample_rate:
-            raise LabelerError(
-                f"wrong sample rate: this labeler was fitted on {self.sample_rate} Hz audio, got {sample_rate} Hz"
-            )
-        features = _check_features(features, self.feature_names)
-        energy = features[:, self.feature_names.index("energy_db")]
-        labels = np.full(len(features), NOISE, dtype=np.int64)
-        loud = energy > self.energy_threshold_db
-        if loud.any():
-            x = _transform(features[loud], self.cluster_features, self.feature_names)
-            z = (x - np.asarray(self.mean)) / np.asarray(self.scale)
-            labels[loud] = np.asarray(self.component_labels, dtype=np.int64)[self._components(z)]
-        return labels
-
-    # ------------------------------------------------------------------ persistence
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["cluster_features"] = list(self.cluster_features)
-        d["feature_names"] = list(self.feature_names)
-        d["label_names"] = list(LABEL_NAMES)
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict) -> AudioLabeler:
-        if d.get("version") != LABELER_VERSION:
-            raise LabelerError(f"unsupported labeler version {d.get('version')!r} (expected {LABELER_VERSION})")
-        if list(d.get("label_names", LABEL_NAMES)) != list(LABEL_NAMES):
-            raise LabelerError(f"labeler classes {d.get('label_names')} differ from {list(LABEL_NAMES)}")
-        keys = {k: v for k, v in d.items() if k != "label_names"}
-        keys["cluster_features"] = tuple(keys["cluster_features"])
-        keys["feature_names"] = tuple(keys["feature_names"])
-        return cls(**keys)
-
-    def save(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps(self.to_dict(), indent=2))
-
-    @classmethod
-    def load(cls, path: str | Path) -> AudioLabeler:
-        path = Path(path)
-        if not path.exists():
-            raise LabelerError(f"no labeler file at {path}")
-        return cls.from_dict(json.loads(path.read_text()))
-
-
-def _check_features(features: np.ndarray, feature_names: tuple[str, ...]) -> np.ndarray:
-    features = np.asarray(features, dtype=np.float64)
-    if features.ndim != 2 or features.shape[1] != len(feature_names):
-        raise LabelerError(
-            f"features must be (N, {len(feature_names)}) with columns {feature_names}, got shape {features.shape}"
-        )
-    if len(features) == 0:
-        raise LabelerError("no windows to label")
-    if not np.all(np.isfinite(features)):
-        raise LabelerError("formant features contain NaN or inf")
-    return features
-
-
-def _check_window_indices(
-    n_windows: int, episode_index: np.ndarray, frame_index: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    episode_index = np.asarray(episode_index).reshape(-1)
-    frame_index = np.asarray(frame_index).reshape(-1)
-    if not (len(episode_index) == len(frame_index) == n_windows):
-        raise LabelerError(
-            f"features ({n_windows}), episode_index ({len(episode_index)}) and "
-            f"frame_index ({len(frame_index)}) must have one entry per window"
-        )
-    return episode_index, frame_index
-
-
-def _split_quiet_loud(energy: np.ndarray, config: LabelerConfig) -> tuple[float, float]:
-    """Step 1: the energy threshold (dB) above which a window is loud, and the loud-quiet median gap.
-
-    Raises when the audible windows do not fall into two clearly separate energy modes: then the
-    set holds no pouring, and any split would invent classes.
-    """
-    audible = energy > SILENCE_DB + 1e-3  # digital silence (a reset frame) is noise by definition
-    if audible.sum() < 2 * config.min_loud_windows:
-        raise LabelerError(f"too few audible windows to fit a labeler ({int(audible.sum())})")
-    threshold = _otsu(energy[audible])
-    quiet_e, loud_e = energy[audible & (energy <= threshold)], energy[energy > threshold]
-    gap = float(np.median(loud_e) - np.median(quiet_e)) if len(loud_e) and len(quiet_e) else 0.0
-    if len(loud_e) < config.min_loud_windows or gap < config.min_loud_gap_db:
+def _split_quiet_loud(level: np.ndarray, config: LabelerConfig) -> tuple[float, float]:
+    """Step 1: the level (dB above each recording's floor) above which a window is loud, and the gap."""
+    if len(level) < 2 * config.min_loud_windows:
+        raise LabelerError(f"too few windows to fit a labeler ({len(level)})")
+    threshold = _otsu(level)
+    quiet, loud = level[level <= threshold], level[level > threshold]
+    gap = float(np.median(loud) - np.median(quiet)) if len(loud) and len(quiet) else 0.0
+    if len(loud) < config.min_loud_windows or gap < config.min_loud_gap_db:
         raise LabelerError(
             "single-class audio: every window sounds alike (no loud pouring windows stand out from "
-            f"the background: {len(loud_e)} loud windows, median gap {gap:.1f} dB < "
+            f"the background: {len(loud)} loud windows, median gap {gap:.1f} dB < "
             f"{config.min_loud_gap_db} dB), so the labeler cannot find noise / pour-in / pour-out. "
             "Fit it on a dataset that contains pours, then apply it with --labeler_path"
         )
     return threshold, gap
 
 
-def _cluster_loud_windows(z: np.ndarray, config: LabelerConfig):
-    """Step 2: the diagonal Gaussian mixture of the standardised loud windows with the lowest BIC."""
-    from sklearn.mixture import GaussianMixture  # fit-time only; prediction is plain numpy
-
-    best = None
-    for k in range(1, min(config.max_loud_components, len(z) // config.min_loud_windows) + 1):
-        gmm = GaussianMixture(k, covariance_type="diag", random_state=config.seed, n_init=2, reg_covar=1e-4).fit(z)
-        bic = gmm.bic(z)
-        if best is None or bic < best[0]:
-            best = (bic, gmm)
-    return best[1]
-
-
-@dataclass(frozen=True)
-class ClimbEvidence:
-    """How consistently one cluster's f1 rises with time inside episodes (see `_climb_score`)."""
-
-    score: float  # mean Spearman r of f1 with the frame index
-    z: float  # the episodes' combined evidence
-    episodes: int  # episodes with enough windows of the cluster to judge; 0: too small to judge
-
-
-def _climb_evidence(
-    f1: np.ndarray,
-    episodes: np.ndarray,
-    frames: np.ndarray,
-    component: np.ndarray,
-    n_components: int,
-    min_windows: int,
-) -> list[ClimbEvidence]:
-    """Step 3a: the climb evidence of each mixture component, from its loud windows."""
-    evidence = []
-    for k in range(n_components):
-        mine = component == k
-        evidence.append(ClimbEvidence(*_climb_score(f1[mine], episodes[mine], frames[mine], min_windows)))
-    return evidence
-
-
-def _name_clusters_by_climb(
-    evidence: list[ClimbEvidence], component_means: np.ndarray, config: LabelerConfig
-) -> list[int]:
-    """Step 3b: POUR_IN for a component whose f1 climbs, POUR_OUT otherwise.
-
-    A component too small to judge takes the name of the nearest judged one (in standardised
-    feature space); when no component can be judged the clusters cannot be named at all.
-    """
-    judged = [k for k, ev in enumerate(evidence) if ev.episodes > 0]
-    if not judged:
-        raise LabelerError(
-            "cannot name the loud clusters: no episode has "
-            f"{config.min_windows_per_episode} loud windows with a resonance"
-        )
-    names = []
-    for k, ev in enumerate(evidence):
-        if ev.episodes == 0:
-            dist = [np.linalg.norm(np.subtract(component_means[k], component_means[j])) for j in judged]
-            ev = evidence[judged[int(np.argmin(dist))]]
-        climbs = ev.score >= config.climb_threshold and ev.z >= config.climb_min_z
-        names.append(POUR_IN if climbs else POUR_OUT)
-    return names
-
-
 def _refuse_single_class(counts: np.ndarray) -> None:
-    """Step 4: a labeling that puts every window in one class has found nothing to learn from."""
+    """Step 5: a labeling that puts every window in one class has found nothing to learn from."""
     if np.count_nonzero(counts) < 2:
         raise LabelerError(
             f"single-class label set: the fitted labeler calls every window '{LABEL_NAMES[int(np.argmax(counts))]}'"
         )
 
 
-def _climb_score(
-    f1: np.ndarray, episodes: np.ndarray, frames: np.ndarray, min_windows: int
-) -> tuple[float, float, int]:
-    """How consistently f1 rises with time inside episodes: (mean r, combined z, episodes judged).
-
-    r is Spearman's rank correlation of f1 with the frame index per episode (windows with a formant,
-    episodes with >= `min_windows` of them), averaged with window weights. z combines the episodes'
-    evidence (Stouffer, r * sqrt(n - 1) per episode): a few windows of random f1 can correlate by
-    chance, a climbing resonance over many windows cannot.
-    """
-    rs, ns = [], []
-    for ep in np.unique(episodes):
-        sel = (episodes == ep) & (f1 > 0)
-        if sel.sum() < min_windows:
-            continue
-        rs.append(_spearman(frames[sel], f1[sel]))
-        ns.append(int(sel.sum()))
-    if not rs:
-        return 0.0, 0.0, 0
-    rs, ns = np.asarray(rs), np.asarray(ns)
-    z = float(np.sum(rs * np.sqrt(ns - 1)) / np.sqrt(len(rs)))
-    return float(np.average(rs, weights=ns)), z, len(rs)
+def _check_window_indices(n_windows: int, episode_index, frame_index) -> tuple[np.ndarray, np.ndarray]:
+    episode_index = np.asarray(episode_index).reshape(-1)
+    frame_index = np.asarray(frame_index).reshape(-1)
+    if not (len(episode_index) == len(frame_index) == n_windows):
+        raise LabelerError(
+            f"audio ({n_windows}), episode_index ({len(episode_index)}) and "
+            f"frame_index ({len(frame_index)}) must have one entry per window"
+        )
+    return episode_index, frame_index
 
 
 def accuracy_table(pred: np.ndarray, truth: np.ndarray) -> dict:

@@ -1,0 +1,251 @@
+"""The labeler on held-out recordings, clean and through each nuisance -> results/labeler_robustness.{json,png}.
+
+    python -m data_tools.labeler_robustness            # CPU scale, a few minutes on 2 cores
+
+The labeler's configuration is frozen before this runs: its defaults were chosen on development
+recordings (simulator episodes of seed 0 and the first-principles recordings of seeds 0-3), never on
+the episodes scored here. Per source (the three simulated tasks, audio only, and first-principles
+pours into vessels 8-30 cm tall, `ucmr_policy.testing.pour_audio`), one set of episodes is fitted
+on and another set, of other seeds, is scored against the truth:
+
+- own fit: each nuisance preset (`ucmr_policy.audio.realism`) applied to both sets, the labeler
+  fitted on the fit set as finalize would, scored on the held-out set;
+- cross preset: fitted on one preset's fit set, applied to another preset's held-out set (e.g. a
+  labeler fitted on clean simulator audio labelling phone-like audio);
+- sweeps: accuracy against background SNR and against reverberation time (the figure).
+
+Targets (issue): >= 95 % clean and >= 90 % with every nuisance combined ("phone"), per source.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from ucmr_policy.audio.labeler import AudioLabeler, LabelerConfig, LabelerError, accuracy_table, track_windows
+from ucmr_policy.audio.realism import NUISANCES, AudioRealism, realism_preset
+from ucmr_policy.constants import DEFAULT_SAMPLE_RATE
+
+SOURCES = ("water", "quantitative", "sand", "vessels")
+
+
+@dataclass
+class RobustnessConfig:
+    sources: list[str] = field(default_factory=lambda: list(SOURCES))
+    fit_demos: int = 8  # per simulated task: demos (half successes) + exploration episodes to fit on ...
+    fit_explore: int = 4
+    held_demos: int = 8  # ... and to score, from other seeds
+    held_explore: int = 4
+    vessel_recordings: int = 12  # first-principles recordings per set
+    fit_seed: int = 100
+    held_seed: int = 200
+    presets: list[str] = field(default_factory=lambda: ["clean", *NUISANCES, "phone"])
+    cross: list[str] = field(default_factory=lambda: ["clean->phone", "clean->noise", "clean->room", "phone->clean"])
+    snr_db: list[float] = field(default_factory=lambda: [40.0, 30.0, 25.0, 20.0, 15.0, 10.0])
+    rt60_s: list[float] = field(default_factory=lambda: [0.2, 0.4, 0.6, 0.9, 1.2])
+    sample_rate: int = DEFAULT_SAMPLE_RATE
+    labeler: LabelerConfig = field(default_factory=LabelerConfig)
+    target_clean: float = 0.95
+    target_combined: float = 0.90
+    out: str = "results/labeler_robustness.json"
+    figure: str = "results/figures/labeler_robustness.png"
+
+    def __post_init__(self) -> None:
+        problems = [f"unknown source {s!r} (choose from {SOURCES})" for s in self.sources if s not in SOURCES]
+        for p in self.presets:
+            try:
+                realism_preset(p)
+            except ValueError as err:
+                problems.append(str(err))
+        for c in self.cross:
+            if "->" not in c:
+                problems.append(f"cross case {c!r} must read 'fit_preset->apply_preset'")
+        if problems:
+            raise ValueError("bad labeler robustness config: " + "; ".join(problems))
+
+
+@dataclass
+class Recordings:
+    """Clean episodes: (N, samples) audio, truth, episode and frame indices."""
+
+    audio: np.ndarray
+    truth: np.ndarray
+    episode: np.ndarray
+    frame: np.ndarray
+
+    def through(self, realism: AudioRealism, sample_rate: int, seed: int) -> np.ndarray:
+        out = np.empty_like(self.audio)
+        for e in np.unique(self.episode):
+            m = self.episode == e
+            out[m] = realism.apply_windows(self.audio[m], sample_rate, np.random.default_rng([seed, int(e)]))
+        return out
+
+
+def simulated(task: str, demos: int, explore: int, seed: int, sample_rate: int) -> Recordings:
+    from data_tools.collect import CollectConfig, make_plan, run_episode
+    from ucmr_policy.envs.pouring_env import PouringEnv
+
+    env = PouringEnv(task=task, image_size=16, action_mode="continuous", sample_rate=sample_rate,
+                     max_episode_steps=300, observe_pixels=False)  # fmt: skip
+    plan = make_plan(CollectConfig(demos=demos, explore_episodes=explore, kinds=["demo", "explore"], seed=seed), task)
+    eps = [run_episode(env, spec)[0] for spec in plan]
+    env.close()
+    return Recordings(
+        np.concatenate([e.audio for e in eps]),
+        np.concatenate([e.gt_label for e in eps]),
+        np.concatenate([np.full(len(e.audio), i) for i, e in enumerate(eps)]),
+        np.concatenate([np.arange(len(e.audio)) for e in eps]),
+    )
+
+
+def vessels(n: int, seed: int, sample_rate: int) -> Recordings:
+    """First-principles pours into cylinders 8-30 cm tall, 3-6 cm in radius, filled to 20-90 %."""
+    from ucmr_policy.constants import NOISE, POUR_IN, POUR_OUT
+    from ucmr_policy.physics import air_column_resonances
+    from ucmr_policy.testing.pour_audio import PourRecipe, Segment, pour_dataset
+
+    rng = np.random.default_rng(seed)
+    layouts = []
+    for i in range(n):
+        height, radius = rng.uniform(0.08, 0.30), rng.uniform(0.03, 0.06)
+        fill = rng.uniform(0.2, 0.9)
+        start_hz = float(air_column_resonances(height, radius, 1)[0])
+        end_hz = float(air_column_resonances(height * (1 - fill), radius, 1)[0])
+        pour = Segment(POUR_IN, int(rng.integers(60, 160)), start_hz, end_hz)
+        spill = Segment(POUR_OUT, int(rng.integers(20, 60)))
+        body = [[pour], [pour, spill], [spill]][i % 3]
+        layouts.append([Segment(NOISE, int(rng.integers(10, 30))), *body, Segment(NOISE, int(rng.integers(10, 30)))])
+    audio, truth, episode, frame = pour_dataset(layouts, PourRecipe(sample_rate=sample_rate), seed=seed)
+    return Recordings(audio.astype(np.float32), truth, episode, frame)
+
+
+def recordings(source: str, cfg: RobustnessConfig, held: bool) -> Recordings:
+    seed = cfg.held_seed if held else cfg.fit_seed
+    if source == "vessels":
+        return vessels(cfg.vessel_recordings, seed, cfg.sample_rate)
+    demos, explore = (cfg.held_demos, cfg.held_explore) if held else (cfg.fit_demos, cfg.fit_explore)
+    return simulated(source, demos, explore, seed, cfg.sample_rate)
+
+
+def score(fit_audio, fit: Recordings, held_audio, held: Recordings, cfg: RobustnessConfig) -> dict:
+    """Fit on one set's audio, label the other's; the labeler's refusal is a result too."""
+    sr = cfg.sample_rate
+    try:
+        labeler = AudioLabeler.fit(
+            track_windows(fit_audio, fit.episode, fit.frame, sr, cfg.labeler.resonance), sr, cfg.labeler
+        )
+    except LabelerError as err:
+        return {"accuracy": None, "refused": str(err)}
+    labels = labeler.predict(track_windows(held_audio, held.episode, held.frame, sr, cfg.labeler.resonance))
+    table = accuracy_table(labels, held.truth)
+    return {"accuracy": table["accuracy"], "recall": table["recall"], "kinds_found": labeler.report["kinds_found"]}
+
+
+def run(cfg: RobustnessConfig) -> dict:
+    t0 = time.perf_counter()
+    results: dict = {}
+    work = [(s, kind) for s in cfg.sources for kind in ("presets", "cross", "snr", "rt60")]
+    bar = tqdm(total=len(work), desc="labeler robustness", unit="step")
+    for source in cfg.sources:
+        fit, held = recordings(source, cfg, held=False), recordings(source, cfg, held=True)
+        through: dict = {}  # (preset, seed tag) -> audio
+
+        def audio_of(name: str, which: Recordings, tag: int, cache: dict = through) -> np.ndarray:
+            if (name, tag) not in cache:
+                cache[name, tag] = which.through(realism_preset(name), cfg.sample_rate, seed=tag)
+            return cache[name, tag]
+
+        r: dict = {"fit_windows": int(len(fit.truth)), "held_windows": int(len(held.truth))}
+        r["presets"] = {p: score(audio_of(p, fit, 1), fit, audio_of(p, held, 2), held, cfg) for p in cfg.presets}
+        bar.update()
+        r["cross"] = {}
+        for case in cfg.cross:
+            a, b = case.split("->")
+            r["cross"][case] = score(audio_of(a, fit, 1), fit, audio_of(b, held, 2), held, cfg)
+        bar.update()
+        r["snr"] = {}
+        for snr in cfg.snr_db:
+            chain = AudioRealism(noise_snr_db=snr)
+            noisy_fit, noisy_held = fit.through(chain, cfg.sample_rate, 3), held.through(chain, cfg.sample_rate, 4)
+            r["snr"][str(snr)] = {
+                "own_fit": score(noisy_fit, fit, noisy_held, held, cfg)["accuracy"],
+                "clean_fit": score(audio_of("clean", fit, 1), fit, noisy_held, held, cfg)["accuracy"],
+            }
+        bar.update()
+        r["rt60"] = {}
+        for rt60 in cfg.rt60_s:
+            chain = AudioRealism(mic_distance_m=1.0, reverb_rt60_s=rt60)
+            wet_fit, wet_held = fit.through(chain, cfg.sample_rate, 5), held.through(chain, cfg.sample_rate, 6)
+            r["rt60"][str(rt60)] = {
+                "own_fit": score(wet_fit, fit, wet_held, held, cfg)["accuracy"],
+                "clean_fit": score(audio_of("clean", fit, 1), fit, wet_held, held, cfg)["accuracy"],
+            }
+        bar.update()
+        results[source] = r
+    bar.close()
+
+    def met(preset: str, target: float) -> dict:
+        return {s: (results[s]["presets"].get(preset, {}).get("accuracy") or 0.0) >= target for s in results}
+
+    out = {
+        "command": "python -m data_tools.labeler_robustness",
+        "wall_s": time.perf_counter() - t0,
+        "targets": {
+            "clean": {"target": cfg.target_clean, "met": met("clean", cfg.target_clean)},
+            "phone (all nuisances)": {"target": cfg.target_combined, "met": met("phone", cfg.target_combined)},
+        },
+        "presets": {p: asdict(realism_preset(p)) for p in cfg.presets},
+        "config": asdict(cfg),
+        "sources": results,
+    }
+    path = Path(cfg.out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(out, indent=2) + "\n")
+    plot(out, cfg.figure)
+    return out
+
+
+def plot(out: dict, figure: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    for ax, sweep, xlabel in ((axes[0], "snr", "background SNR below the pour (dB)"),
+                              (axes[1], "rt60", "reverberation time RT60 (s), mic at 1 m")):  # fmt: skip
+        for i, (source, r) in enumerate(out["sources"].items()):
+            xs = [float(k) for k in r[sweep]]
+            for fit, style in (("own_fit", "-"), ("clean_fit", "--")):
+                ys = [100 * (v[fit] if v[fit] is not None else np.nan) for v in r[sweep].values()]
+                ax.plot(xs, ys, style, marker="o", color=f"C{i}", label=f"{source}, {fit.replace('_', ' ')}")
+        ax.set_xlabel(xlabel)
+        ax.grid(alpha=0.3)
+    axes[0].invert_xaxis()
+    axes[0].set_ylabel("held-out window accuracy (%)")
+    axes[1].legend(fontsize=7, ncol=2)
+    fig.suptitle("Audio labeler on held-out episodes (dashed: fitted on clean audio, applied to the degraded)")
+    fig.tight_layout()
+    Path(figure).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(figure, dpi=110)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from data_tools.cli import run_cli
+
+    def body(cfg: RobustnessConfig) -> None:
+        out = run(cfg)
+        summary = {s: {p: r["presets"][p]["accuracy"] for p in r["presets"]} for s, r in out["sources"].items()}
+        print(json.dumps({"accuracy": summary, "targets": out["targets"], "out": cfg.out}))
+
+    return run_cli(RobustnessConfig, body, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
