@@ -15,7 +15,7 @@ from ucmr_policy.audio.labeler import (
 )
 from ucmr_policy.audio.realism import AudioRealism, aac_round_trip, realism_preset
 from ucmr_policy.constants import NOISE, POUR_IN, POUR_OUT
-from ucmr_policy.testing.pour_audio import PourRecipe, Segment, mixed_layouts, pour_dataset
+from ucmr_policy.testing.pour_audio import PourRecipe, Segment, mixed_layouts, pour_dataset, pour_in_layouts
 
 SR = 48_000
 
@@ -60,12 +60,7 @@ def test_a_resonance_buried_10_db_under_splash_is_still_pour_in():
 
 
 def test_a_set_of_pour_in_recordings_gets_no_pour_out():
-    rng = np.random.default_rng(3)
-    layouts = []
-    for _ in range(8):
-        start = float(rng.uniform(400, 900))
-        pour = Segment(POUR_IN, int(rng.integers(60, 140)), start, start * float(rng.uniform(1.8, 3.0)))
-        layouts.append([Segment(NOISE, int(rng.integers(10, 30))), pour, Segment(NOISE, int(rng.integers(10, 30)))])
+    layouts = pour_in_layouts(8, rng_seed=3)
     audio, truth, episodes, frames = pour_dataset(layouts, PourRecipe(), seed=3)
     labeler = fitted(audio, episodes, frames)
     labels = labeler.label_audio(audio, episodes, frames, SR)
@@ -77,12 +72,7 @@ def test_a_set_of_pour_in_recordings_gets_no_pour_out():
 def test_two_vessels_pouring_in_are_one_kind_of_sound():
     """A damped and a ringing vessel differ in how concentrated their sound is, so the loud windows form
     two clusters; both climb, so they are one kind (pour-in), not pour-in and an invented second kind."""
-    rng = np.random.default_rng(3)
-    layouts = []
-    for _ in range(8):
-        start = float(rng.uniform(400, 900))
-        pour = Segment(POUR_IN, int(rng.integers(60, 140)), start, start * float(rng.uniform(1.8, 3.0)))
-        layouts.append([Segment(NOISE, int(rng.integers(10, 30))), pour, Segment(NOISE, int(rng.integers(10, 30)))])
+    layouts = pour_in_layouts(8, rng_seed=3)
     damped = pour_dataset(layouts[:4], PourRecipe(resonance_q=4.0, splash_db=0.0), seed=3)
     ringing = pour_dataset(layouts[4:], PourRecipe(resonance_q=30.0, splash_db=-20.0), seed=4)
     audio = np.concatenate([damped[0], ringing[0]])

@@ -118,3 +118,14 @@ def mixed_layouts(n: int, rng_seed: int = 0) -> list[list[Segment]]:
         body = [[pour_in], [spill], [pour_in, spill]][i % 3]
         out.append([Segment(NOISE, lead), *body, Segment(NOISE, tail)])
     return out
+
+
+def pour_in_layouts(n: int, rng_seed: int = 0) -> list[list[Segment]]:
+    """`n` recordings of one kind of sound: quiet lead-in, a pour-in climbing 1.8-3x, quiet tail."""
+    rng = np.random.default_rng(rng_seed)
+    out = []
+    for _ in range(n):
+        start = float(rng.uniform(400, 900))
+        pour = Segment(POUR_IN, int(rng.integers(60, 140)), start, start * float(rng.uniform(1.8, 3.0)))
+        out.append([Segment(NOISE, int(rng.integers(10, 30))), pour, Segment(NOISE, int(rng.integers(10, 30)))])
+    return out
