@@ -5,7 +5,8 @@
 The labeler's configuration is frozen before this runs: its defaults were chosen on development
 recordings (simulator episodes of seed 0 and the first-principles recordings of seeds 0-3), never on
 the episodes scored here. Per source (the three simulated tasks, audio only, and first-principles
-pours into vessels 8-30 cm tall, `ucmr_policy.testing.pour_audio`), one set of episodes is fitted
+pours into vessels 8-30 cm tall, `ucmr_policy.testing.pour_audio`; and simulated water pours into
+three other containers, glasses and a jug 8-20 cm tall), one set of episodes is fitted
 on and another set, of other seeds, is scored against the truth:
 
 - own fit: each nuisance preset (`ucmr_policy.audio.realism`) applied to both sets, the labeler
@@ -31,7 +32,11 @@ from ucmr_policy.audio.labeler import AudioLabeler, LabelerConfig, LabelerError,
 from ucmr_policy.audio.realism import NUISANCES, AudioRealism, realism_preset
 from ucmr_policy.constants import DEFAULT_SAMPLE_RATE
 
-SOURCES = ("water", "quantitative", "sand", "vessels")
+SOURCES = ("water", "quantitative", "sand", "containers", "vessels")
+# Simulated vessels beyond the env's three cups (water task): a short and a tall glass and a jug,
+# 8-20 cm tall (a 28 cm vessel's rim is out of the scripted performer's reach; the first-principles
+# "vessels" source covers 8-30 cm).
+CONTAINERS = (("glass_short", 0.032, 0.08), ("glass_tall", 0.028, 0.15), ("jug", 0.045, 0.20))
 
 
 @dataclass
@@ -86,15 +91,22 @@ class Recordings:
         return out
 
 
-def simulated(task: str, demos: int, explore: int, seed: int, sample_rate: int) -> Recordings:
+def simulated(task: str, demos: int, explore: int, seed: int, sample_rate: int, cups=(None,)) -> Recordings:
+    """Audio-only episodes of the scripted performers (demos half successes, plus exploration), per cup."""
     from data_tools.collect import CollectConfig, make_plan, run_episode
+    from ucmr_policy.constants import DEFAULT_CUP
     from ucmr_policy.envs.pouring_env import PouringEnv
+    from ucmr_policy.envs.specs import CupSpec
 
-    env = PouringEnv(task=task, image_size=16, action_mode="continuous", sample_rate=sample_rate,
-                     max_episode_steps=300, observe_pixels=False)  # fmt: skip
-    plan = make_plan(CollectConfig(demos=demos, explore_episodes=explore, kinds=["demo", "explore"], seed=seed), task)
-    eps = [run_episode(env, spec)[0] for spec in plan]
-    env.close()
+    eps = []
+    for i, cup in enumerate(cups):
+        vessel = DEFAULT_CUP if cup is None else CupSpec(*cup)
+        env = PouringEnv(task=task, cup=vessel, image_size=16, action_mode="continuous", sample_rate=sample_rate,
+                         max_episode_steps=300, observe_pixels=False)  # fmt: skip
+        plan = make_plan(CollectConfig(demos=demos, explore_episodes=explore, kinds=["demo", "explore"],
+                                       seed=seed + 10_000 * i), task)  # fmt: skip
+        eps += [run_episode(env, spec)[0] for spec in plan]
+        env.close()
     return Recordings(
         np.concatenate([e.audio for e in eps]),
         np.concatenate([e.gt_label for e in eps]),
@@ -129,6 +141,9 @@ def recordings(source: str, cfg: RobustnessConfig, held: bool) -> Recordings:
     if source == "vessels":
         return vessels(cfg.vessel_recordings, seed, cfg.sample_rate)
     demos, explore = (cfg.held_demos, cfg.held_explore) if held else (cfg.fit_demos, cfg.fit_explore)
+    if source == "containers":
+        per_cup = max(2, demos // 2)
+        return simulated("water", per_cup, max(1, explore // 2), seed, cfg.sample_rate, cups=CONTAINERS)
     return simulated(source, demos, explore, seed, cfg.sample_rate)
 
 
