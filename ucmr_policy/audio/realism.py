@@ -10,13 +10,15 @@ captured, in this order, as the sound travels:
    diffuse field does not);
 2. background, added at the microphone: mains hum (fundamental + harmonics) at `hum_db` below the
    pour, pink noise at `noise_snr_db` below it, and `bursts_per_s` short broadband clatters;
-3. gain: `gain_db` (a phone's level is arbitrary); then clipping at full scale, after driving the
-   loudest sample `clip_drive_db` past it (0: no clipping);
+3. gain: `gain_db` (a phone's level is arbitrary); then clipping: the waveform's top `clip_drive_db`
+   is cut flat, as an overloaded input or a hard limiter does, at the recording's peak level
+   (0: no clipping);
 4. codec: an AAC round trip through pyav at `aac_bitrate` (the encoder's priming delay is removed,
    so windows stay aligned with the frames).
 
-Levels "below the pour" are relative to the recording's own loud level (its 95th-percentile window
-RMS), so a preset means the same on a quiet and a loud recording. Randomness comes from the
+Levels "below the pour" are relative to the pour's loud level at the microphone (its 95th-percentile
+window RMS after the room), so a preset means the same on a quiet and a loud recording and at any
+distance. Randomness comes from the
 generator passed in; the same seed gives the same recording.
 """
 
@@ -68,9 +70,9 @@ class AudioRealism:
         x = np.asarray(recording, dtype=np.float64).reshape(-1)
         if self.is_identity or len(x) == 0:
             return x.astype(np.float32)
-        loud = _loud_rms(x, sample_rate)
         if self.mic_distance_m is not None:
             x = _room(x, sample_rate, self.reverb_rt60_s, self.mic_distance_m, rng)
+        loud = _loud_rms(x, sample_rate)  # the pour as it arrives at the microphone
         t = np.arange(len(x)) / sample_rate
         if self.hum_db is not None:
             hum = sum(np.sin(2 * np.pi * self.hum_hz * k * t + rng.uniform(0, 2 * np.pi)) / k for k in (1, 2, 3, 4, 5))
