@@ -144,11 +144,6 @@ def track_windows(
     return skeleton
 
 
-def tracks_of_episode(track: ResonanceTrack, episode: int) -> WindowTracks:
-    n = len(track.level_db)
-    return WindowTracks(**asdict(track), episode_index=np.full(n, episode), frame_index=np.arange(n))
-
-
 @dataclass
 class AudioLabeler:
     """A fitted labeler: per class found a diagonal Gaussian over `EMISSION_FEATURES`, the smoother."""

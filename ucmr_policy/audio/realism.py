@@ -25,7 +25,7 @@ generator passed in; the same seed gives the same recording.
 from __future__ import annotations
 
 import io
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.signal
@@ -123,14 +123,6 @@ def realism_preset(name: str) -> AudioRealism:
     if name not in REALISM_PRESETS:
         raise ValueError(f"audio realism preset must be one of {sorted(REALISM_PRESETS)}, got {name!r}")
     return REALISM_PRESETS[name]
-
-
-def realism_fields() -> tuple[str, ...]:
-    return tuple(f.name for f in fields(AudioRealism))
-
-
-def with_changes(realism: AudioRealism, **changes) -> AudioRealism:
-    return replace(realism, **changes)
 
 
 def _loud_rms(x: np.ndarray, sample_rate: int) -> float:
