@@ -3,27 +3,26 @@
 The paper (§3.1, Fig. 3) labels each 50 ms window from its formants. A label that must hold on phone
 recordings cannot lean on one synthesizer's spectrum or on absolute levels, so the labeler reads
 what the physics guarantees, per recording (`resonance.py`): how far a window stands above the
-recording's own noise floor, and whether a resonance ridge runs through it. It is fitted on a
-dataset's own windows:
+recording's own noise floor, how much of its sound one quarter octave holds, and whether a resonance
+ridge runs through it. It is fitted on a dataset's own windows:
 
 1. noise is quiet: the levels above each recording's floor split in two (Otsu); if the two sides are
    not `min_loud_gap_db` apart the set holds no pouring, and fitting fails with a clear error
    rather than inventing classes.
-2. how many kinds of loud sound: the ridge salience of the loud windows is modelled with one or two
-   Gaussians (BIC, and two only if they are `min_kind_separation` apart, Ashman's D, and the smaller
-   holds `min_kind_share` of the loud windows). A dataset with one kind of pour gets one kind.
+2. how many kinds of loud sound: the share of the loud windows is modelled with one or two Gaussians
+   (BIC, and two only if they are `min_kind_separation` apart, Ashman's D, and the smaller holds
+   `min_kind_share` of the loud windows). A dataset with one kind of pour gets one kind.
 3. each kind is named by what its resonance does inside an episode: pouring into a vessel shortens
-   the air column, so the resonance climbs (Spearman rank correlation with time of where each
-   window's sound is densest, within each episode, combined over episodes); a stream on a table has
-   no column, nothing climbs.
-   A climbing kind is pour-in, the other pour-out; two kinds must be one of each, else they are one.
-4. labels: per recording, a Viterbi pass over the classes found, with Gaussian emissions (level,
-   salience), a `switch_penalty` per change and no segment shorter than `min_segment_frames`
-   (a recording shorter than that is one segment), so labels do not flicker window to window.
+   the air column, so the resonance climbs (`_name_kinds`); a stream on a table has no column, and
+   nothing climbs. A climbing kind is pour-in, the other pour-out; two kinds must be one of each,
+   else they are one kind.
+4. labels: per recording, a Viterbi pass over the classes found, with diagonal Gaussian emissions
+   (level, salience, share), a `switch_penalty` per change and no segment shorter than
+   `min_segment_frames` (a recording shorter than that is one segment), so labels do not flicker.
 5. a fit that calls every window the same class is refused: it has found nothing to learn from.
 
-Gain, distance and a phone's automatic level cancel in step 1's floor and in the ridge salience, so
-a labeler fitted on one recording chain applies to another. It saves as plain JSON, no pickle.
+Gain, distance and a phone's automatic level cancel in step 1's floor, in the share and in the ridge
+salience, so a labeler fitted on one recording chain applies to another. It saves as plain JSON.
 """
 
 from __future__ import annotations
