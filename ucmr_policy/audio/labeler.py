@@ -3,8 +3,8 @@
 The paper (§3.1, Fig. 3) labels each 50 ms window from its formants. A label that must hold on phone
 recordings cannot lean on one synthesizer's spectrum or on absolute levels, so the labeler reads
 what the physics guarantees, per recording (`resonance.py`): how far a window stands above the
-recording's own noise floor, how much of its sound one quarter octave holds, and whether a resonance
-ridge runs through it. It is fitted on a dataset's own windows:
+recording's own noise floor, how much of its sound one third of an octave holds, and whether a
+resonance ridge runs through it. It is fitted on a dataset's own windows:
 
 1. noise is quiet: the levels above each recording's floor split in two (Otsu); if the two sides are
    not `min_loud_gap_db` apart the set holds no pouring, and fitting fails with a clear error

@@ -1,7 +1,7 @@
 """The cavity resonance of a recording, tracked across windows, in units that ignore the recording gain.
 
 Pouring into a vessel shortens its air column, so the column's resonance climbs as it fills; a stream
-on a table has no column. The labeler (`labeler.py`) decides from three per-window numbers, all
+on a table has no column. The labeler (`labeler.py`) decides from these per-window numbers, all
 computed from one recording (one episode) at a time:
 
     level_db     the window's power in the analysis band, in dB above the recording's own noise floor
@@ -12,9 +12,9 @@ computed from one recording (one episode) at a time:
                  broadband loudness (per window, its median over bands) are taken out: hum, room
                  colour and a steady splash flatten to 0 dB, a moving resonance does not.
     share_db     the largest share of the window's power in any span of 2 * `ridge_half_width_bands`
-                 + 1 bands (a quarter octave), in dB: a cavity resonance carries much of a pour-in
-                 window's sound, a broad splash or hiss spreads it; it needs no whitening, so it does
-                 not depend on what else the recording holds.
+                 + 1 bands (5 of 16 per octave, a third of an octave), in dB: a cavity resonance
+                 carries much of a pour-in window's sound, a broad splash or hiss spreads it; it needs
+                 no whitening, so it does not depend on what else the recording holds.
     ridge_hz     the tracked ridge's frequency.
     peak_hz      the centre of the span that gives share_db: where the window's sound is densest.
 
