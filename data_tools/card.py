@@ -11,6 +11,7 @@ from pathlib import Path
 
 from data_tools.schema import NO_GROUND_TRUTH, read_dataset_meta
 from ucmr_policy.audio.formants import FORMANT_FEATURE_NAMES
+from ucmr_policy.audio.labeler import LABELER_VERSION
 from ucmr_policy.constants import (
     ACTION_KEY,
     AUDIO_KEY,
@@ -139,12 +140,20 @@ def _label_lines(meta: dict) -> list[str]:
     lab = meta.get("labeler") or {}
     acc = lab.get("accuracy_vs_simulator") or {}
     kinds = lab.get("kinds_found")
+    version = lab.get("version", 1)
+    method = (
+        "labels each window from the recording itself: windows near the recording's own noise floor are "
+        "noise; a loud window whose resonance climbs within its episode (the air column shortens as the "
+        "vessel fills) is pour-in; loud without a climbing resonance is pour-out; a Viterbi pass keeps "
+        "labels from flickering. "
+        if version == LABELER_VERSION
+        else "(the formant labeler, an earlier version) clustered per-window formant features and named "
+        "the loud clusters by whether the lowest formant climbs within episodes. "
+    )
     lines = [
-        f"An unsupervised labeler (`ucmr_policy/audio/labeler.py`, version {lab.get('version', 1)}, saved in "
-        f"`{LABELER_FILE}`) labels each window from the recording itself: windows near the recording's own "
-        "noise floor are noise; a loud window whose resonance climbs within its episode (the air column "
-        "shortens as the vessel fills) is pour-in; loud without a climbing resonance is pour-out; a "
-        "Viterbi pass keeps labels from flickering. "
+        f"An unsupervised labeler (`ucmr_policy/audio/labeler.py`, version {version}, saved in "
+        f"`{LABELER_FILE}`) "
+        + method
         + (f"It found these kinds of loud sound here: {', '.join(kinds)}. " if kinds else "")
         + (
             "It was fitted on this dataset."
@@ -152,7 +161,7 @@ def _label_lines(meta: dict) -> list[str]:
             else f"It was fitted elsewhere: `{lab.get('source')}`."
         )
     ]
-    lines += _robustness_lines()
+    lines += _robustness_lines() if version == LABELER_VERSION else []
     if not acc:
         return lines
     lines += [
