@@ -61,11 +61,10 @@ class Part:
     target_fraction: float | None = None  # quantitative pouring
     policy_encoder: str = "frozen"  # "simple_cnn": the actor and critic train their own CNN end to end
     paper_best: tuple[tuple[str, float], ...] = ()  # variant -> the paper's best success %, when not Table II's
+    stem: str | None = None  # results/<stem>_<scale>_<task>; default the name (never a table's own file)
 
     def out(self, results_dir: str, scale: str) -> Path:
-        # "ours" on the UCMR encoder is the policy result itself (results/policy_<scale>_water)
-        stem = f"policy_{scale}_{TASK}" if self.name == "table2_ours" else f"{self.name}_{scale}_{self.task}"
-        return Path(results_dir) / stem
+        return Path(results_dir) / f"{self.stem or self.name}_{scale}_{self.task}"
 
     @property
     def row(self) -> str:
@@ -98,7 +97,14 @@ PAPER_SAND = (("self_bc", 81.19), ("acgd_no_self_bc", 45.54))
 PARTS = {
     p.name: p
     for p in (
-        Part("table2_ours", ("self_bc", "no_self_bc"), title="Table II, ours: Self-BC ablation", other_cups=True),
+        # "ours" on the UCMR encoder is the policy result itself (results/policy_<scale>_water)
+        Part(
+            "table2_ours",
+            ("self_bc", "no_self_bc"),
+            title="Table II, ours: Self-BC ablation",
+            other_cups=True,
+            stem="policy",
+        ),  # fmt: skip
         Part("table2_acgd", ("acgd_self_bc", "acgd_no_self_bc"), title="Table II, ACGD", other_cups=True),
         Part("table2_gaifo", ("gaifo_self_bc", "gaifo_no_self_bc"), title="Table II, GAIfO", other_cups=True),
         Part("table2_generic_ours", ("self_bc", "no_self_bc"), "generic", "Table II, ours on the generic encoder"),
@@ -116,7 +122,12 @@ PARTS = {
             title="Table II, ACGD on a simple CNN, end to end",
             policy_encoder="simple_cnn",
         ),
-        Part("table3", ("image_reward_self_bc", "audio_reward_self_bc"), title="Table III, one-modality rewards"),
+        Part(
+            "table3",
+            ("image_reward_self_bc", "audio_reward_self_bc"),
+            title="Table III, one-modality rewards",
+            stem="table3_single_modal",
+        ),  # fmt: skip  (table3_<scale>_water.md is Table III itself)
         *(
             Part(
                 f"fig9_quantitative_{round(100 * f)}",
