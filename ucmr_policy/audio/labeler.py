@@ -113,11 +113,11 @@ class WindowTracks:
     def select(self, mask: np.ndarray) -> WindowTracks:
         return WindowTracks(*(getattr(self, f)[mask] for f in self.__dataclass_fields__))
 
-    def episodes(self):
-        """(positions, in frame order) of each episode's windows."""
-        for ep in np.unique(self.episode_index):
-            where = np.flatnonzero(self.episode_index == ep)
-            yield where[np.argsort(self.frame_index[where], kind="stable")]
+    def episodes(self) -> list[np.ndarray]:
+        """Positions of each episode's windows in frame order, episodes ascending (one sort for all:
+        a scan per episode would cost episodes x windows, 2e10 steps at the paper's scale)."""
+        order = np.lexsort((self.frame_index, self.episode_index))
+        return np.split(order, np.flatnonzero(np.diff(self.episode_index[order])) + 1) if len(order) else []
 
 
 def track_windows(
