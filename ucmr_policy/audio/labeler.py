@@ -38,7 +38,7 @@ from ucmr_policy.constants import LABEL_NAMES, NOISE, POUR_IN, POUR_OUT
 
 LABELER_VERSION = 2
 EMISSION_FEATURES = ("level_db", "salience_db", "share_db")  # what each class's Gaussian is over
-KIND_FEATURES = (2,)
+KIND_FEATURES = (2,)  # the columns that tell kinds of loud sound apart: the share
 QUIETEST_LEVEL_DB = 10.0  # features: levels below the recording's floor are clamped to -this
 MIN_STDS = (0.5, 0.5, 0.5)  # no class model narrower than this in any feature
 _LOG_2PI = float(np.log(2 * np.pi))
@@ -57,9 +57,9 @@ class LabelerConfig:
     min_loud_gap_db: float = 6.0  # quiet and loud modes must be at least this far apart
     min_loud_windows: int = 10
     max_loud_kinds: int = 2
-    min_kind_separation: float = 2.0  # Ashman's D between two salience modes to call them two kinds
+    min_kind_separation: float = 2.0  # Ashman's D between two share modes to call them two kinds
     min_kind_share: float = 0.05  # ... and the smaller must hold this share of the loud windows
-    climb_threshold: float = 0.5  # mean Spearman(ridge Hz, time) of a pour-in kind ...
+    climb_threshold: float = 0.5  # mean Spearman(resonance Hz, time) of a pour-in kind ...
     climb_min_z: float = 3.0  # ... and its evidence: combined z of the per-episode correlations
     min_ridge_salience_db: float = 7.0  # a climbing ridge names a kind pour-in only if it stands out
     same_kind_climb_ratio: float = 0.8  # two climbing kinds are one if the lesser climbs this steadily
@@ -168,10 +168,11 @@ class AudioLabeler:
         threshold, gap = _split_quiet_loud(tracks.level_db.astype(np.float64), config)
         loud = tracks.level_db > threshold
         kinds = _loud_kinds(x[loud], config)
-        names, evidence = _name_kinds(kinds, tracks.select(loud), config)
-        if len(kinds) == 2 and sorted(names) != [POUR_IN, POUR_OUT]:
-            kinds = _loud_kinds(x[loud], config, force_one=True)
-            names, evidence = _name_kinds(kinds, tracks.select(loud), config)
+        loud_tracks = tracks.select(loud)
+        names, evidence = _name_kinds(kinds, loud_tracks, config)
+        if len(kinds) == 2 and sorted(names) != [POUR_IN, POUR_OUT]:  # not one of each: one kind
+            kinds = [_Kind(1.0, np.ones(int(loud.sum()), bool))]
+            names, evidence = _name_kinds(kinds, loud_tracks, config)
         members = [~loud] + [_expand(loud, k.member) for k in kinds]
         means, stds = [x[m].mean(axis=0) for m in members], [_std(x[m]) for m in members]
         for k in range(1, len(members)):  # every loud kind: the level of all loud windows
@@ -322,13 +323,13 @@ def _expand(mask: np.ndarray, member: np.ndarray) -> np.ndarray:
     return out
 
 
-def _loud_kinds(x: np.ndarray, config: LabelerConfig, force_one: bool = False) -> list[_Kind]:
-    """Step 2: one or two Gaussian kinds of loud window, by ridge salience and share."""
+def _loud_kinds(x: np.ndarray, config: LabelerConfig) -> list[_Kind]:
+    """Step 2: one or two Gaussian kinds of loud window, by their share (`KIND_FEATURES`)."""
     from sklearn.mixture import GaussianMixture  # fit-time only; prediction is plain numpy
 
     z = x[:, KIND_FEATURES]
     whole = [_Kind(1.0, np.ones(len(z), bool))]
-    if force_one or config.max_loud_kinds == 1 or len(z) < 2 * config.min_loud_windows:
+    if config.max_loud_kinds == 1 or len(z) < 2 * config.min_loud_windows:
         return whole
     one = GaussianMixture(1, covariance_type="diag", random_state=config.seed).fit(z)
     two = GaussianMixture(2, covariance_type="diag", random_state=config.seed, n_init=3).fit(z)

@@ -113,7 +113,7 @@ def band_power(windows: np.ndarray, sample_rate: int, edges_hz: np.ndarray) -> n
 
 
 def track_resonance(windows: np.ndarray, sample_rate: int, config: ResonanceConfig | None = None) -> ResonanceTrack:
-    """The per-window level, ridge salience and ridge frequency of one recording's (T, n) windows."""
+    """The `ResonanceTrack` of one recording's (T, n) consecutive windows (see the module docstring)."""
     config = config or ResonanceConfig()
     windows = np.asarray(windows)
     if windows.ndim != 2 or len(windows) == 0:
