@@ -147,61 +147,74 @@ def recordings(source: str, cfg: RobustnessConfig, held: bool) -> Recordings:
     return simulated(source, demos, explore, seed, cfg.sample_rate)
 
 
-def score(fit_audio, fit: Recordings, held_audio, held: Recordings, cfg: RobustnessConfig) -> dict:
-    """Fit on one set's audio, label the other's; the labeler's refusal is a result too."""
+def fit_on(audio, fit: Recordings, cfg: RobustnessConfig) -> AudioLabeler | LabelerError:
+    """The labeler fitted on one set's audio, or its refusal (a result too)."""
     sr = cfg.sample_rate
     try:
-        labeler = AudioLabeler.fit(
-            track_windows(fit_audio, fit.episode, fit.frame, sr, cfg.labeler.resonance), sr, cfg.labeler
+        return AudioLabeler.fit(
+            track_windows(audio, fit.episode, fit.frame, sr, cfg.labeler.resonance), sr, cfg.labeler
         )
     except LabelerError as err:
-        return {"accuracy": None, "refused": str(err)}
-    labels = labeler.predict(track_windows(held_audio, held.episode, held.frame, sr, cfg.labeler.resonance))
+        return err
+
+
+def score(labeler: AudioLabeler | LabelerError, held_audio, held: Recordings, cfg: RobustnessConfig) -> dict:
+    """A fitted labeler's accuracy on the held-out set's audio."""
+    if isinstance(labeler, LabelerError):
+        return {"accuracy": None, "refused": str(labeler)}
+    labels = labeler.predict(
+        track_windows(held_audio, held.episode, held.frame, cfg.sample_rate, cfg.labeler.resonance)
+    )
     table = accuracy_table(labels, held.truth)
     return {"accuracy": table["accuracy"], "recall": table["recall"], "kinds_found": labeler.report["kinds_found"]}
 
 
+def score_source(source: str, cfg: RobustnessConfig, bar) -> dict:
+    """Presets, cross-preset cases and both sweeps for one source; each labeler is fitted once."""
+    fit, held = recordings(source, cfg, held=False), recordings(source, cfg, held=True)
+    held_audio: dict = {}  # preset -> the held-out set through it
+    fitted: dict = {}  # preset -> the labeler fitted on the fit set through it
+
+    def held_through(name: str) -> np.ndarray:
+        if name not in held_audio:
+            held_audio[name] = held.through(realism_preset(name), cfg.sample_rate, seed=2)
+        return held_audio[name]
+
+    def fitted_on(name: str) -> AudioLabeler | LabelerError:
+        if name not in fitted:
+            fitted[name] = fit_on(fit.through(realism_preset(name), cfg.sample_rate, seed=1), fit, cfg)
+        return fitted[name]
+
+    def sweep(chains: dict[str, AudioRealism], seeds: tuple[int, int]) -> dict:
+        """Per chain: fitted on the fit set through it, and the clean labeler, both on the held-out set."""
+        out = {}
+        for key, chain in chains.items():
+            own = fit_on(fit.through(chain, cfg.sample_rate, seeds[0]), fit, cfg)
+            through_held = held.through(chain, cfg.sample_rate, seeds[1])
+            out[key] = {
+                "own_fit": score(own, through_held, held, cfg)["accuracy"],
+                "clean_fit": score(fitted_on("clean"), through_held, held, cfg)["accuracy"],
+            }
+        bar.update()
+        return out
+
+    r: dict = {"fit_windows": int(len(fit.truth)), "held_windows": int(len(held.truth))}
+    r["presets"] = {p: score(fitted_on(p), held_through(p), held, cfg) for p in cfg.presets}
+    bar.update()
+    r["cross"] = {}
+    for case in cfg.cross:
+        a, b = case.split("->")
+        r["cross"][case] = score(fitted_on(a), held_through(b), held, cfg)
+    bar.update()
+    r["snr"] = sweep({str(snr): AudioRealism(noise_snr_db=snr) for snr in cfg.snr_db}, (3, 4))
+    r["rt60"] = sweep({str(t): AudioRealism(mic_distance_m=1.0, reverb_rt60_s=t) for t in cfg.rt60_s}, (5, 6))
+    return r
+
+
 def run(cfg: RobustnessConfig) -> dict:
     t0 = time.perf_counter()
-    results: dict = {}
-    work = [(s, kind) for s in cfg.sources for kind in ("presets", "cross", "snr", "rt60")]
-    bar = tqdm(total=len(work), desc="labeler robustness", unit="step")
-    for source in cfg.sources:
-        fit, held = recordings(source, cfg, held=False), recordings(source, cfg, held=True)
-        through: dict = {}  # (preset, seed tag) -> audio
-
-        def audio_of(name: str, which: Recordings, tag: int, cache: dict = through) -> np.ndarray:
-            if (name, tag) not in cache:
-                cache[name, tag] = which.through(realism_preset(name), cfg.sample_rate, seed=tag)
-            return cache[name, tag]
-
-        r: dict = {"fit_windows": int(len(fit.truth)), "held_windows": int(len(held.truth))}
-        r["presets"] = {p: score(audio_of(p, fit, 1), fit, audio_of(p, held, 2), held, cfg) for p in cfg.presets}
-        bar.update()
-        r["cross"] = {}
-        for case in cfg.cross:
-            a, b = case.split("->")
-            r["cross"][case] = score(audio_of(a, fit, 1), fit, audio_of(b, held, 2), held, cfg)
-        bar.update()
-        r["snr"] = {}
-        for snr in cfg.snr_db:
-            chain = AudioRealism(noise_snr_db=snr)
-            noisy_fit, noisy_held = fit.through(chain, cfg.sample_rate, 3), held.through(chain, cfg.sample_rate, 4)
-            r["snr"][str(snr)] = {
-                "own_fit": score(noisy_fit, fit, noisy_held, held, cfg)["accuracy"],
-                "clean_fit": score(audio_of("clean", fit, 1), fit, noisy_held, held, cfg)["accuracy"],
-            }
-        bar.update()
-        r["rt60"] = {}
-        for rt60 in cfg.rt60_s:
-            chain = AudioRealism(mic_distance_m=1.0, reverb_rt60_s=rt60)
-            wet_fit, wet_held = fit.through(chain, cfg.sample_rate, 5), held.through(chain, cfg.sample_rate, 6)
-            r["rt60"][str(rt60)] = {
-                "own_fit": score(wet_fit, fit, wet_held, held, cfg)["accuracy"],
-                "clean_fit": score(audio_of("clean", fit, 1), fit, wet_held, held, cfg)["accuracy"],
-            }
-        bar.update()
-        results[source] = r
+    bar = tqdm(total=4 * len(cfg.sources), desc="labeler robustness", unit="step")
+    results = {source: score_source(source, cfg, bar) for source in cfg.sources}
     bar.close()
 
     def met(preset: str, target: float) -> dict:
