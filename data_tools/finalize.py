@@ -73,12 +73,16 @@ def read_columns(root: str | Path, columns: list[str]) -> dict[str, np.ndarray]:
     return {k: v[order] for k, v in out.items()}
 
 
-def read_tracks(root: str | Path, config: ResonanceConfig | None = None) -> WindowTracks:
+def read_tracks(
+    root: str | Path, config: ResonanceConfig | None = None, sample_rate: int | None = None
+) -> WindowTracks:
     """The resonance tracks of every frame, in `index` order, reading one data file's audio at a time
-    (an episode split over two files is tracked whole once its last file is read)."""
-    from lerobot.datasets import LeRobotDatasetMetadata
+    (an episode split over two files is tracked whole once its last file is read). `sample_rate`:
+    the dataset's, when the caller has read its metadata already."""
+    if sample_rate is None:
+        from lerobot.datasets import LeRobotDatasetMetadata
 
-    sample_rate = sample_rate_of(LeRobotDatasetMetadata(f"local/{Path(root).name}", root=Path(root)).features)
+        sample_rate = sample_rate_of(LeRobotDatasetMetadata(f"local/{Path(root).name}", root=Path(root)).features)
     parts, pending = [], None
     for path in data_files(Path(root)):
         table = pq.read_table(path, columns=["index", "episode_index", "frame_index", AUDIO_KEY])
@@ -246,10 +250,10 @@ def _label_every_frame(
     if labeler_path:
         labeler = AudioLabeler.load(labeler_path)
         labeler.check_sample_rate(sample_rate)
-        tracks = read_tracks(root, labeler.resonance_config())
+        tracks = read_tracks(root, labeler.resonance_config(), sample_rate)
     else:
         labeler_config = labeler_config or LabelerConfig()
-        tracks = read_tracks(root, labeler_config.resonance)
+        tracks = read_tracks(root, labeler_config.resonance, sample_rate)
         labeler = AudioLabeler.fit(tracks, sample_rate, labeler_config)
     labels = labeler.predict(tracks)
     labels_by_index = np.full(int(cols["index"].max()) + 1, PLACEHOLDER_LABEL, dtype=np.int64)

@@ -262,9 +262,10 @@ def write_html(root: Path, out: Path, summary: dict, cfg: InspectConfig) -> list
     from data_tools.inspect_html import write_episode_page, write_index
 
     dataset = open_dataset(root=root)
-    sample_rate = int(read_dataset_meta(root)["sample_rate"])
+    meta = read_dataset_meta(root)
+    sample_rate = int(meta["sample_rate"])
     records = {r.episode_index: r for r in read_episode_records(root)}
-    labeler = read_dataset_meta(root).get("labeler") or {}
+    labeler = meta.get("labeler") or {}
     by_index = {e["episode_index"]: e for e in summary["episodes"]}
     wanted = cfg.episodes if cfg.episodes is not None else list(by_index)
     pages = []
