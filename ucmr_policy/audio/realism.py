@@ -78,7 +78,7 @@ class AudioRealism:
             hum = sum(np.sin(2 * np.pi * self.hum_hz * k * t + rng.uniform(0, 2 * np.pi)) / k for k in (1, 2, 3, 4, 5))
             x = x + loud * 10 ** (-self.hum_db / 20) * hum / np.std(hum)
         if self.noise_snr_db is not None:
-            x = x + loud * 10 ** (-self.noise_snr_db / 20) * _pink(rng, len(x))
+            x = x + loud * 10 ** (-self.noise_snr_db / 20) * pink_noise(rng, len(x))
         if self.bursts_per_s > 0:
             x = x + loud * 10 ** (-self.burst_snr_db / 20) * _bursts(rng, len(x), sample_rate, self.bursts_per_s)
         x = x * 10 ** (self.gain_db / 20)
@@ -134,7 +134,8 @@ def _loud_rms(x: np.ndarray, sample_rate: int) -> float:
     return float(np.percentile(rms, 95) + 1e-12)
 
 
-def _pink(rng: np.random.Generator, n: int) -> np.ndarray:
+def pink_noise(rng: np.random.Generator, n: int) -> np.ndarray:
+    """n samples of unit-RMS pink noise (power falling 3 dB per octave), no DC."""
     spectrum = np.fft.rfft(rng.standard_normal(n))
     spectrum[1:] /= np.sqrt(np.arange(1, len(spectrum)))
     spectrum[0] = 0.0

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.signal
 
+from ucmr_policy.audio.realism import pink_noise
 from ucmr_policy.constants import DEFAULT_SAMPLE_RATE, NOISE, POUR_IN, POUR_OUT, window_samples
 
 
@@ -41,13 +42,6 @@ def _db(level_db: float) -> float:
     return 10.0 ** (level_db / 20.0)
 
 
-def _pink(rng: np.random.Generator, n: int) -> np.ndarray:
-    spectrum = np.fft.rfft(rng.standard_normal(n))
-    spectrum[1:] /= np.sqrt(np.arange(1, len(spectrum)))
-    x = np.fft.irfft(spectrum, n)
-    return x / (np.std(x) + 1e-12)
-
-
 def _resonated(rng: np.random.Generator, segment: Segment, recipe: PourRecipe) -> np.ndarray:
     """White noise through a resonator retuned every window along a geometric climb, unit RMS."""
     n = window_samples(recipe.sample_rate)
@@ -68,7 +62,7 @@ def pour_recording(
     rng = np.random.default_rng(seed)
     n = window_samples(recipe.sample_rate)
     total = sum(s.windows for s in segments) * n
-    audio = _db(recipe.background_db) * _pink(rng, total)
+    audio = _db(recipe.background_db) * pink_noise(rng, total)
     if recipe.hum_db is not None:
         t = np.arange(total) / recipe.sample_rate
         hum = sum(np.sin(2 * np.pi * 50.0 * k * t + k) / k for k in (1, 2, 3, 5))
