@@ -104,7 +104,7 @@ PARTS = {
             title="Table II, ours: Self-BC ablation",
             other_cups=True,
             stem="policy",
-        ),  # fmt: skip
+        ),
         Part("table2_acgd", ("acgd_self_bc", "acgd_no_self_bc"), title="Table II, ACGD", other_cups=True),
         Part("table2_gaifo", ("gaifo_self_bc", "gaifo_no_self_bc"), title="Table II, GAIfO", other_cups=True),
         Part("table2_generic_ours", ("self_bc", "no_self_bc"), "generic", "Table II, ours on the generic encoder"),
@@ -122,12 +122,13 @@ PARTS = {
             title="Table II, ACGD on a simple CNN, end to end",
             policy_encoder="simple_cnn",
         ),
+        # table3_<scale>_water.md is Table III itself: the part writes beside it, not over it
         Part(
             "table3",
             ("image_reward_self_bc", "audio_reward_self_bc"),
             title="Table III, one-modality rewards",
             stem="table3_single_modal",
-        ),  # fmt: skip  (table3_<scale>_water.md is Table III itself)
+        ),
         *(
             Part(
                 f"fig9_quantitative_{round(100 * f)}",
@@ -161,7 +162,7 @@ class ReproduceConfig:
     generic_encoder_path: str | None = None
     parallel: int = 2
     dry_run: bool = False  # say what is up to date and what would run, run nothing
-    strict: bool = False  # also rerun parts whose data an older labeler labelled (LABELER_CHANGES)
+    strict: bool = False  # also rerun parts whose data an older labeler labelled (labelled_by_older_labeler)
 
     def __post_init__(self) -> None:
         problems = []
