@@ -4,9 +4,11 @@
 
 The labeler's configuration is frozen before this runs: its defaults were chosen on development
 recordings (simulator episodes of seed 0 and the first-principles recordings of seeds 0-3), never on
-the episodes scored here. Per source (the three simulated tasks, audio only, and first-principles
-pours into vessels 8-30 cm tall, `ucmr_policy.testing.pour_audio`; and simulated water pours into
-three other containers, glasses and a jug 8-20 cm tall), one set of episodes is fitted
+the episodes scored here; the noise floor's estimate (`ResonanceConfig.floor_frames`) was chosen on
+validation pairs of seeds 300/400, 500/600 and 700/800. Per source (the three simulated tasks, audio only;
+first-principles pours into vessels 8-30 cm tall, `ucmr_policy.testing.pour_audio`, and the same
+pours trimmed to the pour itself, as a user's phone clips are; and simulated water pours into three
+other containers, glasses and a jug 8-20 cm tall), one set of episodes is fitted
 on and another set, of other seeds, is scored against the truth:
 
 - own fit: each nuisance preset (`ucmr_policy.audio.realism`) applied to both sets, the labeler
@@ -32,7 +34,7 @@ from ucmr_policy.audio.labeler import AudioLabeler, LabelerConfig, LabelerError,
 from ucmr_policy.audio.realism import NUISANCES, AudioRealism, realism_preset
 from ucmr_policy.constants import DEFAULT_SAMPLE_RATE
 
-SOURCES = ("water", "quantitative", "sand", "containers", "vessels")
+SOURCES = ("water", "quantitative", "sand", "containers", "vessels", "trimmed")
 # Simulated vessels beyond the env's three cups (water task): a short and a tall glass and a jug,
 # 8-20 cm tall (a 28 cm vessel's rim is out of the scripted performer's reach; the first-principles
 # "vessels" source covers 8-30 cm).
@@ -115,31 +117,35 @@ def simulated(task: str, demos: int, explore: int, seed: int, sample_rate: int, 
     )
 
 
-def vessels(n: int, seed: int, sample_rate: int) -> Recordings:
-    """First-principles pours into cylinders 8-30 cm tall, 3-6 cm in radius, filled to 20-90 %."""
+def vessels(n: int, seed: int, sample_rate: int, trimmed: bool = False) -> Recordings:
+    """First-principles pours into cylinders 8-30 cm tall, 3-6 cm in radius, filled to 20-90 %.
+
+    Trimmed: a pour-in only, with 2-7 quiet windows at each end, as a phone clip cut to the pour itself.
+    """
     from ucmr_policy.constants import NOISE, POUR_IN, POUR_OUT
     from ucmr_policy.physics import air_column_resonances
     from ucmr_policy.testing.pour_audio import PourRecipe, Segment, pour_dataset
 
     rng = np.random.default_rng(seed)
+    quiet = (2, 8) if trimmed else (10, 30)
     layouts = []
     for i in range(n):
         height, radius = rng.uniform(0.08, 0.30), rng.uniform(0.03, 0.06)
         fill = rng.uniform(0.2, 0.9)
         start_hz = float(air_column_resonances(height, radius, 1)[0])
         end_hz = float(air_column_resonances(height * (1 - fill), radius, 1)[0])
-        pour = Segment(POUR_IN, int(rng.integers(60, 160)), start_hz, end_hz)
+        pour = Segment(POUR_IN, int(rng.integers(*((100, 240) if trimmed else (60, 160)))), start_hz, end_hz)
         spill = Segment(POUR_OUT, int(rng.integers(20, 60)))
-        body = [[pour], [pour, spill], [spill]][i % 3]
-        layouts.append([Segment(NOISE, int(rng.integers(10, 30))), *body, Segment(NOISE, int(rng.integers(10, 30)))])
+        body = [pour] if trimmed else [[pour], [pour, spill], [spill]][i % 3]
+        layouts.append([Segment(NOISE, int(rng.integers(*quiet))), *body, Segment(NOISE, int(rng.integers(*quiet)))])
     audio, truth, episode, frame = pour_dataset(layouts, PourRecipe(sample_rate=sample_rate), seed=seed)
     return Recordings(audio.astype(np.float32), truth, episode, frame)
 
 
 def recordings(source: str, cfg: RobustnessConfig, held: bool) -> Recordings:
     seed = cfg.held_seed if held else cfg.fit_seed
-    if source == "vessels":
-        return vessels(cfg.vessel_recordings, seed, cfg.sample_rate)
+    if source in ("vessels", "trimmed"):
+        return vessels(cfg.vessel_recordings, seed, cfg.sample_rate, trimmed=source == "trimmed")
     demos, explore = (cfg.held_demos, cfg.held_explore) if held else (cfg.fit_demos, cfg.fit_explore)
     if source == "containers":
         per_cup = max(2, demos // 2)

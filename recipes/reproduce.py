@@ -162,7 +162,7 @@ class ReproduceConfig:
     generic_encoder_path: str | None = None
     parallel: int = 2
     dry_run: bool = False  # say what is up to date and what would run, run nothing
-    strict: bool = False  # also rerun parts whose data an older labeler labelled (labelled_by_older_labeler)
+    strict: bool = False  # also rerun parts whose data an earlier labeler labelled (earlier_labeler)
 
     def __post_init__(self) -> None:
         problems = []
@@ -251,16 +251,33 @@ def with_added_fields(fp: dict) -> dict:
     return out
 
 
-# Labeler changes whose effect on the committed parts' data was measured (frame agreement of the old
-# labels with the new labeler's on the very dataset those parts trained on). A part whose data the
-# older labeler labelled counts as current unless --strict, and every table that uses it says so.
+# Labeler changes whose effect on the committed water parts' data was measured: the labels stored in
+# the dataset those parts trained on, against the current labeler fitted on the same audio. A water
+# part whose data an earlier labeler labelled counts as current unless --strict, as long as the
+# evidence was measured with the current labeler's configuration; every table that uses it says so.
 LABELER_CHANGE_EVIDENCE = "results/labeler_change_cpu_water.json"
 
 
-def labelled_by_older_labeler(fp: dict) -> bool:
-    """The formant labeler (version 1) had no resonance settings; the current one does."""
-    labeler = (fp.get("data_config") or {}).get("labeler")
-    return labeler is not None and "resonance" not in labeler
+def _labeler_name(labeler: dict) -> str:
+    return "the formant labeler (v1)" if "resonance" not in labeler else "an earlier resonance labeler configuration"
+
+
+def current_labeler(scale: str) -> dict:
+    return data_config(scale)["labeler"]
+
+
+def evidence_covers_current_labeler(scale: str) -> bool:
+    path = Path(LABELER_CHANGE_EVIDENCE)
+    if not path.exists():
+        return False
+    return json.loads(path.read_text()).get("new_labeler_config") == current_labeler(scale)
+
+
+def earlier_labeler(labeler: dict | None, part: Part, scale: str) -> dict | None:
+    """The labeler config that labelled a water part's data, where it is not the current one."""
+    if labeler is None or part.task != TASK or labeler == current_labeler(scale):
+        return None
+    return labeler
 
 
 def up_to_date(cfg: ReproduceConfig, part: Part) -> bool:
@@ -271,18 +288,20 @@ def up_to_date(cfg: ReproduceConfig, part: Part) -> bool:
     if recorded is None:
         return False
     recorded, current = with_added_fields(recorded), fingerprint(cfg, part)
-    if labelled_by_older_labeler(recorded):
-        if cfg.strict:
+    if earlier_labeler(recorded["data_config"].get("labeler"), part, cfg.scale) is not None:
+        if cfg.strict or not evidence_covers_current_labeler(cfg.scale):
             return False
         recorded["data_config"]["labeler"] = current["data_config"]["labeler"]
     return recorded == current
 
 
-def _source(path: Path, data: dict) -> str:
-    """A table's "From:" line for one part JSON."""
+def _source(path: Path, data: dict, part: Part, scale: str) -> str:
+    """A table's "From:" line for one part JSON; the labeler is the dataset's own where it was recorded."""
     line = f"`{path}` (`{data['command']}`)"
-    if labelled_by_older_labeler(data.get("fingerprint") or {}):
-        line += f"; its data were labelled by the formant labeler (v1), accepted as current: {LABELER_CHANGE_EVIDENCE}"
+    recorded = data.get("dataset_labeler") or ((data.get("fingerprint") or {}).get("data_config") or {}).get("labeler")
+    labeler = earlier_labeler(recorded, part, scale)
+    if labeler is not None:
+        line += f"; its data were labelled by {_labeler_name(labeler)}, accepted as current: {LABELER_CHANGE_EVIDENCE}"
     return line
 
 
@@ -327,6 +346,14 @@ class Inputs:
         return self._encoders[(name, task)]
 
 
+def dataset_labeler(root: str) -> dict:
+    """The config of the labeler that labelled a dataset (a formant labeler's file has none: its version)."""
+    from ucmr_policy.constants import LABELER_FILE
+
+    saved = json.loads((Path(root) / LABELER_FILE).read_text())
+    return saved.get("report", {}).get("config") or {"version": saved.get("version")}
+
+
 def run_part(cfg: ReproduceConfig, part: Part, inputs: Inputs) -> dict:
     rc = results_config(cfg, part, inputs.encoder(part.encoder, part.task), inputs.dataset(part.task))
     argv = [f"--{k}={v}" for k, v in (("scale", cfg.scale), ("only", f"[{part.name}]"))]
@@ -336,6 +363,7 @@ def run_part(cfg: ReproduceConfig, part: Part, inputs: Inputs) -> dict:
         "fingerprint": fingerprint(cfg, part),
         "encoder_path": rc.encoder_path,
         "dataset_root": rc.dataset_root,
+        "dataset_labeler": dataset_labeler(rc.dataset_root),
         "wall_s_this_call": round(time.perf_counter() - start, 1),
     }
     return policy_results.write(rc, results, argv, command="ucmr-reproduce " + shlex.join(argv), extra=extra)
@@ -370,7 +398,7 @@ def table2_markdown(results_dir: str, scale: str) -> str:
         if part.name.startswith("table2") and path.exists():
             data = json.loads(path.read_text())
             runs[part.row].update(data["runs"])
-            sources.append(_source(path, data))
+            sources.append(_source(path, data, part, scale))
             seconds[part.name] = sum(r.get("train_s", 0.0) for v in data["runs"].values() for r in v)
     header = "| encoder | measure | " + " | ".join(TABLE2_COLUMNS) + " |"
     lines = [
@@ -420,7 +448,7 @@ def _part_runs(results_dir: str, scale: str, name: str) -> tuple[dict, str | Non
     if not path.exists():
         return {}, None
     data = json.loads(path.read_text())
-    return data["runs"], _source(path, data)
+    return data["runs"], _source(path, data, PARTS[name], scale)
 
 
 def table3_markdown(results_dir: str, scale: str) -> str:

@@ -14,6 +14,7 @@ from ucmr_policy.audio.labeler import (
     track_windows,
 )
 from ucmr_policy.audio.realism import AudioRealism, aac_round_trip, realism_preset
+from ucmr_policy.audio.resonance import track_resonance
 from ucmr_policy.constants import NOISE, POUR_IN, POUR_OUT
 from ucmr_policy.testing.pour_audio import PourRecipe, Segment, mixed_layouts, pour_dataset, pour_in_layouts
 
@@ -67,6 +68,26 @@ def test_a_set_of_pour_in_recordings_gets_no_pour_out():
     assert labeler.report["kinds_found"] == ["pour_in"]
     assert (labels == POUR_OUT).mean() <= 0.02
     assert (labels[truth == POUR_IN] == POUR_IN).mean() >= 0.95
+
+
+def test_a_recording_that_is_nearly_all_pour_is_still_pour_in(mixed):
+    """A clip trimmed to the pour, 4 % of it quiet: its noise floor must come from those few quiet
+    windows, not from a percentile of all windows that lands inside the pour."""
+    audio, _, episodes, frames = mixed
+    labeler = fitted(audio, episodes, frames)
+    layout = [Segment(NOISE, 4), Segment(POUR_IN, 200, 600.0, 1500.0), Segment(NOISE, 4)]
+    clip, truth, clip_episodes, clip_frames = pour_dataset([layout], PourRecipe(), seed=5)
+    labels = labeler.label_audio(clip, clip_episodes, clip_frames, SR)
+    assert (labels[truth == POUR_IN] == POUR_IN).mean() >= 0.90
+
+
+def test_one_silent_window_does_not_set_the_noise_floor():
+    """A recording's first window is often near-silent (a codec's priming, a simulator's first step)."""
+    audio, _, _, _ = pour_dataset(mixed_layouts(1), PourRecipe(), seed=6)
+    silent_start = audio.copy()
+    silent_start[0] *= 1e-2  # 40 dB below the rest of the quiet lead-in, still above the audible floor
+    before, after = track_resonance(audio, SR).level_db, track_resonance(silent_start, SR).level_db
+    assert np.abs(after[1:] - before[1:]).max() <= 0.5
 
 
 def test_two_vessels_pouring_in_are_one_kind_of_sound():

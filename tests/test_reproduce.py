@@ -98,9 +98,10 @@ def test_the_committed_scene_probe_table_is_its_json_rendered():
     assert scene_probe.markdown(json.loads(path.read_text())) == path.with_suffix(".md").read_text()
 
 
-def test_a_part_whose_data_the_formant_labeler_labelled_counts_as_current_unless_strict(tmp_path, monkeypatch):
-    """The labeler change is accepted on measured evidence (committed), said in every table, and
-    --strict reruns such parts; any other difference still makes the part stale."""
+def test_a_part_whose_data_an_earlier_labeler_labelled_counts_as_current_unless_strict(tmp_path, monkeypatch):
+    """The labeler change is accepted on measured evidence (committed, measured with the current
+    labeler), said in every table, and --strict reruns such parts; evidence measured with another
+    labeler, or any other difference, makes the part stale."""
     import dataclasses
 
     monkeypatch.chdir(REPO)
@@ -108,15 +109,47 @@ def test_a_part_whose_data_the_formant_labeler_labelled_counts_as_current_unless
     part = reproduce.PARTS["table3"]
     path = part.out(str(tmp_path), "cpu").with_suffix(".json")
     recorded = reproduce.fingerprint(cfg, part)
+    assert reproduce.earlier_labeler(recorded["data_config"]["labeler"], part, "cpu") is None
     recorded["data_config"]["labeler"] = {"cluster_features": ["centroid_hz"], "max_loud_components": 3,
                                           "min_loud_gap_db": 10.0, "climb_threshold": 0.3, "seed": 0}  # fmt: skip
     path.write_text(json.dumps({"fingerprint": recorded}))
     assert reproduce.up_to_date(cfg, part)
     assert not reproduce.up_to_date(dataclasses.replace(cfg, strict=True), part)
-    recorded["data_config"]["demos"] += 1
-    path.write_text(json.dumps({"fingerprint": recorded}))
-    assert not reproduce.up_to_date(cfg, part)
-    line = reproduce._source(path, {"fingerprint": recorded, "command": "ucmr-reproduce"})
+    line = reproduce._source(path, {"fingerprint": recorded, "command": "ucmr-reproduce"}, part, "cpu")
     assert "formant labeler (v1)" in line and reproduce.LABELER_CHANGE_EVIDENCE in line
     evidence = json.loads((REPO / reproduce.LABELER_CHANGE_EVIDENCE).read_text())
     assert evidence["stored_labeler_version"] == 1 and evidence["agreement"] > 0.95
+
+    stale_evidence = tmp_path / "evidence.json"
+    stale_evidence.write_text(json.dumps({**evidence, "new_labeler_config": {"min_segment_frames": 1}}))
+    monkeypatch.setattr(reproduce, "LABELER_CHANGE_EVIDENCE", str(stale_evidence))
+    assert not reproduce.up_to_date(cfg, part)  # evidence about another labeler covers nothing
+    monkeypatch.undo()
+    monkeypatch.chdir(REPO)
+
+    recorded["data_config"]["demos"] += 1
+    path.write_text(json.dumps({"fingerprint": recorded}))
+    assert not reproduce.up_to_date(cfg, part)
+
+
+def test_a_table_names_the_labeler_of_the_dataset_a_part_trained_on(tmp_path, monkeypatch):
+    """The fingerprint records the config, not the dataset given by --dataset_root: the dataset's own
+    labeler file decides what the table says."""
+    from ucmr_policy.constants import LABELER_FILE
+
+    monkeypatch.chdir(REPO)
+    part = reproduce.PARTS["table2_generic_ours"]
+    current = reproduce.current_labeler("cpu")
+    cfg = reproduce.ReproduceConfig(scale="cpu", results_dir=str(tmp_path))
+    data = {"fingerprint": reproduce.fingerprint(cfg, part), "command": "ucmr-reproduce"}
+    for saved, says in (
+        ({"version": 1, "report": {"config": {"cluster_features": ["centroid_hz"]}}}, "formant labeler (v1)"),
+        ({"version": 2, "report": {"config": {**current, "min_segment_frames": 9}}}, "earlier resonance labeler"),
+        ({"version": 2, "report": {"config": current}}, None),
+    ):
+        root = tmp_path / f"dataset_v{saved['version']}_{len(says or '')}"
+        (root / LABELER_FILE).parent.mkdir(parents=True)
+        (root / LABELER_FILE).write_text(json.dumps(saved))
+        line = reproduce._source(Path("x.json"), {**data, "dataset_labeler": reproduce.dataset_labeler(str(root))},
+                                 part, "cpu")  # fmt: skip
+        assert (says in line) if says else ("labelled by" not in line)

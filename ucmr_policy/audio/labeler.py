@@ -70,7 +70,7 @@ class LabelerConfig:
 
     def __post_init__(self) -> None:
         if isinstance(self.resonance, dict):
-            self.resonance = ResonanceConfig(**self.resonance)
+            self.resonance = ResonanceConfig.from_dict(self.resonance)
         problems = list(self.resonance.problems())
         if self.max_loud_kinds not in (1, 2):
             problems.append(f"max_loud_kinds must be 1 or 2, got {self.max_loud_kinds}")
@@ -216,7 +216,7 @@ class AudioLabeler:
 
     # ------------------------------------------------------------------ prediction
     def resonance_config(self) -> ResonanceConfig:
-        return ResonanceConfig(**self.resonance)
+        return ResonanceConfig.from_dict(self.resonance)
 
     def log_emissions(self, tracks: WindowTracks) -> np.ndarray:
         """(N, classes) log-likelihood of each window's features under each class found."""

@@ -5,8 +5,10 @@ on a table has no column. The labeler (`labeler.py`) decides from these per-wind
 computed from one recording (one episode) at a time:
 
     level_db     the window's power in the analysis band, in dB above the recording's own noise floor
-                 (a low percentile of its window levels): a phone's gain or distance moves every
-                 window by the same number of dB and cancels here.
+                 (the median level of its quietest `floor_frames` consecutive windows, 150 ms: one
+                 lone quiet window, such as a recording's first, does not set it, and a recording
+                 that is nearly all pour still finds its short quiet ends): a phone's gain or
+                 distance moves every window by the same number of dB and cancels here.
     salience_db  how far the tracked ridge stands above the spectrum around it in that window, after
                  the recording's stationary colour (per band, its median over time) and the window's
                  broadband loudness (per window, its median over bands) are taken out: hum, room
@@ -52,7 +54,13 @@ class ResonanceConfig:
     jump_penalty_db: float = 20.0  # to leave one ridge for another anywhere (a resonance ends, a tone starts)
     ridge_half_width_bands: int = 2  # share_db: the span is 2 * this + 1 bands
     salience_frames: int = 9  # per-window salience: median along the path over this many windows
-    floor_percentile: float = 10.0  # the recording's noise floor: this percentile of its window levels
+    floor_frames: int = 3  # the noise floor: the median level over this many consecutive windows ...
+    floor_percentile: float = 0.0  # ... taken at this percentile of those medians (0: the quietest stretch)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ResonanceConfig:
+        """A saved config; one saved before `floor_frames` existed took its floor over single windows."""
+        return cls(**{"floor_frames": 1, **d})
 
     def problems(self) -> list[str]:
         out = []
@@ -66,6 +74,8 @@ class ResonanceConfig:
             out.append(f"ridge_half_width_bands must be >= 0, got {self.ridge_half_width_bands}")
         if self.salience_frames < 1 or self.salience_frames % 2 == 0:
             out.append(f"salience_frames must be a positive odd number, got {self.salience_frames}")
+        if self.floor_frames < 1:
+            out.append(f"floor_frames must be >= 1, got {self.floor_frames}")
         if not 0 <= self.floor_percentile < 50:
             out.append(f"floor_percentile must be in [0, 50), got {self.floor_percentile}")
         if not self.neighbourhood_octaves > 0:
@@ -125,7 +135,15 @@ def track_resonance(windows: np.ndarray, sample_rate: int, config: ResonanceConf
     log_power = 10.0 * np.log10(np.maximum(power, floor))
     level = 10.0 * np.log10(np.maximum(power.mean(axis=1), floor))
     audible = level > 10.0 * np.log10(floor) + 1e-6
-    reference = np.percentile(level[audible], config.floor_percentile) if audible.any() else level.min()
+    if audible.any():
+        heard = level[audible]
+        if len(heard) >= config.floor_frames:  # whole windows only: no edge padding repeats a lone quiet window
+            stretches = np.median(np.lib.stride_tricks.sliding_window_view(heard, config.floor_frames), axis=1)
+        else:
+            stretches = np.median(heard, keepdims=True)
+        reference = np.percentile(stretches, config.floor_percentile)
+    else:
+        reference = level.min()
 
     white = log_power - np.median(log_power, axis=0, keepdims=True)  # the recording's stationary colour
     white -= np.median(white, axis=1, keepdims=True)  # each window's broadband loudness
