@@ -1,0 +1,371 @@
+"""BC-Z (Jang et al. 2021) as the EC² appendix §D.1 writes it: a FiLM-conditioned ResNet policy whose task
+embedding z comes from a sentence or from a demo video, plus BC-Z's language-regression loss.
+
+    sentence embedding l --Linear--> z_lang ----------------------------┐ 1 - cos(z_video, z_lang)
+    demo video w --20 frames, ends kept--> CNN per frame --> temporal conv, mean --> z_video
+    z (video or language) --one Linear per block layer--> (γ, β) of each residual block
+    image --FiLM-ResNet--> features --concat proprio--> MLP (256, 256) --> action        BC loss
+
+FiLM (BC-Z's `_apply_film`): in every residual block, after the last conv+BN and before the residual
+add and ReLU, x = (1 + γ) · x + β. The generators start at zero, so a fresh model is the plain ResNet.
+torchvision's BasicBlock has no place for that, so the ResNet is written here: the same layout and
+parameter names as torchvision's resnet18/34 (a local ImageNet state dict loads through
+`pretrained_path`), and at CPU scale `resnet_small` with `backbones.build_trunk`'s small layout.
+
+Our choices where the papers do not say (or where the open BC-Z code has no counterpart):
+* the language path is a fixed random orthogonal projection lang_dim -> task_dim (frozen unless
+  `train_language_projection`): BC-Z regresses onto a *frozen* sentence embedding (512-d USE); ours is
+  384-d MiniLM, and an orthogonal map keeps its cosines when task_dim >= lang_dim. A trainable target
+  could collapse the regression, so it is frozen and also detached in the loss;
+* the video encoder (not in BC-Z's open code): `build_trunk` per frame -> Linear -> Conv1d over time
+  (kernel 3) + ReLU -> mean over frames -> Linear;
+* both embeddings are L2-normalised (the cosine loss ignores the scale; FiLM then sees unit vectors);
+  training adds N(0, task_noise_std²) noise to the conditioning embedding (BC-Z's
+  task_embedding_noise_std), after the normalisation;
+* one action per step from a plain MLP, not BC-Z's 10 waypoints over per-component heads; the BC loss
+  is Huber (BC-Z's; "mse" is R3M's and EC²'s) averaged over action dims;
+* the 20-frame subsample: 0 and T-1 plus n-2 distinct interior frames drawn at random (training),
+  or evenly spaced (no rng, evaluation).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from huggingface_hub import PyTorchModelHubMixin, constants, hf_hub_download
+from torch import nn
+
+from ucmr_policy.encoders.backbones import build_trunk, load_local_state_dict, weights_from_checkpoint
+from ucmr_policy.encoders.base import ImageEncoder
+from ucmr_policy.encoders.factory import register_encoder
+
+# block widths, blocks per layer, stem: "imagenet" (7x7/2 conv + 3x3/2 max-pool) or "small" (3x3/1 + 2x2 pool)
+LAYOUTS = {
+    "resnet18": ((64, 128, 256, 512), (2, 2, 2, 2), "imagenet"),
+    "resnet34": ((64, 128, 256, 512), (3, 4, 6, 3), "imagenet"),
+    "resnet_small": ((32, 64, 128, 256), (1, 1, 1, 1), "small"),
+}
+VIDEO_BACKBONES = ("resnet18", "resnet34", "resnet50", "resnet_small")
+CONDITIONS = ("video", "language")
+BC_LOSSES = ("huber", "mse")
+LAYER_NAMES = ("layer1", "layer2", "layer3", "layer4")
+
+
+@dataclass
+class BCZConfig:
+    backbone: str = "resnet18"  # BC-Z's resnet_size=18; "resnet_small" at CPU scale
+    image_size: int = 200  # BC-Z's language-conditioned gin resizes to 200
+    pretrained_path: str | None = None  # optional local torchvision ImageNet state dict for the FiLM trunk
+    film_layers: tuple[bool, bool, bool, bool] = (True, True, True, True)  # BC-Z: enabled_block_layers
+    task_dim: int = 512  # BC-Z's task embedding (the USE sentence embedding is 512-d)
+    lang_dim: int = 384  # input sentence embedding (all-MiniLM-L6-v2)
+    train_language_projection: bool = False
+    video_backbone: str = "resnet18"  # BC-Z: a ResNet-18-based video encoder
+    video_frames: int = 20  # appendix D.1
+    video_hidden: int = 256
+    condition_on: str = "video"  # which embedding the policy is FiLM-conditioned on in `loss`
+    task_noise_std: float = 0.1  # BC-Z's task_embedding_noise_std
+    proprio_dim: int = 4  # MetaWorld: hand xyz + gripper
+    action_dim: int = 4
+    hidden_sizes: tuple[int, ...] = (256, 256)  # BC-Z fc_layers
+    bc_loss: str = "huber"
+    huber_delta: float = 1.0
+    bc_weight: float = 1.0
+    lang_regression_weight: float = 1.0
+
+    def __post_init__(self):
+        self.film_layers = tuple(bool(b) for b in self.film_layers)  # config.json stores lists
+        self.hidden_sizes = tuple(self.hidden_sizes)
+        problems = []
+        if self.backbone not in LAYOUTS:
+            problems.append(f"backbone must be one of {tuple(LAYOUTS)}, got {self.backbone!r}")
+        if self.video_backbone not in VIDEO_BACKBONES:
+            problems.append(f"video_backbone must be one of {VIDEO_BACKBONES}, got {self.video_backbone!r}")
+        if self.pretrained_path and self.backbone == "resnet_small":
+            problems.append("resnet_small has no ImageNet weights; leave pretrained_path empty")
+        if len(self.film_layers) != 4:
+            problems.append(f"film_layers needs one flag per block layer (4), got {len(self.film_layers)}")
+        for name in ("image_size", "task_dim", "lang_dim", "video_hidden", "action_dim"):
+            if getattr(self, name) < 1:
+                problems.append(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.proprio_dim < 0:
+            problems.append(f"proprio_dim must be >= 0, got {self.proprio_dim}")
+        if self.video_frames < 2:
+            problems.append(f"video_frames must be >= 2 (the first and last frame), got {self.video_frames}")
+        if self.condition_on not in CONDITIONS:
+            problems.append(f"condition_on must be one of {CONDITIONS}, got {self.condition_on!r}")
+        if self.bc_loss not in BC_LOSSES:
+            problems.append(f"bc_loss must be one of {BC_LOSSES}, got {self.bc_loss!r}")
+        if self.huber_delta <= 0:
+            problems.append(f"huber_delta must be > 0, got {self.huber_delta}")
+        if not self.hidden_sizes or min(self.hidden_sizes) < 1:
+            problems.append(f"hidden_sizes must be positive widths, got {self.hidden_sizes}")
+        for name in ("task_noise_std", "bc_weight", "lang_regression_weight"):
+            if getattr(self, name) < 0:
+                problems.append(f"{name} must be >= 0, got {getattr(self, name)}")
+        if problems:
+            raise ValueError("invalid BC-Z config: " + "; ".join(problems))
+
+
+# ---------------------------------------------------------------------------------- FiLM ResNet
+def film(x: torch.Tensor, gamma: torch.Tensor, beta: torch.Tensor) -> torch.Tensor:
+    """x = (1 + γ) · x + β, per channel: x (B, C, H, W), γ and β (B, C)."""
+    return (1.0 + gamma[:, :, None, None]) * x + beta[:, :, None, None]
+
+
+class FiLMBlock(nn.Module):
+    """torchvision's BasicBlock (same parameter names) with FiLM after bn2, before the residual add and ReLU."""
+
+    def __init__(self, in_ch: int, out_ch: int, stride: int = 1):
+        super().__init__()
+        self.conv1 = nn.Conv2d(in_ch, out_ch, 3, stride, padding=1, bias=False)
+        self.bn1 = nn.BatchNorm2d(out_ch)
+        self.conv2 = nn.Conv2d(out_ch, out_ch, 3, 1, padding=1, bias=False)
+        self.bn2 = nn.BatchNorm2d(out_ch)
+        self.downsample = None
+        if stride != 1 or in_ch != out_ch:
+            self.downsample = nn.Sequential(nn.Conv2d(in_ch, out_ch, 1, stride, bias=False), nn.BatchNorm2d(out_ch))
+
+    def forward(self, x: torch.Tensor, gamma: torch.Tensor | None = None, beta: torch.Tensor | None = None):
+        identity = x if self.downsample is None else self.downsample(x)
+        out = self.bn2(self.conv2(F.relu(self.bn1(self.conv1(x)))))
+        if gamma is not None:
+            out = film(out, gamma, beta)
+        return F.relu(out + identity)
+
+
+class FiLMResNet(nn.Module):
+    """ResNet trunk whose blocks are FiLM-modulated by a task embedding; (B, 3, H, W) -> pooled (B, C)."""
+
+    def __init__(self, backbone: str, task_dim: int, film_layers=(True, True, True, True)):
+        super().__init__()
+        widths, blocks, stem = LAYOUTS[backbone]
+        if stem == "imagenet":
+            self.conv1 = nn.Conv2d(3, widths[0], 7, 2, padding=3, bias=False)
+            self.maxpool = nn.MaxPool2d(3, 2, padding=1)
+        else:  # 64-px CPU images: keep the resolution (see backbones._small_resnet)
+            self.conv1 = nn.Conv2d(3, widths[0], 3, 1, padding=1, bias=False)
+            self.maxpool = nn.MaxPool2d(2)
+        self.bn1 = nn.BatchNorm2d(widths[0])
+        in_ch = widths[0]
+        for i, (name, width, n) in enumerate(zip(LAYER_NAMES, widths, blocks)):
+            stride = 1 if i == 0 else 2
+            layer = [FiLMBlock(in_ch, width, stride)] + [FiLMBlock(width, width) for _ in range(n - 1)]
+            setattr(self, name, nn.Sequential(*layer))
+            in_ch = width
+        self.pool = nn.AdaptiveAvgPool2d(1)
+        self.out_dim = widths[-1]
+        for m in self.modules():  # torchvision's ResNet init
+            if isinstance(m, nn.Conv2d):
+                nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
+        # one linear generator per block layer: task -> (γ, β) of each of its blocks; zero = identity FiLM
+        self.film = nn.ModuleDict()
+        for name, width, n, on in zip(LAYER_NAMES, widths, blocks, film_layers):
+            if on:
+                self.film[name] = nn.Linear(task_dim, n * 2 * width)
+                nn.init.zeros_(self.film[name].weight)
+                nn.init.zeros_(self.film[name].bias)
+
+    def film_params(self, name: str, task: torch.Tensor) -> torch.Tensor:
+        """(B, blocks, 2, width): γ = [..., 0, :], β = [..., 1, :] of every block of layer `name`."""
+        layer = getattr(self, name)
+        return self.film[name](task).view(len(task), len(layer), 2, -1)
+
+    def forward(self, x: torch.Tensor, task: torch.Tensor | None = None) -> torch.Tensor:
+        """task (B, task_dim) or None (no FiLM: the plain ResNet)."""
+        x = self.maxpool(F.relu(self.bn1(self.conv1(x))))
+        for name in LAYER_NAMES:
+            params = self.film_params(name, task) if task is not None and name in self.film else None
+            for b, block in enumerate(getattr(self, name)):
+                x = block(x) if params is None else block(x, params[:, b, 0], params[:, b, 1])
+        return torch.flatten(self.pool(x), 1)
+
+
+def load_imagenet_weights(trunk: FiLMResNet, path: str) -> None:
+    """A local torchvision resnet18/34 state dict into the FiLM trunk (its fc is dropped, FiLM stays zero)."""
+    state = {k: v for k, v in load_local_state_dict(path).items() if not k.startswith("fc.")}
+    expected = {k: v for k, v in trunk.state_dict().items() if not k.startswith("film.")}
+    missing, unexpected = sorted(set(expected) - set(state)), sorted(set(state) - set(expected))
+    shapes = [k for k in expected if k in state and state[k].shape != expected[k].shape]
+    if missing or unexpected or shapes:
+        raise ValueError(
+            f"{path} does not fit the FiLM trunk: missing {missing[:5]}, unexpected {unexpected[:5]}, "
+            f"wrong shape {shapes[:5]}"
+        )
+    trunk.load_state_dict(state, strict=False)
+
+
+# ---------------------------------------------------------------------------------- task encoders
+def subsample_keep_ends(num_frames: int, n: int = 20, rng: np.random.Generator | None = None) -> np.ndarray:
+    """n sorted frame indices of a num_frames video, always with the first and the last frame.
+
+    With `rng` the n-2 interior frames are a random distinct subset (BC-Z's training subsample); without,
+    they are evenly spaced (deterministic, for evaluation)."""
+    if n < 2:
+        raise ValueError(f"a subsample keeping the first and last frame needs n >= 2, got {n}")
+    if num_frames < n:
+        raise ValueError(f"demo video has {num_frames} frames, fewer than the {n}-frame window BC-Z subsamples")
+    if rng is None:
+        return np.round(np.linspace(0, num_frames - 1, n)).astype(np.int64)
+    interior = rng.choice(np.arange(1, num_frames - 1), size=n - 2, replace=False)
+    return np.sort(np.concatenate([[0, num_frames - 1], interior])).astype(np.int64)
+
+
+class VideoTaskEncoder(nn.Module):
+    """q(z | w): CNN per frame -> Linear -> temporal Conv1d + ReLU -> mean over frames -> Linear -> z."""
+
+    def __init__(self, backbone: str, hidden: int, task_dim: int):
+        super().__init__()
+        with weights_from_checkpoint():  # trained from scratch with the policy: no ImageNet warning
+            trunk = build_trunk(backbone)
+        self.frames = trunk.net
+        self.proj = nn.Linear(trunk.pool_dim, hidden)
+        self.temporal = nn.Conv1d(hidden, hidden, 3, padding=1)
+        self.out = nn.Linear(hidden, task_dim)
+
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        """Preprocessed frames (B, T, 3, S, S) -> (B, task_dim)."""
+        b, t = frames.shape[:2]
+        h = self.proj(self.frames(frames.flatten(0, 1))).view(b, t, -1)
+        h = F.relu(self.temporal(h.transpose(1, 2))).mean(dim=2)
+        return self.out(h)
+
+
+def language_regression_loss(z_video: torch.Tensor, z_lang: torch.Tensor) -> torch.Tensor:
+    """BC-Z's language regression, mean of 1 - cos(z_video, z_lang); the language side is the target (detached)."""
+    return (1.0 - F.cosine_similarity(z_video, z_lang.detach(), dim=-1)).mean()
+
+
+# ---------------------------------------------------------------------------------- encoder, policy
+def _load_pretrained(cls, config_cls, model_id, config, map_location, strict, **hub):
+    """`from_pretrained` body shared by the BC-Z classes (as UCMR's): strict safetensors, no pickle."""
+    if isinstance(config, dict):
+        config = config_cls(**{k: v for k, v in config.items() if k in config_cls.__dataclass_fields__})
+    model = cls(dataclasses.replace(config or config_cls(), pretrained_path=None))
+    if os.path.isdir(model_id):
+        model_file = os.path.join(model_id, constants.SAFETENSORS_SINGLE_FILE)
+    else:
+        model_file = hf_hub_download(repo_id=model_id, filename=constants.SAFETENSORS_SINGLE_FILE, **hub)
+    return cls._load_as_safetensor(model, model_file, map_location, strict)
+
+
+class BCZEncoder(ImageEncoder, PyTorchModelHubMixin, library_name="ucmr_policy", tags=["bcz", "image-encoder"]):
+    """FiLM trunk + the two task encoders. `forward(images, task=None)`: task-conditioned image features."""
+
+    def __init__(self, config: BCZConfig | None = None):
+        super().__init__()
+        self.config = config = config or BCZConfig()
+        self._hub_mixin_config = config
+        self.trunk = FiLMResNet(config.backbone, config.task_dim, config.film_layers)
+        if config.pretrained_path:
+            load_imagenet_weights(self.trunk, config.pretrained_path)
+        self.video_encoder = VideoTaskEncoder(config.video_backbone, config.video_hidden, config.task_dim)
+        self.language_projection = nn.Linear(config.lang_dim, config.task_dim, bias=False)
+        nn.init.orthogonal_(self.language_projection.weight)
+        self.language_projection.requires_grad_(config.train_language_projection)
+        self.feature_dim, self.image_size = self.trunk.out_dim, config.image_size
+
+    def task_from_language(self, lang: torch.Tensor) -> torch.Tensor:
+        """Sentence embeddings (B, lang_dim) -> unit task embeddings (B, task_dim)."""
+        if lang.ndim != 2 or lang.shape[1] != self.config.lang_dim:
+            raise ValueError(f"expected sentence embeddings (B, {self.config.lang_dim}), got {tuple(lang.shape)}")
+        return F.normalize(self.language_projection(lang.to(self._mean.device).float()), dim=-1)
+
+    def task_from_video(self, video: torch.Tensor, rng: np.random.Generator | None = None) -> torch.Tensor:
+        """Demo videos (B, T, 3, H, W), uint8 or float [0, 1], T >= video_frames -> unit task embeddings."""
+        if video.ndim != 5 or video.shape[2] != 3:
+            raise ValueError(f"expected demo videos (B, T, 3, H, W), got shape {tuple(video.shape)}")
+        n = self.config.video_frames
+        idx = torch.stack([torch.from_numpy(subsample_keep_ends(video.shape[1], n, rng)) for _ in range(len(video))])
+        frames = video[torch.arange(len(video), device=video.device)[:, None], idx.to(video.device)]
+        frames = self.preprocess(frames.flatten(0, 1)).view(len(video), n, 3, self.image_size, self.image_size)
+        return F.normalize(self.video_encoder(frames), dim=-1)
+
+    def encode(self, x: torch.Tensor, task: torch.Tensor | None = None) -> torch.Tensor:
+        return self.trunk(x, task)
+
+    def forward(self, images: torch.Tensor, task: torch.Tensor | None = None) -> torch.Tensor:
+        return self.encode(self.preprocess(images), task)
+
+    def gradcam_layer(self) -> nn.Module:
+        return self.trunk.layer4
+
+    @classmethod
+    def _from_pretrained(cls, *, model_id, map_location="cpu", strict=True, config=None, **kwargs):
+        hub = {k: kwargs.get(k) for k in ("revision", "cache_dir", "force_download", "local_files_only", "token")}
+        return _load_pretrained(cls, BCZConfig, model_id, config, map_location, strict, **hub)
+
+
+class BCZPolicy(nn.Module, PyTorchModelHubMixin, library_name="ucmr_policy", tags=["bcz", "policy"]):
+    """π(a | s, z): FiLM image features + proprioception -> MLP -> action; `loss` is BC + language regression."""
+
+    def __init__(self, config: BCZConfig | None = None):
+        super().__init__()
+        self.config = config = config or BCZConfig()
+        self._hub_mixin_config = config
+        self.encoder = BCZEncoder(config)
+        layers, width = [], self.encoder.feature_dim + config.proprio_dim
+        for hidden in config.hidden_sizes:
+            layers += [nn.Linear(width, hidden), nn.ReLU(inplace=True)]
+            width = hidden
+        self.head = nn.Sequential(*layers, nn.Linear(width, config.action_dim))
+
+    def forward(self, images: torch.Tensor, proprio: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
+        """images (B, 3, H, W), proprio (B, proprio_dim), task (B, task_dim) -> actions (B, action_dim)."""
+        feats = self.encoder(images, task)
+        return self.head(torch.cat([feats, proprio.to(feats.device, feats.dtype)], dim=-1))
+
+    def loss(
+        self,
+        images: torch.Tensor,
+        proprio: torch.Tensor,
+        actions: torch.Tensor,
+        video: torch.Tensor | None = None,
+        lang: torch.Tensor | None = None,
+        rng: np.random.Generator | None = None,
+        generator: torch.Generator | None = None,
+    ) -> dict[str, torch.Tensor]:
+        """BC on (image, proprio, action) samples, each with its task's demo video and/or sentence embedding.
+
+        The policy is conditioned on the `condition_on` embedding (plus noise in training mode); the
+        language regression is added when both are given. `rng` draws the video subsample, `generator`
+        the embedding noise. Returns {"loss", "bc", "lang_regression"}."""
+        cfg = self.config
+        z_video = None if video is None else self.encoder.task_from_video(video, rng)
+        z_lang = None if lang is None else self.encoder.task_from_language(lang)
+        task = z_video if cfg.condition_on == "video" else z_lang
+        if task is None:
+            raise ValueError(f"condition_on={cfg.condition_on!r} needs the {cfg.condition_on} of each sample")
+        if self.training and cfg.task_noise_std > 0:
+            noise = torch.randn(task.shape, generator=generator).to(task.device)
+            task = task + cfg.task_noise_std * noise
+        pred = self(images, proprio, task)
+        actions = actions.to(pred.device, pred.dtype)
+        if cfg.bc_loss == "huber":
+            bc = F.huber_loss(pred, actions, delta=cfg.huber_delta)
+        else:
+            bc = F.mse_loss(pred, actions)
+        reg = pred.new_zeros(())
+        if z_video is not None and z_lang is not None:
+            reg = language_regression_loss(z_video, z_lang)
+        return {"loss": cfg.bc_weight * bc + cfg.lang_regression_weight * reg, "bc": bc, "lang_regression": reg}
+
+    @classmethod
+    def _from_pretrained(cls, *, model_id, map_location="cpu", strict=True, config=None, **kwargs):
+        hub = {k: kwargs.get(k) for k in ("revision", "cache_dir", "force_download", "local_files_only", "token")}
+        return _load_pretrained(cls, BCZConfig, model_id, config, map_location, strict, **hub)
+
+
+@register_encoder("bcz")
+def make_bcz_encoder(path: str | None = None, **config_kwargs) -> BCZEncoder:
+    """A saved BC-Z encoder (local dir / Hub id), or a fresh one from BCZConfig fields."""
+    if path is not None:
+        if config_kwargs:
+            raise ValueError("pass either a saved encoder path or config fields, not both")
+        return BCZEncoder.from_pretrained(path)
+    return BCZEncoder(BCZConfig(**config_kwargs))
