@@ -18,8 +18,8 @@ from ucmr_policy.encoders.bcz import (
     BCZPolicy,
     FiLMResNet,
     language_regression_loss,
-    subsample_keep_ends,
 )
+from ucmr_policy.encoders.clips import subsample_keep_ends
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 TINY = BCZConfig(
@@ -115,7 +115,7 @@ def test_subsample_keeps_first_and_last_frames_sorted_and_short_videos_fail():
             assert (np.diff(idx) > 0).all()  # sorted, no repeats
     draws = {tuple(subsample_keep_ends(100, 20, rng)) for _ in range(5)}
     assert len(draws) == 5  # random interior with an rng
-    with pytest.raises(ValueError, match="demo video has 19 frames, fewer than the 20-frame window"):
+    with pytest.raises(ValueError, match="a video of 19 frames is shorter than the 20-frame window"):
         subsample_keep_ends(19, 20, rng)
 
 
@@ -127,7 +127,7 @@ def test_task_embeddings_from_video_and_language():
     z_lang = enc.task_from_language(torch.randn(3, 8))
     assert z_video.shape == z_lang.shape == (3, 16)
     assert torch.allclose(z_video.norm(dim=-1), torch.ones(3)) and torch.allclose(z_lang.norm(dim=-1), torch.ones(3))
-    with pytest.raises(ValueError, match="demo video has 5 frames, fewer than the 6-frame window"):
+    with pytest.raises(ValueError, match="a video of 5 frames is shorter than the 6-frame window"):
         enc.task_from_video(video[:, :5])
     with pytest.raises(ValueError, match=r"sentence embeddings \(B, 8\)"):
         enc.task_from_language(torch.randn(3, 384))

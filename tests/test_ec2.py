@@ -11,7 +11,6 @@ from ucmr_policy.encoders.ec2 import (
     EC2Model,
     Speaker,
     crop_segment,
-    subsample_keep_ends,
 )
 
 STEPS = 60
@@ -121,17 +120,12 @@ def test_bad_prompts_and_short_videos_get_named_errors():
         model.lm.prompt_tokens(torch.zeros(1, TINY.language_dim), "emergent")
     with pytest.raises(ValueError, match="6-frame videos, got 5"):
         model.referential_loss(torch.zeros(2, 5, TINY.frame_dim))
-    with pytest.raises(ValueError, match="shorter than the 20-frame window"):
-        subsample_keep_ends(12, 20, np.random.default_rng(0))
     with pytest.raises(ValueError, match="width 30 must be divisible by heads 4; vocab_size"):
         EC2Config(width=30, heads=4, vocab_size=1)
 
 
-def test_subsampling_keeps_the_ends_and_crops_one_segment():
+def test_completion_crops_one_contiguous_segment():
     rng = np.random.default_rng(0)
-    for length in (20, 21, 57):
-        idx = subsample_keep_ends(length, 20, rng)
-        assert idx[0] == 0 and idx[-1] == length - 1 and len(set(idx)) == 20 and (np.diff(idx) > 0).all()
     for _ in range(20):
         kept, cropped = crop_segment(20, 10, rng)
         assert len(kept) == 10 and (np.diff(cropped) == 1).all() and not set(kept) & set(cropped)
@@ -185,3 +179,15 @@ def test_pretraining_resumes_after_a_kill_and_refuses_short_videos(tmp_path):
     assert EC2Model.load(tmp_path / "b" / "model").config == TINY
     with pytest.raises(ValueError, match=r"shorter than the 6-frame window \(index, frames\): \[\(0, 5\)\]"):
         EC2Trainer(cfg(tmp_path / "c", 2), [videos[0][:5], *videos[1:]])
+
+
+def test_the_frame_encoder_is_available_by_name_and_loads_from_a_saved_model(tmp_path):
+    from ucmr_policy.encoders import available_encoders, make_encoder
+
+    assert {"ec2", "r3m", "bcz"} <= set(available_encoders())
+    torch.manual_seed(0)
+    model = EC2Model(TINY).eval()
+    model.save_pretrained(tmp_path / "ec2")
+    images = torch.randint(0, 256, (3, 3, 16, 16), dtype=torch.uint8)
+    frames = make_encoder("ec2", path=str(tmp_path / "ec2")).eval()(images)
+    assert frames.shape == (3, TINY.frame_dim) and torch.equal(frames, model.frame_encoder(images))

@@ -42,6 +42,7 @@ from torch import nn
 
 from ucmr_policy.encoders.backbones import build_trunk, load_local_state_dict, weights_from_checkpoint
 from ucmr_policy.encoders.base import ImageEncoder
+from ucmr_policy.encoders.clips import subsample_keep_ends
 from ucmr_policy.encoders.factory import register_encoder
 
 # block widths, blocks per layer, stem: "imagenet" (7x7/2 conv + 3x3/2 max-pool) or "small" (3x3/1 + 2x2 pool)
@@ -201,21 +202,6 @@ def load_imagenet_weights(trunk: FiLMResNet, path: str) -> None:
 
 
 # ---------------------------------------------------------------------------------- task encoders
-def subsample_keep_ends(num_frames: int, n: int = 20, rng: np.random.Generator | None = None) -> np.ndarray:
-    """n sorted frame indices of a num_frames video, always with the first and the last frame.
-
-    With `rng` the n-2 interior frames are a random distinct subset (BC-Z's training subsample); without,
-    they are evenly spaced (deterministic, for evaluation)."""
-    if n < 2:
-        raise ValueError(f"a subsample keeping the first and last frame needs n >= 2, got {n}")
-    if num_frames < n:
-        raise ValueError(f"demo video has {num_frames} frames, fewer than the {n}-frame window BC-Z subsamples")
-    if rng is None:
-        return np.round(np.linspace(0, num_frames - 1, n)).astype(np.int64)
-    interior = rng.choice(np.arange(1, num_frames - 1), size=n - 2, replace=False)
-    return np.sort(np.concatenate([[0, num_frames - 1], interior])).astype(np.int64)
-
-
 class VideoTaskEncoder(nn.Module):
     """q(z | w): CNN per frame -> Linear -> temporal Conv1d + ReLU -> mean over frames -> Linear -> z."""
 

@@ -40,6 +40,7 @@ from torch import nn
 
 from ucmr_policy.encoders.backbones import build_trunk, weights_from_checkpoint
 from ucmr_policy.encoders.base import ImageEncoder
+from ucmr_policy.encoders.factory import register_encoder
 
 PROMPT_KINDS = ("emergent", "language")
 
@@ -89,16 +90,6 @@ class EC2Config:
     def max_positions(self) -> int:
         """Longest sequence any of the three models reads (speaker: frames + tokens)."""
         return self.video_frames + self.max_tokens
-
-
-def subsample_keep_ends(length: int, n: int, rng: np.random.Generator) -> np.ndarray:
-    """`n` sorted frame indices of a `length`-frame video, random but always with the first and last."""
-    if length < n:
-        raise ValueError(f"a video of {length} frames is shorter than the {n}-frame window")
-    if n == 1:
-        return np.array([0])
-    middle = np.sort(rng.choice(np.arange(1, length - 1), size=n - 2, replace=False)) if n > 2 else []
-    return np.concatenate(([0], middle, [length - 1])).astype(int)
 
 
 class GPT(nn.Module):
@@ -317,3 +308,13 @@ class EC2Model(nn.Module, PyTorchModelHubMixin, library_name="ucmr_policy", tags
         with weights_from_checkpoint():
             model = cls(config)
         return cls._load_as_safetensor(model, model_file, map_location, strict)
+
+
+@register_encoder("ec2")
+def make_ec2_frame_encoder(path: str | None = None, **config_kwargs) -> FrameEncoder:
+    """The frame encoder of a pre-trained EC² model (`path`), or a fresh one from EC2Config fields."""
+    if path is not None:
+        if config_kwargs:
+            raise ValueError("pass either a pretrained path or config fields, not both")
+        return EC2Model.load(path).frame_encoder
+    return FrameEncoder(EC2Config(**config_kwargs))

@@ -25,7 +25,8 @@ import torch
 from tqdm.auto import tqdm
 
 from ucmr_policy.encoders.checkpoint import CheckpointManager
-from ucmr_policy.encoders.ec2 import PROMPT_KINDS, EC2Config, EC2Model, subsample_keep_ends
+from ucmr_policy.encoders.clips import subsample_keep_ends
+from ucmr_policy.encoders.ec2 import PROMPT_KINDS, EC2Config, EC2Model
 
 
 @dataclass
