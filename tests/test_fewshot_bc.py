@@ -1,0 +1,140 @@
+"""The few-shot BC policy (EC² A.3): its head's shape, its representations, the instruction, save/load."""
+
+import dataclasses
+
+import pytest
+import torch
+from torch import nn
+
+from ucmr_policy.encoders.ec2 import EC2Config, EC2Model
+from ucmr_policy.policies.fewshot_bc import FewShotBCConfig, FewShotBCPolicy
+
+EC2 = EC2Config(
+    backbone="resnet_small", image_size=16, frame_dim=16, video_frames=6, max_tokens=3, vocab_size=8,
+    layers=1, heads=2, width=32, dropout=0.0, kept_frames=3, history=4, language_dim=12,
+)  # fmt: skip
+R3M = {"backbone": "resnet_small", "image_size": 16, "lang_dim": 12}
+
+
+def policy(representation="ec2", prompt_kind="language", **kw) -> FewShotBCPolicy:
+    torch.manual_seed(0)
+    if representation == "ec2":
+        rep_cfg, history = dataclasses.asdict(EC2), EC2.history
+    else:
+        rep_cfg, history = R3M, 1
+    cfg = FewShotBCConfig(representation=representation, representation_config=rep_cfg, prompt_kind=prompt_kind,
+                          language_dim=12, history=history, device="cpu", **kw)  # fmt: skip
+    cfg.default_features((3, 16, 16), state_dim=4, action_dim=4)
+    return FewShotBCPolicy(cfg)
+
+
+def batch(n=8, history=None):
+    shape = (n, history, 3, 16, 16) if history else (n, 3, 16, 16)
+    return {
+        "observation.image": torch.rand(shape),
+        "observation.state": torch.randn(n, 4),
+        "action": torch.rand(n, 4) * 2 - 1,
+    }
+
+
+def test_the_head_is_batchnorm_then_an_mlp_256_256():
+    """A.3: "a 2-layer MLP with hidden sizes [256, 256] preceded by a batch normalization layer"."""
+    p = policy()
+    kinds = [type(m) for m in p.head]
+    assert kinds == [nn.BatchNorm1d, nn.Linear, nn.Tanh, nn.Linear, nn.Tanh, nn.Linear]
+    assert p.head[0].num_features == EC2.width + 4  # concat(m_t, proprioception)
+    assert [p.head[i].out_features for i in (1, 3, 5)] == [256, 256, 4]
+
+
+def test_only_the_head_and_the_instruction_layer_train():
+    ec2, r3m = policy("ec2"), policy("r3m")
+    assert {id(q) for q in ec2.get_optim_params()} == {id(q) for q in ec2.head.parameters()}
+    trainable = {id(q) for q in r3m.get_optim_params()}
+    assert trainable == {id(q) for q in [*r3m.head.parameters(), *r3m.representation.instruction.parameters()]}
+    before = {k: v.clone() for k, v in ec2.representation.model.state_dict().items()}
+    ec2.train()
+    opt = torch.optim.Adam(ec2.get_optim_params(), lr=1e-2)
+    for _ in range(3):
+        loss, _ = ec2.forward(batch(history=EC2.history))
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    after = ec2.representation.model.state_dict()
+    assert all(torch.equal(before[k], after[k]) for k in before)  # BatchNorm statistics included
+
+
+def test_bc_fits_a_few_demonstrations_and_forward_is_the_head_on_the_representation():
+    """The head trains on precomputed representations (what a frozen representation allows); forward,
+    what lerobot-train calls, is the same loss from raw frames."""
+    p = policy("r3m").train()
+    b = batch(32)
+    b["action"] = torch.tanh(b["observation.state"] @ torch.randn(4, 4))  # actions follow the proprioception
+    loss, _ = p.forward(b)
+    representation = p.represent(b["observation.image"]).detach()
+    assert torch.allclose(loss, ((p.act(representation, b["observation.state"]) - b["action"]) ** 2).mean())
+    opt = torch.optim.Adam(p.get_optim_params(), lr=1e-3)
+    losses = []
+    for _ in range(150):
+        loss = ((p.act(representation, b["observation.state"]) - b["action"]) ** 2).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    assert losses[-1] < 0.2 * losses[0]
+
+
+def test_the_instruction_prompts_the_ec2_representation():
+    p = policy("ec2").eval()
+    frames = torch.rand(2, EC2.history, 3, 16, 16)
+    p.set_instruction(sentence=torch.randn(12))
+    first = p.represent(frames)
+    p.set_instruction(sentence=torch.randn(12))
+    assert not torch.allclose(first, p.represent(frames))
+    video = policy("ec2", prompt_kind="video").eval()
+    video.set_instruction(video=torch.rand(EC2.video_frames, 3, 16, 16))
+    assert video.representation.prompt.sum(-1).tolist() == [1.0] * EC2.max_tokens  # one-hot message tokens
+
+
+def test_select_action_keeps_the_history_and_reset_clears_it():
+    p = policy("ec2").eval()
+    p.set_instruction(sentence=torch.randn(12))
+    frames = [torch.rand(1, 3, 16, 16) for _ in range(6)]
+    state = torch.randn(1, 4)
+    p.reset()
+    for f in frames:
+        action = p.select_action({"observation.image": f, "observation.state": state})
+    assert action.shape == (1, 4)
+    expected = p.act(p.represent(torch.stack(frames[-EC2.history :], dim=1)), state)
+    assert torch.allclose(action, expected)
+    p.reset()
+    first = p.select_action({"observation.image": frames[0], "observation.state": state})
+    assert torch.allclose(first, p.act(p.represent(frames[0][:, None].expand(-1, EC2.history, -1, -1, -1)), state))
+
+
+@pytest.mark.parametrize("representation,prompt_kind", [("ec2", "video"), ("r3m", "language")])
+def test_save_then_load_gives_identical_actions(tmp_path, representation, prompt_kind):
+    p = policy(representation, prompt_kind).eval()
+    if prompt_kind == "video":
+        p.set_instruction(video=torch.rand(EC2.video_frames, 3, 16, 16))
+    else:
+        p.set_instruction(sentence=torch.randn(12))
+    p.save_folder(tmp_path / "policy")
+    loaded = FewShotBCPolicy.from_pretrained(str(tmp_path / "policy")).eval()
+    b = batch(3, history=EC2.history if representation == "ec2" else None)
+    assert torch.equal(p.act(p.represent(b["observation.image"]), b["observation.state"]),
+                       loaded.act(loaded.represent(b["observation.image"]), b["observation.state"]))  # fmt: skip
+
+
+def test_a_trained_ec2_model_loads_into_the_policy_and_bad_input_is_named():
+    p = policy("ec2")
+    trained = EC2Model(EC2)
+    p.load_representation_weights(trained)
+    assert torch.equal(p.representation.model.lm.latent_in.weight, trained.lm.latent_in.weight)
+    with pytest.raises(ValueError, match="do not fit"):
+        p.load_representation_weights(EC2Model(dataclasses.replace(EC2, width=64)))
+    with pytest.raises(ValueError, match=r"a language instruction is a \(12,\) sentence embedding"):
+        p.set_instruction(sentence=torch.randn(5))
+    with pytest.raises(ValueError, match="one .T, 3, H, W. demonstration video"):
+        policy("ec2", prompt_kind="video").set_instruction(video=torch.rand(2, 6, 3, 16, 16))
+    with pytest.raises(ValueError, match="representation must be one of.*history must be 1"):
+        FewShotBCConfig(representation="clip", history=3)

@@ -1,0 +1,197 @@
+"""Few-shot BC (EC² appendix A.3, R3M's evaluation protocol): a frozen representation and a small head.
+
+    frames (current, and for EC² the 9 before) --representation (frozen)--> r
+    concat(r, proprioception) -> BatchNorm -> Linear 256 -> tanh -> Linear 256 -> tanh -> Linear -> action
+
+Representations:
+  ec2     the EC² language model's embodied representation m_t of the current and past frames,
+          prompted by the instruction: the sentence's embedding, or the speaker's message of a
+          demonstration video (`set_instruction`);
+  others  a frozen image encoder's features of the current frame (R3M, UCMR, ...), beside a
+          one-layer representation of the instruction (the sentence's embedding, or the mean
+          features of a demonstration video), as the appendix does for R3M (D.2).
+The instruction is computed once and saved as a buffer, so `lerobot-eval` needs no sentence encoder.
+One policy learns one task, so its instruction is the same in every frame; it tells the head nothing
+the task does not, and a multi-task head would be where it matters.
+
+`forward` is the BC loss lerobot-train optimises (mean squared error on the continuous action); the
+head follows R3M's FCNetwork (tanh, last layer scaled by 0.01). `select_action` keeps the last
+`history` frames itself (reset clears them; the first frame of an episode fills the window).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+from lerobot.policies.pretrained import PreTrainedPolicy
+from torch import nn
+
+from ucmr_policy.constants import ACTION_KEY
+from ucmr_policy.encoders import make_encoder
+from ucmr_policy.encoders.ec2 import EC2Config, EC2Model, Message
+from ucmr_policy.policies.fewshot_bc.configuration_fewshot_bc import FewShotBCConfig
+from ucmr_policy.policies.fewshot_bc.processor_fewshot_bc import make_fewshot_bc_pre_post_processors
+
+
+def bc_head(in_dim: int, hidden: list[int], out_dim: int) -> nn.Sequential:
+    """BatchNorm on the input, then a tanh MLP whose last layer starts small (R3M's FCNetwork)."""
+    layers: list[nn.Module] = [nn.BatchNorm1d(in_dim)]
+    for h in hidden:
+        layers += [nn.Linear(in_dim, h), nn.Tanh()]
+        in_dim = h
+    last = nn.Linear(in_dim, out_dim)
+    with torch.no_grad():
+        last.weight.mul_(0.01)
+        last.bias.mul_(0.01)
+    return nn.Sequential(*layers, last)
+
+
+class EC2Representation(nn.Module):
+    """(B, T, 3, H, W) frames, oldest first -> m_t (B, width), prompted by the saved instruction."""
+
+    def __init__(self, config: FewShotBCConfig):
+        super().__init__()
+        self.model = EC2Model(EC2Config(**config.representation_config))
+        c = self.model.config
+        if config.history != c.history:
+            raise ValueError(f"the policy's history ({config.history}) must be the EC² model's ({c.history})")
+        self.kind = "language" if config.prompt_kind == "language" else "emergent"
+        shape = (c.language_dim,) if self.kind == "language" else (c.max_tokens, c.vocab_size)
+        self.register_buffer("prompt", torch.zeros(shape))
+        self.dim = c.width
+
+    @torch.no_grad()
+    def set_instruction(self, sentence: torch.Tensor | None = None, video: torch.Tensor | None = None) -> None:
+        if self.kind == "language":
+            self.prompt.copy_(sentence.reshape(self.prompt.shape))
+        else:
+            frames = self.model.encode_video(video[None].to(self.prompt.device))
+            self.prompt.copy_(self.model.message(frames).onehot[0])
+
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        latents = self.model.encode_video(frames)
+        b = len(frames)
+        if self.kind == "language":
+            prompt = self.prompt.expand(b, -1)
+        else:
+            onehot = self.prompt.expand(b, -1, -1)
+            prompt = Message(onehot, onehot.argmax(-1))
+        return self.model.lm.represent(prompt, self.kind, latents)
+
+
+class FrameRepresentation(nn.Module):
+    """(B, 1, 3, H, W) -> concat(frozen encoder features, Linear(instruction)) (B, feature_dim + instruction_dim)."""
+
+    def __init__(self, config: FewShotBCConfig):
+        super().__init__()
+        self.encoder = make_encoder(config.representation, **config.representation_config)
+        d = self.encoder.feature_dim
+        self.register_buffer("prompt", torch.zeros(config.language_dim if config.prompt_kind == "language" else d))
+        self.instruction = nn.Linear(len(self.prompt), config.instruction_dim)
+        self.language = config.prompt_kind == "language"
+        self.dim = d + config.instruction_dim
+
+    @torch.no_grad()
+    def set_instruction(self, sentence: torch.Tensor | None = None, video: torch.Tensor | None = None) -> None:
+        if self.language:
+            self.prompt.copy_(sentence.reshape(self.prompt.shape))
+        else:
+            self.prompt.copy_(self.encoder(video.to(self.prompt.device)).mean(0))
+
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        features = self.encoder(frames[:, -1])
+        return torch.cat([features, self.instruction(self.prompt).expand(len(features), -1)], dim=-1)
+
+
+class FewShotBCPolicy(PreTrainedPolicy):
+    config_class = FewShotBCConfig
+    name = "fewshot_bc"
+
+    def __init__(self, config: FewShotBCConfig, **kwargs):
+        super().__init__(config)
+        config.validate_features()
+        self.config = config
+        ec2 = config.representation == "ec2"
+        self.representation = EC2Representation(config) if ec2 else FrameRepresentation(config)
+        frozen = self.representation.model if config.representation == "ec2" else self.representation.encoder
+        frozen.requires_grad_(False)
+        self._frozen = frozen
+        state_dim = config.input_features[config.state_key].shape[0]
+        action_dim = config.output_features[ACTION_KEY].shape[0]
+        self.head = bc_head(self.representation.dim + state_dim, config.hidden_dims, action_dim)
+        self._frames: deque = deque(maxlen=config.history)
+
+    def train(self, mode: bool = True):
+        super().train(mode)
+        self._frozen.eval()  # frozen: its BatchNorm statistics and dropout never move
+        return self
+
+    def set_instruction(self, sentence: torch.Tensor | None = None, video: torch.Tensor | None = None) -> None:
+        """The task's instruction: a (language_dim,) sentence embedding, or a (T, 3, H, W) demo video."""
+        if self.config.prompt_kind == "language":
+            width = self.representation.prompt.numel()
+            if sentence is None or sentence.numel() != width:
+                raise ValueError(f"a language instruction is a ({width},) sentence embedding")
+        elif video is None or video.ndim != 4:
+            raise ValueError("a video instruction is one (T, 3, H, W) demonstration video")
+        self.representation.set_instruction(sentence, video)
+
+    def load_representation_weights(self, module: nn.Module) -> None:
+        """Copy a trained EC2Model / encoder in (architectures must match: one clear error if not)."""
+        what = f"weights do not fit the policy's {self.config.representation} representation"
+        try:
+            missing, unexpected = self._frozen.load_state_dict(module.state_dict(), strict=False)
+        except RuntimeError as err:  # shapes differ
+            raise ValueError(f"{what}: {str(err).splitlines()[1].strip()} ...") from err
+        if missing or unexpected:
+            raise ValueError(f"{what}: missing {missing[:5]}, unexpected {unexpected[:5]}")
+
+    def save_folder(self, directory: str | Path) -> None:
+        """A complete LeRobot pretrained-policy folder: config, weights and the two processors."""
+        self.save_pretrained(directory)
+        pre, post = make_fewshot_bc_pre_post_processors(self.config)
+        pre.save_pretrained(directory)
+        post.save_pretrained(directory)
+
+    def get_optim_params(self):
+        return [p for p in self.parameters() if p.requires_grad]
+
+    def reset(self) -> None:
+        self._frames.clear()
+
+    def represent(self, frames: torch.Tensor) -> torch.Tensor:
+        """(B, T, 3, H, W) or (B, 3, H, W) frames -> the representation (B, dim); only the instruction
+        layer of a frame representation has gradients."""
+        if frames.ndim == 4:
+            frames = frames[:, None]
+        return self.representation(frames.to(self.representation.prompt.device))
+
+    def act(self, representation: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        """The head on precomputed representations (B, dim) and proprioception (B, state_dim)."""
+        return self.head(torch.cat([representation, state.to(representation)], dim=-1))
+
+    def forward(self, batch: dict[str, torch.Tensor], reduction: str = "mean"):
+        state = batch[self.config.state_key]
+        state = state[:, -1] if state.ndim == 3 else state
+        predicted = self.act(self.represent(batch[self.config.image_key]), state)
+        loss = F.mse_loss(predicted, batch[ACTION_KEY].reshape(len(state), -1), reduction="none").mean(-1)
+        info = {"bc_loss": float(loss.detach().mean())}
+        return (loss, info) if reduction == "none" else (loss.mean(), info)
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, torch.Tensor], **kwargs) -> torch.Tensor:
+        frame = batch[self.config.image_key]
+        frame = frame[:, -1] if frame.ndim == 5 else frame
+        if not self._frames:
+            self._frames.extend([frame] * self.config.history)
+        else:
+            self._frames.append(frame)
+        representation = self.represent(torch.stack(list(self._frames), dim=1))
+        state = batch[self.config.state_key]
+        return self.act(representation, state[:, -1] if state.ndim == 3 else state)
+
+    def predict_action_chunk(self, batch: dict[str, torch.Tensor], **kwargs) -> torch.Tensor:
+        return self.select_action(batch)[:, None]
