@@ -9,6 +9,9 @@ Everything a policy needs lives under `observation.*` or `action` (LeRobot's pol
 drops other top-level keys); the simulator's ground-truth label is deliberately top level
 (`gt_audio_label`), so it reaches evaluation code but never a policy.
 
+Few-shot BC demo datasets (`data_tools.bc_demos`: image, proprioception, action, instruction) have
+a second, smaller feature set, `make_bc_features`, with its own check and episode arrays.
+
 The keys, sizes, codes and meta file names are the project's contract constants
 (`ucmr_policy.constants`); this module builds the LeRobot features from them, checks datasets
 against them, and reads and writes the ucmr sidecar files under `meta/`.
@@ -341,22 +344,132 @@ class EpisodeArrays:
 
     def save_npz(self, path: Path, record: EpisodeRecord) -> None:
         """Journal copy (no pickle); written to a temp name and renamed, so it is all or nothing."""
-        tmp = path.with_name(path.name + ".tmp")
-        arrays = {name: getattr(self, name) for name in _NPZ_ARRAYS}
-        with open(tmp, "wb") as fh:
-            np.savez(
-                fh,
-                **arrays,
-                task=np.array(self.task),
-                record=np.array(json.dumps(asdict(record), default=_jsonable)),
-            )
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
+        save_journal_npz(path, {name: getattr(self, name) for name in _NPZ_ARRAYS}, self.task, record)
 
     @classmethod
     def load_npz(cls, path: Path) -> tuple[EpisodeArrays, EpisodeRecord]:
-        with np.load(path, allow_pickle=False) as z:
-            arrays = cls(**{name: z[name] for name in _NPZ_ARRAYS}, task=str(z["task"]))
-            record = EpisodeRecord.from_dict(json.loads(str(z["record"])))
-        return arrays, record
+        arrays, task, record = load_journal_npz(path, _NPZ_ARRAYS)
+        return cls(**arrays, task=task), record
+
+
+def save_journal_npz(path: Path, arrays: dict[str, np.ndarray], task: str, record: EpisodeRecord) -> None:
+    """One journaled episode: its arrays, task string and record in an npz (no pickle), all or nothing."""
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as fh:
+        np.savez(fh, **arrays, task=np.array(task), record=np.array(json.dumps(asdict(record), default=_jsonable)))
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def load_journal_npz(path: Path, names) -> tuple[dict[str, np.ndarray], str, EpisodeRecord]:
+    with np.load(path, allow_pickle=False) as z:
+        arrays = {name: z[name] for name in names}
+        return arrays, str(z["task"]), EpisodeRecord.from_dict(json.loads(str(z["record"])))
+
+
+def read_journal_record(path: Path) -> EpisodeRecord:
+    """The record of a journaled episode, without reading its arrays."""
+    with np.load(path, allow_pickle=False) as z:
+        return EpisodeRecord.from_dict(json.loads(str(z["record"])))
+
+
+# --- few-shot BC demo datasets (data_tools.bc_demos) ------------------------------------------------
+# A second, smaller feature set: what a behaviour-cloning head learns from (image, proprioception,
+# action, and the instruction as LeRobot's per-frame `task`). The state and action sizes are those
+# of the source (MetaWorld: 4 + 4, the pour env: 7 joints + 4), named in the feature's `names`.
+BC_DATASET_KIND = "bc_demos"  # `kind` in meta/ucmr_dataset.json
+_BC_NPZ_ARRAYS = ("image", "state", "action")
+
+
+def make_bc_features(
+    image_size: int, state_names: tuple[str, ...], action_names: tuple[str, ...], video: bool = True
+) -> dict[str, dict]:
+    """LeRobot feature dict of a BC demo dataset; `video=False` stores PNGs inside the parquet files."""
+    problems = []
+    if not isinstance(image_size, int) or image_size < 16:
+        problems.append(f"image_size must be an int >= 16, got {image_size!r}")
+    for what, names in (("state", state_names), ("action", action_names)):
+        if not names or len(set(names)) != len(names):
+            problems.append(f"{what} names must be non-empty and distinct, got {names!r}")
+    if problems:
+        raise SchemaError("invalid BC demo features:\n  - " + "\n  - ".join(problems))
+    return {
+        IMAGE_KEY: {
+            "dtype": "video" if video else "image",
+            "shape": (image_size, image_size, 3),
+            "names": ["height", "width", "channels"],
+        },
+        STATE_KEY: {"dtype": "float32", "shape": (len(state_names),), "names": list(state_names)},
+        ACTION_KEY: {"dtype": "float32", "shape": (len(action_names),), "names": list(action_names)},
+    }
+
+
+def check_bc_features(features: dict) -> None:
+    """Raise one SchemaError naming every missing or wrong feature of a BC demo dataset."""
+    required = (IMAGE_KEY, STATE_KEY, ACTION_KEY)
+    problems = [f"missing required feature {key!r}" for key in required if key not in features]
+    if IMAGE_KEY in features:
+        spec = features[IMAGE_KEY]
+        shape = tuple(spec["shape"])
+        if spec["dtype"] not in ("video", "image") or len(shape) != 3 or shape[2] != 3 or shape[0] != shape[1]:
+            problems.append(f"'{IMAGE_KEY}' must be a square HWC RGB video or image, got {spec}")
+    for key in (STATE_KEY, ACTION_KEY):
+        spec = features.get(key)
+        if spec is not None and (spec["dtype"] != "float32" or len(tuple(spec["shape"])) != 1):
+            problems.append(f"'{key}' must be a float32 vector, got {spec['dtype']} {tuple(spec['shape'])}")
+    if problems:
+        raise SchemaError("not a BC demo dataset:\n  - " + "\n  - ".join(problems))
+
+
+@dataclass
+class BCEpisodeArrays:
+    """One demo in memory (T frames): the per-frame features of `make_bc_features` and its instruction."""
+
+    image: np.ndarray  # (T, S, S, 3) uint8
+    state: np.ndarray  # (T, state_dim) float32: proprioception
+    action: np.ndarray  # (T, action_dim) float32: the action sent after observing frame t
+    task: str  # the natural-language instruction (LeRobot's per-frame `task`)
+
+    def __len__(self) -> int:
+        return len(self.image)
+
+    def check(self, features: dict) -> None:
+        """Catch a wrong shape here, with the key named, rather than deep inside LeRobot."""
+        t = len(self.image)
+        problems = [] if t else ["an episode needs at least one frame"]
+        expect = {
+            "image": (t, *features[IMAGE_KEY]["shape"]),
+            "state": (t, *features[STATE_KEY]["shape"]),
+            "action": (t, *features[ACTION_KEY]["shape"]),
+        }
+        for name, shape in expect.items():
+            got = tuple(getattr(self, name).shape)
+            if got != tuple(shape):
+                problems.append(f"episode array '{name}' has shape {got}, expected {tuple(shape)}")
+        if self.image.dtype != np.uint8:
+            problems.append(f"images must be uint8, got {self.image.dtype}")
+        if not (np.all(np.isfinite(self.state)) and np.all(np.isfinite(self.action))):
+            problems.append("state or action contains NaN or inf")
+        if not isinstance(self.task, str) or not self.task.strip():
+            problems.append(f"an episode needs its instruction as task, got {self.task!r}")
+        if problems:
+            raise SchemaError("bad BC episode:\n  - " + "\n  - ".join(problems))
+
+    def frames(self):
+        """Per-frame dicts for `LeRobotDataset.add_frame`."""
+        for i in range(len(self)):
+            yield {
+                IMAGE_KEY: self.image[i],
+                STATE_KEY: self.state[i].astype(np.float32, copy=False),
+                ACTION_KEY: self.action[i].astype(np.float32, copy=False),
+                "task": self.task,
+            }
+
+    def save_npz(self, path: Path, record: EpisodeRecord) -> None:
+        save_journal_npz(path, {name: getattr(self, name) for name in _BC_NPZ_ARRAYS}, self.task, record)
+
+    @classmethod
+    def load_npz(cls, path: Path) -> tuple[BCEpisodeArrays, EpisodeRecord]:
+        arrays, task, record = load_journal_npz(path, _BC_NPZ_ARRAYS)
+        return cls(**arrays, task=task), record

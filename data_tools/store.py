@@ -17,6 +17,9 @@ On start (`open`), a dataset is rolled back to its commit record: files a sessio
 not commit are deleted (LeRobot's `resume` always starts new data/episode/video files, so a
 session never modifies committed files) and the rewritten meta files are restored. Journal
 entries whose key the dataset already holds are deleted, so nothing is duplicated either.
+
+Another feature set (the few-shot BC demos of `data_tools.bc_demos`) uses the same protocol with
+its own episode arrays (`arrays_type`: the journal format), feature check, frame rate and robot type.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ import logging
 import os
 import shutil
 import signal
+from collections.abc import Callable
 from pathlib import Path
 
 from data_tools.schema import (
@@ -121,12 +125,20 @@ class EpisodeStore:
         *,
         use_videos: bool = True,
         vcodec: str | None = None,
+        arrays_type: type = EpisodeArrays,
+        check_dataset: Callable[[dict], None] = check_features,
+        fps: int = FPS,
+        robot_type: str = ROBOT_TYPE,
     ):
         self.root = Path(root)
         self.repo_id = repo_id
         self.features = features
         self.use_videos = use_videos
         self.vcodec = vcodec
+        self.arrays_type = arrays_type  # its load_npz reads the journal files
+        self.check_dataset = check_dataset  # raises on an existing dataset of another schema
+        self.fps = fps
+        self.robot_type = robot_type
         self.journal = journal_dir(self.root)
         self._opened = False
 
@@ -167,7 +179,7 @@ class EpisodeStore:
             from lerobot.datasets import LeRobotDatasetMetadata
 
             meta = LeRobotDatasetMetadata(self.repo_id, root=self.root)
-            check_features(meta.features)
+            self.check_dataset(meta.features)
             _check_compatible(meta.features, self.features)
         kept = {r.key for r in read_episode_records(self.root)}
         for path in self.journal.glob("*.npz"):
@@ -268,16 +280,16 @@ class EpisodeStore:
             self.root.parent.mkdir(parents=True, exist_ok=True)
             ds = LeRobotDataset.create(
                 self.repo_id,
-                FPS,
+                self.fps,
                 self.features,
                 root=self.root,
-                robot_type=ROBOT_TYPE,
+                robot_type=self.robot_type,
                 use_videos=self.use_videos,
                 rgb_encoder=encoder,
             )
         records = read_episode_records(self.root)
         for path in paths:
-            arrays, record = EpisodeArrays.load_npz(path)
+            arrays, record = self.arrays_type.load_npz(path)
             append_episode(ds, arrays, record)
             records.append(record)
             crash_point("flush_episode")

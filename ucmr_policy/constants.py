@@ -87,3 +87,12 @@ ROBOT_TYPE = "ucmr_pouring"  # aggregate_datasets requires equal robot_type: one
 # --- gymnasium ids ----------------------------------------------------------------------------------
 ENV_NAMESPACE = "ucmr_policy"
 ENV_TASKS = {"PourWater-v0": "water", "PourQuantitative-v0": "quantitative", "PourSand-v0": "sand"}
+
+# --- MetaWorld (the EC^2 / R3M few-shot BC tasks; ucmr_policy.envs.metaworld_env) -----------------
+# Proprioception = the first 4 entries of MetaWorld's 39-d state: hand xyz and the gripper opening
+# (finger distance / 0.1 m, clipped to [0, 1]); the action is the Sawyer's 4-d mocap command.
+METAWORLD_STATE_NAMES = ("hand_x", "hand_y", "hand_z", "gripper_opening")
+METAWORLD_STATE_DIM = len(METAWORLD_STATE_NAMES)
+METAWORLD_ACTION_NAMES = ("dx", "dy", "dz", "grip_effort")
+METAWORLD_FPS = 80  # frame_skip 5 x 2.5 ms MuJoCo steps (metaworld's render_fps)
+METAWORLD_ROBOT_TYPE = "metaworld_sawyer"
