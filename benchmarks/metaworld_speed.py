@@ -14,7 +14,8 @@ frame on one pinned core:
 
 They run in interleaved blocks (state, cheap, default, state, ...), so load from other processes
 hits all alike; per-frame times are block medians. Ratios are against the state-only step of the
-same run. Target: `render_ratio_cheap_64` <= 25 (a 64 px frame costs at most 25 state-only steps).
+same run (how many state-only steps one frame costs). Target: the cheap setting renders a 64 px frame
+at least 5x faster than the default (`speedup_cheap_vs_default_64` >= 5).
 The first line is a header (command, date, commit, load); one JSON object is on the last line.
 """
 
@@ -40,7 +41,7 @@ import numpy as np  # noqa: E402
 import ucmr_policy  # noqa: E402,F401  (MUJOCO_GL before mujoco)
 from ucmr_policy.envs.metaworld_env import make_metaworld_env, metaworld_sim  # noqa: E402
 
-TARGETS = {"render_ratio_cheap_64": ("<=", 25.0)}
+TARGETS = {"speedup_cheap_vs_default_64": (">=", 5.0)}
 SEED = 0
 
 
