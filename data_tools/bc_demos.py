@@ -1,7 +1,7 @@
 """`ucmr-bc-demos`: few-shot behaviour-cloning demo datasets (EC^2 appendix C, R3M's BC protocol).
 
-    python -m data_tools.bc_demos --tasks '[drawer-open-v3,button-press-topdown-v3]' --demos 25 --horizon 150
-    python -m data_tools.bc_demos --tasks '[water]' --demos 25 --root outputs/bc_demos
+    python -m data_tools.bc_demos --tasks '[drawer-open-v3,button-press-topdown-v3,water]' --demos 25 --horizon 150
+    python -m data_tools.bc_demos --tasks '[drawer-open-v3]' --demos 25      # the paper's horizon, 500 steps
 
 One LeRobot dataset per task (`<root>/<task>`). The source follows from the task name:
 * a MetaWorld task (`ucmr_policy.envs.metaworld_env.METAWORLD_TASKS`): MetaWorld's scripted expert
@@ -9,7 +9,7 @@ One LeRobot dataset per task (`<root>/<task>`). The source follows from the task
   at the final step, what R3M's evaluation scores;
 * a pour task (water, sand): the robot performer's `ScriptedPourer` in continuous mode, played by
   `ucmr-collect`'s own episode driver in `ucmr-collect`'s own env, until the pourer is done or after
-  `horizon` ticks; success is the simulator's judgement at the end.
+  `pour_max_ticks` ticks; success is the simulator's judgement at the end.
 
 Each frame holds the camera image, `observation.state` (proprioception: MetaWorld hand xyz and
 gripper opening; the UR5's joints and gripper), `action` (the one sent after that frame) and the
@@ -23,6 +23,9 @@ Rerunning the same command after any interruption continues where it stopped (th
 commit protocol of `data_tools.store`): a journaled demo is never redone, and an attempt before the
 last kept one that is not kept is known to have failed, so it is not simulated again. Asking for
 more demos later extends the dataset; another horizon, camera, image size or seed is refused.
+
+Measured beside two training jobs on 2 cores: 25 demos of each of drawer-open and
+button-press-topdown at 64 px and horizon 150 took 2 min (no failed attempt), 25 water pours 46 s.
 """
 
 from __future__ import annotations
@@ -81,7 +84,8 @@ class BCDemosConfig:
     demos: int = 25  # successful demos per task (the paper's largest few-shot set; 5 and 10 are prefixes)
     root: str = "outputs/bc_demos"  # task t goes to <root>/<t>
     repo_prefix: str = "local/ucmr_bc_"  # repo_id of task t: <repo_prefix><t>
-    horizon: int | None = None  # steps per attempt; None: MetaWorld 500 (the paper), pour 300 ticks
+    horizon: int = PAPER_HORIZON  # MetaWorld steps per attempt (the paper's 500; CPU scale: 150)
+    pour_max_ticks: int = CONTINUOUS_EPISODE_TICKS  # pour attempts end when the pourer is done, at most this
     max_attempts: int | None = None  # per task; None: 2 * demos + 10
     image_size: int = 64
     camera: str = DEFAULT_CAMERA  # MetaWorld only (the pour env has one camera)
@@ -102,8 +106,10 @@ class BCDemosConfig:
             problems.append(f"tasks repeat: {self.tasks}")
         if not isinstance(self.demos, int) or self.demos < 1:
             problems.append(f"demos must be an int >= 1, got {self.demos!r}")
-        if self.horizon is not None and (not isinstance(self.horizon, int) or self.horizon < 1):
-            problems.append(f"horizon must be an int >= 1 (or null for the source's default), got {self.horizon!r}")
+        for name in ("horizon", "pour_max_ticks"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                problems.append(f"{name} must be an int >= 1, got {value!r}")
         if self.max_attempts is not None and isinstance(self.demos, int) and self.max_attempts < self.demos:
             problems.append(
                 f"{self.demos} demos requested but max_attempts is {self.max_attempts}: "
@@ -143,7 +149,7 @@ class MetaWorldDemos:
 
     def __init__(self, cfg: BCDemosConfig, task: str):
         self.cfg, self.task = cfg, task
-        self.horizon = cfg.horizon or PAPER_HORIZON
+        self.horizon = cfg.horizon
         self.instruction = METAWORLD_TASKS[task]
         self.settings = {
             "source": self.source,
@@ -207,7 +213,7 @@ class PourDemos:
         from ucmr_policy.envs.specs import resolve_task
 
         self.cfg, self.task = cfg, task
-        self.horizon = cfg.horizon or CONTINUOUS_EPISODE_TICKS
+        self.horizon = cfg.pour_max_ticks
         self.instruction = task_string(task, "demo", resolve_task(task).material, None)
         self.collect_config = CollectConfig(
             tasks=[task],
@@ -369,7 +375,7 @@ def make_task_demos(cfg: BCDemosConfig, task: str) -> dict:
         raise BCDemosError(
             f"only {len(kept)} of {cfg.demos} demos of {task} succeeded in {tried} attempts "
             f"(seeds {cfg.seed}..{cfg.seed + tried - 1}, horizon {source.horizon}); the successful ones are kept: "
-            "raise horizon or max_attempts and rerun"
+            "raise the horizon or max_attempts and rerun"
         )
     return summary
 
