@@ -151,34 +151,37 @@ def test_pretraining_resumes_after_a_kill_and_refuses_short_videos(tmp_path):
     """A run killed mid-stage and started again ends with the same model as one uninterrupted run."""
     from ucmr_policy.encoders.ec2_train import EC2TrainConfig, EC2Trainer, StageConfig
 
+    sentences = torch.randn(6, TINY.language_dim)
     videos = [torch.randint(0, 256, (TINY.video_frames + i, 3, 16, 16), dtype=torch.uint8) for i in range(6)]
 
     def cfg(out, game_steps):
         return EC2TrainConfig(
             model=TINY, game=StageConfig(steps=game_steps, batch_size=4, checkpoint_every=2),
             completion=StageConfig(steps=2, batch_size=4, lr=1e-4, checkpoint_every=2),
-            output_dir=str(out), progress=False,
+            prompt="both", output_dir=str(out), progress=False,
         )  # fmt: skip
 
-    straight = EC2Trainer(cfg(tmp_path / "a", 4), videos).train()
-    killed = EC2Trainer(cfg(tmp_path / "b", 4), videos)
+    straight = EC2Trainer(cfg(tmp_path / "a", 4), videos, sentences).train()
+    killed = EC2Trainer(cfg(tmp_path / "b", 4), videos, sentences)
     real_step, calls = killed._step, []
 
-    def dies_at_the_fourth_step(stage, rng):
+    def dies_at_the_fourth_step(stage, rng, step):
         calls.append(stage)
         if len(calls) == 4:
             raise KeyboardInterrupt
-        return real_step(stage, rng)
+        return real_step(stage, rng, step)
 
     killed._step = dies_at_the_fourth_step
     with pytest.raises(KeyboardInterrupt):
         killed.train()  # killed in the game's 4th step: the checkpoint holds step 2
-    resumed = EC2Trainer(cfg(tmp_path / "b", 4), videos).train()
+    resumed = EC2Trainer(cfg(tmp_path / "b", 4), videos, sentences).train()
     for (name, a), (_, b) in zip(straight.state_dict().items(), resumed.state_dict().items(), strict=True):
         assert torch.equal(a, b), name
+    with pytest.raises(ValueError, match="prompt='both' needs one sentence embedding per video"):
+        EC2Trainer(cfg(tmp_path / "d", 2), videos)
     assert EC2Model.load(tmp_path / "b" / "model").config == TINY
     with pytest.raises(ValueError, match=r"shorter than the 6-frame window \(index, frames\): \[\(0, 5\)\]"):
-        EC2Trainer(cfg(tmp_path / "c", 2), [videos[0][:5], *videos[1:]])
+        EC2Trainer(cfg(tmp_path / "c", 2), [videos[0][:5], *videos[1:]], sentences)
 
 
 def test_the_frame_encoder_is_available_by_name_and_loads_from_a_saved_model(tmp_path):

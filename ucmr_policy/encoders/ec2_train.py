@@ -4,7 +4,8 @@
                         (first and last frames kept), the other videos of the batch as distractors;
     stage "completion"  the completion LM on 20-step latent trajectories of the (now frozen) frame
                         encoder, prompted by the speaker's argmax message of the same video, or by
-                        the sentence embedding of its instruction (`prompt` = "emergent" | "language").
+                        the sentence embedding of its instruction (`prompt` = "emergent" | "language";
+                        "both" alternates step by step, so one LM serves both kinds of instruction).
 
 Videos come in as a list of (T, 3, H, W) uint8 tensors, one per episode, T >= 20 (a shorter video
 is a named error). Each stage resumes from `<output_dir>/checkpoints/last` (safetensors: model,
@@ -43,15 +44,15 @@ class EC2TrainConfig:
     model: EC2Config = field(default_factory=EC2Config)
     game: StageConfig = field(default_factory=StageConfig)
     completion: StageConfig = field(default_factory=lambda: StageConfig(lr=1e-4))
-    prompt: str = "emergent"  # what prompts the completion LM: "emergent" | "language"
+    prompt: str = "emergent"  # what prompts the completion LM: "emergent" | "language" | "both"
     seed: int = 0
     output_dir: str = "outputs/ec2"
     progress: bool = True
 
     def __post_init__(self) -> None:
         problems = []
-        if self.prompt not in PROMPT_KINDS:
-            problems.append(f"prompt must be one of {PROMPT_KINDS}, got {self.prompt!r}")
+        if self.prompt not in (*PROMPT_KINDS, "both"):
+            problems.append(f"prompt must be one of {(*PROMPT_KINDS, 'both')}, got {self.prompt!r}")
         for name in ("game", "completion"):
             s = getattr(self, name)
             if s.steps < 0 or s.batch_size < 2 or not s.lr > 0 or s.checkpoint_every < 1:
@@ -79,8 +80,8 @@ class EC2Trainer:
     def __init__(self, cfg: EC2TrainConfig, videos: list[torch.Tensor], sentences: torch.Tensor | None = None):
         """`sentences`: (n_videos, language_dim) instruction embeddings, needed for prompt="language"."""
         check_videos(videos, cfg.model.video_frames)
-        if cfg.prompt == "language" and (sentences is None or len(sentences) != len(videos)):
-            raise ValueError("prompt='language' needs one sentence embedding per video")
+        if cfg.prompt != "emergent" and (sentences is None or len(sentences) != len(videos)):
+            raise ValueError(f"prompt={cfg.prompt!r} needs one sentence embedding per video")
         self.cfg, self.videos, self.sentences = cfg, videos, sentences
         torch.manual_seed(cfg.seed)
         self.model = EC2Model(cfg.model)
@@ -108,7 +109,7 @@ class EC2Trainer:
             return int(state["steps"])
         return getattr(self.cfg, stage).steps if order.index(state["stage"]) > order.index(stage) else 0
 
-    def _step(self, stage: str, rng: np.random.Generator) -> dict:
+    def _step(self, stage: str, rng: np.random.Generator, step: int = 0) -> dict:
         m, c = self.model, self.cfg.model
         clips, which = sample_clips(self.videos, getattr(self.cfg, stage).batch_size, c.video_frames, rng)
         if stage == "game":
@@ -116,11 +117,9 @@ class EC2Trainer:
             return {"loss": loss, "accuracy": accuracy.item()}
         with torch.no_grad():
             latents = m.encode_video(clips)
-        if self.cfg.prompt == "emergent":
-            prompt = m.message(latents)
-        else:
-            prompt = self.sentences[torch.as_tensor(which)]
-        return {"loss": m.completion_loss(latents, prompt, self.cfg.prompt, rng)}
+        kind = self.cfg.prompt if self.cfg.prompt != "both" else PROMPT_KINDS[step % 2]
+        prompt = m.message(latents) if kind == "emergent" else self.sentences[torch.as_tensor(which)]
+        return {"loss": m.completion_loss(latents, prompt, kind, rng)}
 
     def run_stage(self, stage: str) -> list[dict]:
         s = getattr(self.cfg, stage)
@@ -134,7 +133,7 @@ class EC2Trainer:
         for step in bar:
             # every step draws from its own seeds, so a resumed run repeats the uninterrupted one exactly
             torch.manual_seed(self.cfg.seed * 1_000_003 + step * 2 + (stage == "completion"))
-            out = self._step(stage, np.random.default_rng([self.cfg.seed, step, stage == "completion"]))
+            out = self._step(stage, np.random.default_rng([self.cfg.seed, step, stage == "completion"]), step)
             opt.zero_grad(set_to_none=True)
             out["loss"].backward()
             torch.nn.utils.clip_grad_norm_([p for g in opt.param_groups for p in g["params"]], s.grad_clip)
