@@ -176,6 +176,14 @@ class MetaWorldDemos:
                 raise BCDemosError(str(err)) from err
         return self._env
 
+    def environment(self):
+        """The env the demos are recorded in: what a BC policy is evaluated in."""
+        return self._environment()
+
+    def reset(self, seed: int):
+        """(obs, info) of a fresh episode, as a demo attempt starts it."""
+        return self._environment().reset(seed=seed)
+
     def attempt(self, seed: int) -> Attempt:
         env = self._environment()
         obs, info = env.reset(seed=seed)
@@ -226,11 +234,22 @@ class PourDemos:
         self.settings = {"source": self.source, "horizon": self.horizon, "image_size": cfg.image_size}
         self._env = None
 
-    def attempt(self, seed: int) -> Attempt:
-        from data_tools.collect import EpisodeSpec, _drive, collection_env
+    def environment(self):
+        """The env the demos are recorded in: what a BC policy is evaluated in."""
+        from data_tools.collect import collection_env
 
         if self._env is None:
             self._env = collection_env(asdict(self.collect_config), self.task)
+        return self._env
+
+    def reset(self, seed: int):
+        """(obs, info) of a fresh episode with the robot pouring, as a demo attempt starts it."""
+        return self.environment().reset(seed=seed, options={"performer": ROBOT_NAME, "mode": "pour"})
+
+    def attempt(self, seed: int) -> Attempt:
+        from data_tools.collect import EpisodeSpec, _drive
+
+        self.environment()
         images, states, actions, judged = [], [], [], []
 
         def record(obs: dict, info: dict, action: np.ndarray) -> None:

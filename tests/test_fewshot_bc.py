@@ -91,7 +91,7 @@ def test_the_instruction_prompts_the_ec2_representation():
     p.set_instruction(sentence=torch.randn(12))
     assert not torch.allclose(first, p.represent(frames))
     video = policy("ec2", prompt_kind="video").eval()
-    video.set_instruction(video=torch.rand(EC2.video_frames, 3, 16, 16))
+    video.set_instruction(video=torch.rand(3 * EC2.video_frames, 3, 16, 16))  # a demo longer than the window
     assert video.representation.prompt.sum(-1).tolist() == [1.0] * EC2.max_tokens  # one-hot message tokens
 
 
@@ -138,3 +138,13 @@ def test_a_trained_ec2_model_loads_into_the_policy_and_bad_input_is_named():
         policy("ec2", prompt_kind="video").set_instruction(video=torch.rand(2, 6, 3, 16, 16))
     with pytest.raises(ValueError, match="representation must be one of.*history must be 1"):
         FewShotBCConfig(representation="clip", history=3)
+
+
+@pytest.mark.parametrize("representation", ["ec2", "r3m"])
+def test_per_frame_encodings_combined_are_the_representation_of_the_frames(representation):
+    """What lets rollouts and demos encode each frame once: combine(per_frame) == forward."""
+    p = policy(representation).eval()
+    history = EC2.history if representation == "ec2" else 1
+    frames = torch.rand(2, history, 3, 16, 16)
+    encoded = p.representation.per_frame(frames.flatten(0, 1)).view(2, history, -1)
+    assert torch.allclose(p.representation.combine(encoded), p.represent(frames), atol=1e-6)

@@ -15,8 +15,8 @@ One policy learns one task, so its instruction is the same in every frame; it te
 the task does not, and a multi-task head would be where it matters.
 
 `forward` is the BC loss lerobot-train optimises (mean squared error on the continuous action); the
-head follows R3M's FCNetwork (tanh, last layer scaled by 0.01). `select_action` keeps the last
-`history` frames itself (reset clears them; the first frame of an episode fills the window).
+head follows R3M's FCNetwork (tanh, last layer scaled by 0.01). `select_action` keeps the encodings of
+the last `history` frames itself (reset clears them; the first frame of an episode fills the window).
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ from torch import nn
 
 from ucmr_policy.constants import ACTION_KEY
 from ucmr_policy.encoders import make_encoder
+from ucmr_policy.encoders.clips import subsample_keep_ends
 from ucmr_policy.encoders.ec2 import EC2Config, EC2Model, Message
 from ucmr_policy.policies.fewshot_bc.configuration_fewshot_bc import FewShotBCConfig
 from ucmr_policy.policies.fewshot_bc.processor_fewshot_bc import make_fewshot_bc_pre_post_processors
@@ -49,7 +50,18 @@ def bc_head(in_dim: int, hidden: list[int], out_dim: int) -> nn.Sequential:
     return nn.Sequential(*layers, last)
 
 
-class EC2Representation(nn.Module):
+class Representation(nn.Module):
+    """A frozen representation as two parts: `per_frame` (the costly encoder, once per frame) and
+    `combine` (over the last `history` frames' encodings), so a rollout or a demo encodes each frame
+    once however long the history."""
+
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        """(B, T, 3, H, W) -> (B, dim)."""
+        b, t = frames.shape[:2]
+        return self.combine(self.per_frame(frames.flatten(0, 1)).view(b, t, -1))
+
+
+class EC2Representation(Representation):
     """(B, T, 3, H, W) frames, oldest first -> m_t (B, width), prompted by the saved instruction."""
 
     def __init__(self, config: FewShotBCConfig):
@@ -67,13 +79,18 @@ class EC2Representation(nn.Module):
     def set_instruction(self, sentence: torch.Tensor | None = None, video: torch.Tensor | None = None) -> None:
         if self.kind == "language":
             self.prompt.copy_(sentence.reshape(self.prompt.shape))
-        else:
-            frames = self.model.encode_video(video[None].to(self.prompt.device))
+        else:  # the speaker reads video_frames frames, first and last kept, evenly spaced between
+            keep = torch.as_tensor(subsample_keep_ends(len(video), self.model.config.video_frames))
+            frames = self.model.encode_video(video[keep][None].to(self.prompt.device))
             self.prompt.copy_(self.model.message(frames).onehot[0])
 
-    def forward(self, frames: torch.Tensor) -> torch.Tensor:
-        latents = self.model.encode_video(frames)
-        b = len(frames)
+    def per_frame(self, frames: torch.Tensor) -> torch.Tensor:
+        """(N, 3, H, W) -> (N, frame_dim): the frame encoder, the costly part, once per frame."""
+        return self.model.frame_encoder(frames)
+
+    def combine(self, latents: torch.Tensor) -> torch.Tensor:
+        """(B, history, frame_dim) latents, oldest first -> m_t (B, width)."""
+        b = len(latents)
         if self.kind == "language":
             prompt = self.prompt.expand(b, -1)
         else:
@@ -82,7 +99,7 @@ class EC2Representation(nn.Module):
         return self.model.lm.represent(prompt, self.kind, latents)
 
 
-class FrameRepresentation(nn.Module):
+class FrameRepresentation(Representation):
     """(B, 1, 3, H, W) -> concat(frozen encoder features, Linear(instruction)) (B, feature_dim + instruction_dim)."""
 
     def __init__(self, config: FewShotBCConfig):
@@ -101,9 +118,13 @@ class FrameRepresentation(nn.Module):
         else:
             self.prompt.copy_(self.encoder(video.to(self.prompt.device)).mean(0))
 
-    def forward(self, frames: torch.Tensor) -> torch.Tensor:
-        features = self.encoder(frames[:, -1])
-        return torch.cat([features, self.instruction(self.prompt).expand(len(features), -1)], dim=-1)
+    def per_frame(self, frames: torch.Tensor) -> torch.Tensor:
+        return self.encoder(frames)
+
+    def combine(self, features: torch.Tensor) -> torch.Tensor:
+        """(B, 1, feature_dim) -> (B, dim): the current frame's features beside the instruction's."""
+        current = features[:, -1]
+        return torch.cat([current, self.instruction(self.prompt).expand(len(current), -1)], dim=-1)
 
 
 class FewShotBCPolicy(PreTrainedPolicy):
@@ -185,11 +206,12 @@ class FewShotBCPolicy(PreTrainedPolicy):
     def select_action(self, batch: dict[str, torch.Tensor], **kwargs) -> torch.Tensor:
         frame = batch[self.config.image_key]
         frame = frame[:, -1] if frame.ndim == 5 else frame
-        if not self._frames:
-            self._frames.extend([frame] * self.config.history)
+        encoded = self.representation.per_frame(frame.to(self.representation.prompt.device))
+        if not self._frames:  # the first frame of an episode fills the history
+            self._frames.extend([encoded] * self.config.history)
         else:
-            self._frames.append(frame)
-        representation = self.represent(torch.stack(list(self._frames), dim=1))
+            self._frames.append(encoded)
+        representation = self.representation.combine(torch.stack(list(self._frames), dim=1))
         state = batch[self.config.state_key]
         return self.act(representation, state[:, -1] if state.ndim == 3 else state)
 

@@ -1,0 +1,372 @@
+"""`ucmr-ec2`: few-shot BC through EC², R3M and UCMR representations -> results/ec2_<scale>.{json,md}.
+
+    ucmr-ec2 --config_path recipes/configs/ec2_fewshot_cpu.yaml     # CPU scale
+    ucmr-ec2 --config_path recipes/configs/ec2_fewshot_paper.yaml   # the appendix's scale (GPU)
+
+The protocol (EC² appendix A.3 and C, R3M's evaluation), every step resumable:
+1. demos: per task, `pretrain_demos` scripted demonstrations for pre-training (their videos and
+   instructions only, never their actions) and, from other seeds, `max(demo_counts)` demos for BC
+   (`ucmr-bc-demos`); the 5- and 10-demo sets are the first 5 and 10 of those.
+2. pre-training on the pre-training videos of all tasks: EC² (the referential game, then masked
+   trajectory completion prompted by the emergent message and the instruction's sentence
+   embedding in turn) and R3M (time-contrastive, language alignment, sparsity). The UCMR encoder is
+   the one given by `ucmr_encoder_path` (trained on pouring frames; no row without it).
+3. BC: per task, demo count, instruction kind (language: the instruction's sentence embedding;
+   video: the first pre-training demo's video of that task), representation and seed, the few-shot
+   BC policy (`--policy.type=fewshot_bc`: frozen representation, BatchNorm + MLP [256, 256]) trains
+   its head for `bc_steps` on the demo frames (representations computed once: the representation is
+   frozen) with Adam at `lr`, batch `batch_size`, and is evaluated every `eval_every` steps on
+   `eval_episodes` rollouts from seeds no demo used; success is the env's judgement at the final
+   step. Reported: the best evaluation (R3M's "max over checkpoints") and the last, mean ± std over
+   seeds.
+Each BC run writes `<work>/runs/<task>/<representation>_<instruction>_<demos>_seed<k>.json` when it
+ends; a rerun skips finished runs. The table sits beside the appendix's Table 1 (Franka Kitchen,
+which cannot be fetched here: its numbers are for orientation, not a like-for-like comparison).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from data_tools.cli import parse_config
+
+# The appendix's Table 1 (Franka Kitchen): success % by (demos, instruction) and method.
+APPENDIX_TABLE = {
+    (10, "language"): {"ec2": 48.4, "r3m": 41.8},
+    (10, "video"): {"ec2": 53.6, "r3m": 45.7},
+    (25, "language"): {"ec2": 59.8, "r3m": 56.0},
+    (25, "video"): {"ec2": 63.2, "r3m": 58.7},
+}
+REPRESENTATIONS = ("ec2", "r3m", "ucmr")
+INSTRUCTIONS = ("language", "video")
+
+
+@dataclass
+class EC2FewShotConfig:
+    scale: str = "cpu"
+    tasks: list[str] = field(default_factory=lambda: ["drawer-open-v3", "button-press-topdown-v3", "water"])
+    demo_counts: list[int] = field(default_factory=lambda: [5, 10, 25])
+    instructions: list[str] = field(default_factory=lambda: list(INSTRUCTIONS))
+    representations: list[str] = field(default_factory=lambda: list(REPRESENTATIONS))
+    seeds: int = 5
+    pretrain_demos: int = 10  # per task, for EC² and R3M pre-training (videos + instructions only)
+    demo_seed: int = 0  # BC demos: attempts demo_seed + k
+    pretrain_seed: int = 100_000  # pre-training demos
+    eval_seed: int = 200_000  # evaluation rollouts
+    horizon: int = 150  # MetaWorld steps per episode (paper 500)
+    pour_max_ticks: int = 300
+    image_size: int = 64
+    ec2_config: str = "recipes/configs/ec2_cpu.yaml"
+    r3m_steps: int = 300
+    r3m_batch_size: int = 8
+    r3m_backbone: str = "resnet_small"
+    ucmr_encoder_path: str | None = "outputs/encoder_cpu_v2/encoder"
+    bc_steps: int = 2000  # paper 20,000 (A.3)
+    batch_size: int = 32  # A.3
+    lr: float = 1e-3  # A.3
+    eval_every: int = 1000
+    eval_episodes: int = 10  # R3M: 50
+    work: str = "outputs/ec2_fewshot/cpu"
+    results_dir: str = "results"
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        problems = []
+        for name, allowed in (("instructions", INSTRUCTIONS), ("representations", REPRESENTATIONS)):
+            bad = [x for x in getattr(self, name) if x not in allowed]
+            if bad:
+                problems.append(f"unknown {name} {bad}: choose from {allowed}")
+        if not self.demo_counts or min(self.demo_counts) < 1:
+            problems.append(f"demo_counts must be positive, got {self.demo_counts}")
+        if self.seeds < 1 or self.eval_episodes < 1 or self.bc_steps < 1 or self.eval_every < 1:
+            problems.append("seeds, eval_episodes, bc_steps and eval_every must be >= 1")
+        if self.pretrain_demos < 2:
+            problems.append(f"pretrain_demos must be >= 2 (the game needs distractors), got {self.pretrain_demos}")
+        if problems:
+            raise ValueError("bad ucmr-ec2 config: " + "; ".join(problems))
+
+    @property
+    def root(self) -> Path:
+        return Path(self.work)
+
+
+# -- 1. demos ------------------------------------------------------------------------------------
+def demos_config(cfg: EC2FewShotConfig, kind: str, demos: int):
+    from data_tools.bc_demos import BCDemosConfig
+
+    seed = cfg.demo_seed if kind == "bc" else cfg.pretrain_seed
+    return BCDemosConfig(tasks=list(cfg.tasks), demos=demos, root=str(cfg.root / kind), horizon=cfg.horizon,
+                         pour_max_ticks=cfg.pour_max_ticks, image_size=cfg.image_size, seed=seed,
+                         progress=cfg.progress)  # fmt: skip
+
+
+def make_demos(cfg: EC2FewShotConfig) -> None:
+    from data_tools.bc_demos import make_task_demos
+
+    for kind, n in (("pretrain", cfg.pretrain_demos), ("bc", max(cfg.demo_counts))):
+        dc = demos_config(cfg, kind, n)
+        for task in cfg.tasks:
+            make_task_demos(dc, task)
+
+
+def load_episodes(root: Path) -> list[dict]:
+    """Every episode of a BC demo dataset: frames (T, H, W, 3) uint8, state, action, instruction."""
+    from data_tools.dataset import iter_episode_frames
+    from data_tools.finalize import read_columns
+    from data_tools.schema import read_episode_records
+    from ucmr_policy.constants import ACTION_KEY, STATE_KEY
+
+    cols = read_columns(root, ["episode_index", "frame_index", STATE_KEY, ACTION_KEY])
+    records = {r.episode_index: r for r in read_episode_records(root)}
+    out = []
+    for ep, frames in iter_episode_frames(root):
+        rows = np.flatnonzero(cols["episode_index"] == ep)
+        rows = rows[np.argsort(cols["frame_index"][rows])]
+        out.append({"frames": frames, "state": np.asarray(cols[STATE_KEY][rows], np.float32),
+                    "action": np.asarray(cols[ACTION_KEY][rows], np.float32), "task": records[ep].task})  # fmt: skip
+    return out
+
+
+def chw(frames: np.ndarray) -> torch.Tensor:
+    """(T, H, W, 3) uint8 -> (T, 3, H, W) uint8."""
+    return torch.from_numpy(np.ascontiguousarray(frames)).permute(0, 3, 1, 2).contiguous()
+
+
+# -- 2. pre-training -----------------------------------------------------------------------------
+def pretraining_set(cfg: EC2FewShotConfig) -> tuple[list[torch.Tensor], list[str]]:
+    videos, instructions = [], []
+    for task in cfg.tasks:
+        for ep in load_episodes(cfg.root / "pretrain" / task):
+            videos.append(chw(ep["frames"]))
+            instructions.append(ep["task"])
+    return videos, instructions
+
+
+def pretrain_ec2(cfg: EC2FewShotConfig, videos, sentences: torch.Tensor):
+    from ucmr_policy.encoders.ec2 import EC2Model
+    from ucmr_policy.encoders.ec2_train import EC2TrainConfig, EC2Trainer
+
+    out = cfg.root / "ec2"
+    if (out / "model" / "model.safetensors").exists():
+        return EC2Model.load(out / "model")
+    tc = parse_config(EC2TrainConfig, [f"--config_path={cfg.ec2_config}"])
+    tc = dataclasses.replace(tc, prompt="both", output_dir=str(out), progress=cfg.progress)
+    return EC2Trainer(tc, videos, sentences).train()
+
+
+def pretrain_r3m(cfg: EC2FewShotConfig, videos, sentences: torch.Tensor):
+    from ucmr_policy.encoders.r3m import R3MConfig, R3MEncoder, R3MTrainConfig, train_r3m
+
+    out = cfg.root / "r3m"
+    if (out / "encoder" / "model.safetensors").exists():
+        return R3MEncoder.from_pretrained(str(out / "encoder"))
+    length = min(len(v) for v in videos)  # R3M's loader reads equal-length clips: the first `length` frames
+    stacked = torch.stack([v[:length] for v in videos])
+    batch = min(cfg.r3m_batch_size, len(videos))
+    model = R3MConfig(backbone=cfg.r3m_backbone, image_size=cfg.image_size, lang_dim=sentences.shape[1],
+                      num_negatives=min(3, batch - 1))  # R3M's 3 other videos, fewer in a tiny set  # fmt: skip
+    tc = R3MTrainConfig(model=model, steps=cfg.r3m_steps, batch_size=batch,
+                        output_dir=str(out), save_every=max(1, cfg.r3m_steps // 5), progress=cfg.progress)  # fmt: skip
+    return train_r3m(tc, stacked, sentences)[0]
+
+
+# -- 3. BC ---------------------------------------------------------------------------------------
+def make_policy(representation: str, module, instruction: str, state_dim: int, action_dim: int, image_size: int):
+    from ucmr_policy.policies.fewshot_bc import FewShotBCConfig, FewShotBCPolicy
+
+    rep_cfg = dataclasses.asdict(module.config)  # the architecture; the weights are copied in below
+    rep_cfg.pop("pretrained_path", None)
+    history = module.config.history if representation == "ec2" else 1
+    pc = FewShotBCConfig(representation=representation, representation_config=rep_cfg, prompt_kind=instruction,
+                         history=history, device="cpu")  # fmt: skip
+    pc.default_features((3, image_size, image_size), state_dim, action_dim)
+    policy = FewShotBCPolicy(pc)
+    policy.load_representation_weights(module)
+    return policy
+
+
+def windows(encoded: torch.Tensor, history: int) -> torch.Tensor:
+    """(T, F) -> (T, history, F): each frame's encoding with the ones before it (the first repeated),
+    what `select_action` sees at that frame."""
+    idx = torch.arange(len(encoded))[:, None] + torch.arange(1 - history, 1)[None]
+    return encoded[idx.clamp_min(0)]
+
+
+@torch.no_grad()
+def represent_demos(policy, demos: list[dict], chunk: int = 64) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The frozen representation of every demo frame (each frame encoded once), states and actions."""
+    rep = policy.representation
+    reps, states, actions = [], [], []
+    for ep in demos:
+        frames = chw(ep["frames"])
+        encoded = torch.cat([rep.per_frame(frames[i : i + chunk]) for i in range(0, len(frames), chunk)])
+        history = windows(encoded, policy.config.history)
+        for i in range(0, len(history), chunk):
+            reps.append(rep.combine(history[i : i + chunk]))
+        states.append(torch.from_numpy(ep["state"]))
+        actions.append(torch.from_numpy(ep["action"]))
+    return torch.cat(reps), torch.cat(states), torch.cat(actions)
+
+
+@torch.no_grad()
+def evaluate(policy, source, episodes: int, seed: int, max_steps: int) -> float:
+    """Success rate over `episodes` rollouts (the env's judgement at the final step)."""
+    from ucmr_policy.constants import OBS_AGENT_POS, OBS_PIXELS
+
+    env, wins = source.environment(), 0
+    policy.eval()
+    for e in range(episodes):
+        obs, info = source.reset(seed + e)
+        policy.reset()
+        for _ in range(max_steps):
+            state = torch.from_numpy(np.asarray(obs[OBS_AGENT_POS], np.float32))[None]
+            batch = {policy.config.image_key: chw(obs[OBS_PIXELS][None]), policy.config.state_key: state}
+            action = policy.select_action(batch)[0].numpy()
+            obs, _, terminated, truncated, info = env.step(action)
+            if terminated or truncated:
+                break
+        wins += bool(info["is_success"])
+    return wins / episodes
+
+
+def bc_run(cfg: EC2FewShotConfig, task: str, representation: str, instruction: str, n: int, seed: int,
+           module, demos: list[dict], prompt_video: torch.Tensor, sentence: torch.Tensor) -> dict:  # fmt: skip
+    from data_tools.bc_demos import demo_source
+
+    t0 = time.perf_counter()
+    torch.manual_seed(seed)
+    d = demos[:n]
+    policy = make_policy(representation, module, instruction, d[0]["state"].shape[1], d[0]["action"].shape[1],
+                         cfg.image_size)  # fmt: skip
+    if instruction == "language":
+        policy.set_instruction(sentence=sentence)
+    else:
+        policy.set_instruction(video=prompt_video)
+    policy.train()
+    reps, states, actions = represent_demos(policy, d)
+    opt = torch.optim.Adam(policy.get_optim_params(), lr=cfg.lr)
+    gen = torch.Generator().manual_seed(seed)
+    source = demo_source(demos_config(cfg, "bc", max(cfg.demo_counts)), task)
+    max_steps = source.horizon
+    evals = []
+    for step in range(1, cfg.bc_steps + 1):
+        idx = torch.randint(0, len(reps), (cfg.batch_size,), generator=gen)  # with replacement, as R3M
+        loss = ((policy.act(reps[idx], states[idx]) - actions[idx]) ** 2).mean()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        if step % cfg.eval_every == 0 or step == cfg.bc_steps:
+            rate = evaluate(policy, source, cfg.eval_episodes, cfg.eval_seed + 1000 * seed, max_steps)
+            evals.append({"step": step, "success": rate, "loss": float(loss)})
+            policy.train()
+    source.close()
+    return {"task": task, "representation": representation, "instruction": instruction, "demos": n, "seed": seed,
+            "evals": evals, "best": max(e["success"] for e in evals), "final": evals[-1]["success"],
+            "wall_s": round(time.perf_counter() - t0, 1)}  # fmt: skip
+
+
+def run_path(cfg: EC2FewShotConfig, task: str, representation: str, instruction: str, n: int, seed: int) -> Path:
+    return cfg.root / "runs" / task / f"{representation}_{instruction}_{n}_seed{seed}.json"
+
+
+def run(cfg: EC2FewShotConfig) -> dict:
+    from ucmr_policy.encoders import make_encoder
+    from ucmr_policy.encoders.sentence import load_sentence_encoder
+
+    t0 = time.perf_counter()
+    make_demos(cfg)
+    videos, instructions = pretraining_set(cfg)
+    encoder = load_sentence_encoder()
+    sentences = encoder.encode(instructions)
+    modules = {}
+    if "ec2" in cfg.representations:
+        modules["ec2"] = pretrain_ec2(cfg, videos, sentences).eval()
+    if "r3m" in cfg.representations:
+        modules["r3m"] = pretrain_r3m(cfg, videos, sentences).eval()
+    if "ucmr" in cfg.representations and cfg.ucmr_encoder_path and Path(cfg.ucmr_encoder_path).exists():
+        modules["ucmr"] = make_encoder("ucmr", path=cfg.ucmr_encoder_path).eval()
+    jobs = [(t, r, i, n, s) for t in cfg.tasks for r in modules for i in cfg.instructions
+            for n in sorted(cfg.demo_counts) for s in range(cfg.seeds)]  # fmt: skip
+    todo = [j for j in jobs if not run_path(cfg, *j).exists()]
+    demos = {t: load_episodes(cfg.root / "bc" / t) for t in cfg.tasks}
+    prompt_videos = {t: chw(load_episodes(cfg.root / "pretrain" / t)[0]["frames"]) for t in cfg.tasks}
+    for job in tqdm(todo, desc="few-shot BC runs", disable=not cfg.progress):
+        task, rep, instr, n, seed = job
+        if n > len(demos[task]):
+            raise ValueError(f"{n} demos asked of {task}, whose dataset has {len(demos[task])}")
+        sentence = encoder.encode(demos[task][0]["task"])[0]
+        result = bc_run(cfg, task, rep, instr, n, seed, modules[rep], demos[task], prompt_videos[task], sentence)
+        path = run_path(cfg, *job)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(result, indent=1))
+    return write_table(cfg, [json.loads(run_path(cfg, *j).read_text()) for j in jobs], time.perf_counter() - t0)
+
+
+# -- 4. the table --------------------------------------------------------------------------------
+def summarize(runs: list[dict]) -> dict:
+    """(task, demos, instruction, representation) -> {best, final: [mean, std] in %, seeds}."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in runs:
+        groups.setdefault((r["task"], r["demos"], r["instruction"], r["representation"]), []).append(r)
+    out = {}
+    for key, rs in sorted(groups.items()):
+        best, final = (np.array([r[k] for r in rs]) * 100 for k in ("best", "final"))
+        out["|".join(map(str, key))] = {"best": [best.mean(), best.std()], "final": [final.mean(), final.std()],
+                                        "seeds": len(rs)}  # fmt: skip
+    return out
+
+
+def markdown(summary: dict, cfg: EC2FewShotConfig, wall_s: float) -> str:
+    reps = [r for r in REPRESENTATIONS if any(k.endswith("|" + r) for k in summary)]
+    lines = [f"# EC² few-shot BC ({cfg.scale} scale)", "",
+             f"From `ucmr-ec2 --config_path recipes/configs/ec2_fewshot_{cfg.scale}.yaml` "
+             f"(`results/ec2_{cfg.scale}.json`), {round(wall_s)} s of this call. "
+             "Best evaluation over checkpoints (R3M's measure), mean ± std over seeds, success %; the final "
+             "policy's in brackets. Appendix Table 1 is Franka Kitchen (not available here), for orientation.", "",
+             "| task | demos | instruction | " + " | ".join(reps) + " | appendix EC² / R3M (Kitchen) |",
+             "|---|---|---|" + "---|" * len(reps) + "---|"]  # fmt: skip
+    keys = sorted({tuple(k.split("|")[:3]) for k in summary}, key=lambda k: (k[0], int(k[1]), k[2]))
+    for task, n, instr in keys:
+        cells = []
+        for rep in reps:
+            s = summary.get(f"{task}|{n}|{instr}|{rep}")
+            cells.append("-" if s is None else f"{s['best'][0]:.1f} ± {s['best'][1]:.1f} ({s['final'][0]:.1f})")
+        paper = APPENDIX_TABLE.get((int(n), instr))
+        ref = f"{paper['ec2']} / {paper['r3m']}" if paper else "-"
+        lines.append(f"| {task} | {n} | {instr} | " + " | ".join(cells) + f" | {ref} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_table(cfg: EC2FewShotConfig, runs: list[dict], wall_s: float) -> dict:
+    summary = summarize(runs)
+    out = {
+        "command": f"ucmr-ec2 --config_path recipes/configs/ec2_fewshot_{cfg.scale}.yaml",
+        "config": dataclasses.asdict(cfg),
+        "wall_s_this_call": wall_s,
+        "summary": summary,
+        "runs": runs,
+        "appendix_table": {f"{n}|{i}": v for (n, i), v in APPENDIX_TABLE.items()},
+    }
+    path = Path(cfg.results_dir) / f"ec2_{cfg.scale}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(out, indent=1) + "\n")
+    path.with_suffix(".md").write_text(markdown(summary, cfg, wall_s))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    from data_tools.cli import run_cli
+
+    return run_cli(EC2FewShotConfig, run, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
