@@ -30,20 +30,19 @@ Our choices where the papers do not say (or where the open BC-Z code has no coun
 
 from __future__ import annotations
 
-import dataclasses
-import os
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 import torch.nn.functional as F
-from huggingface_hub import PyTorchModelHubMixin, constants, hf_hub_download
+from huggingface_hub import PyTorchModelHubMixin
 from torch import nn
 
 from ucmr_policy.encoders.backbones import build_trunk, load_local_state_dict, weights_from_checkpoint
 from ucmr_policy.encoders.base import ImageEncoder
 from ucmr_policy.encoders.clips import subsample_keep_ends
 from ucmr_policy.encoders.factory import register_encoder
+from ucmr_policy.encoders.pretrained import load_pretrained
 
 # block widths, blocks per layer, stem: "imagenet" (7x7/2 conv + 3x3/2 max-pool) or "small" (3x3/1 + 2x2 pool)
 LAYOUTS = {
@@ -228,18 +227,6 @@ def language_regression_loss(z_video: torch.Tensor, z_lang: torch.Tensor) -> tor
 
 
 # ---------------------------------------------------------------------------------- encoder, policy
-def _load_pretrained(cls, config_cls, model_id, config, map_location, strict, **hub):
-    """`from_pretrained` body shared by the BC-Z classes (as UCMR's): strict safetensors, no pickle."""
-    if isinstance(config, dict):
-        config = config_cls(**{k: v for k, v in config.items() if k in config_cls.__dataclass_fields__})
-    model = cls(dataclasses.replace(config or config_cls(), pretrained_path=None))
-    if os.path.isdir(model_id):
-        model_file = os.path.join(model_id, constants.SAFETENSORS_SINGLE_FILE)
-    else:
-        model_file = hf_hub_download(repo_id=model_id, filename=constants.SAFETENSORS_SINGLE_FILE, **hub)
-    return cls._load_as_safetensor(model, model_file, map_location, strict)
-
-
 class BCZEncoder(ImageEncoder, PyTorchModelHubMixin, library_name="ucmr_policy", tags=["bcz", "image-encoder"]):
     """FiLM trunk + the two task encoders. `forward(images, task=None)`: task-conditioned image features."""
 
@@ -282,9 +269,8 @@ class BCZEncoder(ImageEncoder, PyTorchModelHubMixin, library_name="ucmr_policy",
         return self.trunk.layer4
 
     @classmethod
-    def _from_pretrained(cls, *, model_id, map_location="cpu", strict=True, config=None, **kwargs):
-        hub = {k: kwargs.get(k) for k in ("revision", "cache_dir", "force_download", "local_files_only", "token")}
-        return _load_pretrained(cls, BCZConfig, model_id, config, map_location, strict, **hub)
+    def _from_pretrained(cls, *, model_id: str, map_location: str = "cpu", strict: bool = True, config=None, **kwargs):
+        return load_pretrained(cls, BCZConfig, model_id, config, map_location, strict, **kwargs)
 
 
 class BCZPolicy(nn.Module, PyTorchModelHubMixin, library_name="ucmr_policy", tags=["bcz", "policy"]):
@@ -342,9 +328,8 @@ class BCZPolicy(nn.Module, PyTorchModelHubMixin, library_name="ucmr_policy", tag
         return {"loss": cfg.bc_weight * bc + cfg.lang_regression_weight * reg, "bc": bc, "lang_regression": reg}
 
     @classmethod
-    def _from_pretrained(cls, *, model_id, map_location="cpu", strict=True, config=None, **kwargs):
-        hub = {k: kwargs.get(k) for k in ("revision", "cache_dir", "force_download", "local_files_only", "token")}
-        return _load_pretrained(cls, BCZConfig, model_id, config, map_location, strict, **hub)
+    def _from_pretrained(cls, *, model_id: str, map_location: str = "cpu", strict: bool = True, config=None, **kwargs):
+        return load_pretrained(cls, BCZConfig, model_id, config, map_location, strict, **kwargs)
 
 
 @register_encoder("bcz")

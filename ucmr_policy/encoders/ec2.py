@@ -28,7 +28,6 @@ within a few percent (tested).
 
 from __future__ import annotations
 
-import dataclasses
 import os
 from dataclasses import dataclass
 
@@ -38,9 +37,10 @@ import torch.nn.functional as F
 from huggingface_hub import PyTorchModelHubMixin, constants
 from torch import nn
 
-from ucmr_policy.encoders.backbones import build_trunk, weights_from_checkpoint
+from ucmr_policy.encoders.backbones import build_trunk
 from ucmr_policy.encoders.base import ImageEncoder
 from ucmr_policy.encoders.factory import register_encoder
+from ucmr_policy.encoders.pretrained import load_pretrained
 
 PROMPT_KINDS = ("emergent", "language")
 
@@ -299,15 +299,7 @@ class EC2Model(nn.Module, PyTorchModelHubMixin, library_name="ucmr_policy", tags
 
     @classmethod
     def _from_pretrained(cls, *, model_id: str, map_location: str = "cpu", strict: bool = True, config=None, **kwargs):
-        """Local directories only (model.safetensors + config.json); the ImageNet file is never re-read."""
-        if isinstance(config, dict):
-            fields = {f.name for f in dataclasses.fields(EC2Config)}
-            config = EC2Config(**{k: v for k, v in config.items() if k in fields})
-        config = dataclasses.replace(config or EC2Config(), pretrained_path=None)
-        model_file = os.path.join(model_id, constants.SAFETENSORS_SINGLE_FILE)
-        with weights_from_checkpoint():
-            model = cls(config)
-        return cls._load_as_safetensor(model, model_file, map_location, strict)
+        return load_pretrained(cls, EC2Config, model_id, config, map_location, strict, **kwargs)
 
 
 @register_encoder("ec2")

@@ -41,13 +41,12 @@ import hashlib
 import json
 import logging
 import math
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
 import torch.nn.functional as F
-from huggingface_hub import PyTorchModelHubMixin, constants, hf_hub_download
+from huggingface_hub import PyTorchModelHubMixin
 from torch import nn
 from tqdm.auto import tqdm
 
@@ -55,6 +54,7 @@ from ucmr_policy.encoders.backbones import build_trunk, load_local_state_dict, w
 from ucmr_policy.encoders.base import ImageEncoder
 from ucmr_policy.encoders.checkpoint import CheckpointManager
 from ucmr_policy.encoders.factory import register_encoder
+from ucmr_policy.encoders.pretrained import load_pretrained
 
 logger = logging.getLogger(__name__)
 BACKBONES = ("resnet18", "resnet34", "resnet50", "resnet_small")
@@ -296,37 +296,8 @@ class R3MEncoder(ImageEncoder, PyTorchModelHubMixin, library_name="ucmr_policy",
         return self.trunk.get_submodule(self._cam_name)
 
     @classmethod
-    def _from_pretrained(
-        cls,
-        *,
-        model_id: str,
-        revision,
-        cache_dir,
-        force_download,
-        local_files_only,
-        token,
-        map_location: str = "cpu",
-        strict: bool = True,
-        config=None,
-        **kwargs,
-    ):
-        # the weights come from the checkpoint, so the init-time state-dict file is not read again
-        if isinstance(config, dict):
-            config = R3MConfig(**{k: v for k, v in config.items() if k in R3MConfig.__dataclass_fields__})
-        model = cls(dataclasses.replace(config or R3MConfig(), pretrained_path=None))
-        if os.path.isdir(model_id):
-            model_file = os.path.join(model_id, constants.SAFETENSORS_SINGLE_FILE)
-        else:
-            model_file = hf_hub_download(
-                repo_id=model_id,
-                filename=constants.SAFETENSORS_SINGLE_FILE,
-                revision=revision,
-                cache_dir=cache_dir,
-                force_download=force_download,
-                token=token,
-                local_files_only=local_files_only,
-            )
-        return cls._load_as_safetensor(model, model_file, map_location, strict)
+    def _from_pretrained(cls, *, model_id: str, map_location: str = "cpu", strict: bool = True, config=None, **kwargs):
+        return load_pretrained(cls, R3MConfig, model_id, config, map_location, strict, **kwargs)
 
 
 @register_encoder("r3m")

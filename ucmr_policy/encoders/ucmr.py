@@ -11,17 +11,16 @@ fields only, no class name, so a saved directory loads whatever the classes are 
 
 from __future__ import annotations
 
-import dataclasses
-import os
 from dataclasses import dataclass
 
 import torch
-from huggingface_hub import PyTorchModelHubMixin, constants, hf_hub_download
+from huggingface_hub import PyTorchModelHubMixin
 from torch import nn
 
 from ucmr_policy.constants import ENCODER_FEATURE_DIM, NUM_CLASSES
-from ucmr_policy.encoders.backbones import build_trunk, weights_from_checkpoint
+from ucmr_policy.encoders.backbones import build_trunk
 from ucmr_policy.encoders.base import ImageEncoder
+from ucmr_policy.encoders.pretrained import load_pretrained
 from ucmr_policy.encoders.simsiam import SimSiamHead
 
 
@@ -65,40 +64,8 @@ class UCMREncoder(ImageEncoder, PyTorchModelHubMixin, library_name="ucmr_policy"
         return self.backbone.get_submodule(self._cam_name)
 
     @classmethod
-    def _from_pretrained(
-        cls,
-        *,
-        model_id: str,
-        revision,
-        cache_dir,
-        force_download,
-        local_files_only,
-        token,
-        map_location: str = "cpu",
-        strict: bool = True,
-        config=None,
-        **kwargs,
-    ):
-        # The weights come from the checkpoint, so never re-read the ImageNet file named at training time.
-        if isinstance(config, dict):
-            fields = UCMREncoderConfig.__dataclass_fields__
-            config = UCMREncoderConfig(**{k: v for k, v in config.items() if k in fields})
-        config = dataclasses.replace(config or UCMREncoderConfig(), pretrained_path=None)
-        with weights_from_checkpoint():
-            model = cls(config)
-        if os.path.isdir(model_id):
-            model_file = os.path.join(model_id, constants.SAFETENSORS_SINGLE_FILE)
-        else:
-            model_file = hf_hub_download(
-                repo_id=model_id,
-                filename=constants.SAFETENSORS_SINGLE_FILE,
-                revision=revision,
-                cache_dir=cache_dir,
-                force_download=force_download,
-                token=token,
-                local_files_only=local_files_only,
-            )
-        return cls._load_as_safetensor(model, model_file, map_location, strict)
+    def _from_pretrained(cls, *, model_id: str, map_location: str = "cpu", strict: bool = True, config=None, **kwargs):
+        return load_pretrained(cls, UCMREncoderConfig, model_id, config, map_location, strict, **kwargs)
 
 
 def make_ucmr_encoder(path: str | None = None, **config_kwargs) -> UCMREncoder:
