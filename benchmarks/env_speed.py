@@ -32,17 +32,15 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(var, "1")
 
 import argparse  # noqa: E402
-import datetime  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
-import subprocess  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
+from bench_common import header, pin_to_one_core  # noqa: E402  (benchmarks/ is the script's folder)
 
 import ucmr_policy  # noqa: E402,F401
 from ucmr_policy.constants import LABEL_NAMES, OUTCOMES  # noqa: E402
@@ -166,28 +164,14 @@ def measure(workload: str, args) -> dict:
     return result
 
 
-def header(argv: list[str]) -> str:
-    root = Path(__file__).resolve().parents[1]
-    commit = subprocess.run(
-        ["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True, check=False
-    ).stdout.strip()
-    load = " ".join(f"{x:.2f}" for x in os.getloadavg())
-    return (
-        f"# $ python benchmarks/env_speed.py {' '.join(argv)}".rstrip()
-        + f"  | {datetime.date.today().isoformat()} | commit {commit or 'unknown'}"
-        + f" | {os.cpu_count()} CPUs, load average {load} (1/5/15 min) at start"
-    )
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ticks", type=int, default=600, help="per workload (whole episodes, at least this many)")
     parser.add_argument("--blocks", type=int, default=7, help="interleaved env/floor blocks per measurement")
     parser.add_argument("--image-size", type=int, default=96)
     args = parser.parse_args()
-    print(header(sys.argv[1:]), flush=True)
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})  # one core
+    print(header("env_speed.py", sys.argv[1:]), flush=True)
+    pin_to_one_core()
 
     result: dict = {}
     for workload in WORKLOADS:

@@ -28,15 +28,13 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(var, "1")
 
 import argparse  # noqa: E402
-import datetime  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
-import subprocess  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
+from bench_common import header, pin_to_one_core  # noqa: E402  (benchmarks/ is the script's folder)
 
 import ucmr_policy  # noqa: E402,F401  (MUJOCO_GL before mujoco)
 from ucmr_policy.envs.metaworld_env import make_metaworld_env, metaworld_sim  # noqa: E402
@@ -114,19 +112,6 @@ def measure(args) -> dict:
     return result
 
 
-def header(argv: list[str]) -> str:
-    root = Path(__file__).resolve().parents[1]
-    commit = subprocess.run(
-        ["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True, check=False
-    ).stdout.strip()
-    load = " ".join(f"{x:.2f}" for x in os.getloadavg())
-    return (
-        f"# $ python benchmarks/metaworld_speed.py {' '.join(argv)}".rstrip()
-        + f"  | {datetime.date.today().isoformat()} | commit {commit or 'unknown'}"
-        + f" | {os.cpu_count()} CPUs, load average {load} (1/5/15 min) at start"
-    )
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=40, help="expert steps per block")
@@ -135,9 +120,8 @@ def main() -> None:
     parser.add_argument("--task", default="drawer-open-v3")
     parser.add_argument("--camera", default="corner")
     args = parser.parse_args()
-    print(header(sys.argv[1:]), flush=True)
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})  # one core
+    print(header("metaworld_speed.py", sys.argv[1:]), flush=True)
+    pin_to_one_core()
 
     result = measure(args)
     for key, value in result.items():
