@@ -1,6 +1,7 @@
 """The few-shot BC policy (EC² A.3): its head's shape, its representations, the instruction, save/load."""
 
 import dataclasses
+from pathlib import Path
 
 import pytest
 import torch
@@ -148,3 +149,36 @@ def test_per_frame_encodings_combined_are_the_representation_of_the_frames(repre
     frames = torch.rand(2, history, 3, 16, 16)
     encoded = p.representation.per_frame(frames.flatten(0, 1)).view(2, history, -1)
     assert torch.allclose(p.representation.combine(encoded), p.represent(frames), atol=1e-6)
+
+
+def test_lerobot_train_trains_the_policy_on_a_demo_dataset_from_a_saved_representation(tmp_path):
+    """The offline path the issue asks for: `lerobot-train --policy.type=fewshot_bc` on a BC demo dataset,
+    the representation read from its saved directory and the instruction embedded at construction."""
+    import subprocess
+    import sys
+
+    pytest.importorskip("metaworld", reason="MetaWorld is installed by the Makefile (pip --no-deps)")
+    from data_tools.bc_demos import BCDemosConfig, make_task_demos
+    from ucmr_policy.encoders.r3m import R3MConfig, R3MEncoder
+    from ucmr_policy.encoders.sentence import load_sentence_encoder
+
+    make_task_demos(BCDemosConfig(tasks=["reach-v3"], demos=2, root=str(tmp_path / "demos"), horizon=55,
+                                  image_size=32, progress=False), "reach-v3")  # fmt: skip
+    torch.manual_seed(0)
+    r3m = R3MEncoder(R3MConfig(backbone="resnet_small", image_size=32)).eval()
+    r3m.save_pretrained(tmp_path / "r3m")
+    out = tmp_path / "train"
+    cli = Path(sys.executable).parent / "lerobot-train"
+    cmd = [str(cli), "--policy.type=fewshot_bc", "--policy.representation=r3m",
+           f"--policy.representation_path={tmp_path / 'r3m'}", "--policy.instruction=reach the goal position",
+           "--policy.device=cpu", "--policy.push_to_hub=false", "--dataset.repo_id=local/reach",
+           f"--dataset.root={tmp_path / 'demos' / 'reach-v3'}", "--steps=3", "--batch_size=4", "--save_freq=3",
+           "--log_freq=1", "--num_workers=0", f"--output_dir={out}", "--wandb.enable=false"]  # fmt: skip
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    saved = FewShotBCPolicy.from_pretrained(str(out / "checkpoints" / "last" / "pretrained_model"))
+    assert saved.config.representation_config["backbone"] == "resnet_small"
+    expected = load_sentence_encoder().encode("reach the goal position")[0]
+    assert torch.allclose(saved.representation.prompt, expected)
+    for name, value in r3m.state_dict().items():
+        assert torch.equal(saved.representation.encoder.state_dict()[name], value), name

@@ -28,9 +28,11 @@ PROMPT_KINDS = ("language", "video")
 class FewShotBCConfig(PreTrainedConfig):
     representation: str = "ec2"
     representation_config: dict = field(default_factory=dict)  # the architecture's config fields
-    representation_source: str | None = None  # where its weights came from (provenance only)
+    # A saved EC2Model / encoder directory: read when `representation_config` is empty (a new policy,
+    # e.g. from lerobot-train), which it then fills; a saved policy carries the weights itself.
+    representation_path: str | None = None
     prompt_kind: str = "language"  # the instruction: a sentence, or a demonstration video
-    instruction: str = ""  # the sentence (provenance; its embedding is saved with the weights)
+    instruction: str = ""  # the sentence; a new language-prompted policy embeds it (then saved with the weights)
     language_dim: int = 384  # the sentence encoder's width
     history: int = 1  # frames the representation reads (A.3: the current state and 9 past; set by ec2)
     instruction_dim: int = 64  # the non-EC² instruction representation's width

@@ -21,6 +21,7 @@ the last `history` frames itself (reset clears them; the first frame of an episo
 
 from __future__ import annotations
 
+import dataclasses
 from collections import deque
 from pathlib import Path
 
@@ -127,6 +128,20 @@ class FrameRepresentation(Representation):
         return torch.cat([current, self.instruction(self.prompt).expand(len(current), -1)], dim=-1)
 
 
+def _read_representation(config: FewShotBCConfig) -> nn.Module | None:
+    """The trained model at `representation_path`, its architecture written into the config."""
+    if config.representation_path is None:
+        return None
+    if config.representation == "ec2":
+        module = EC2Model.load(config.representation_path)
+    else:
+        module = make_encoder(config.representation, path=config.representation_path)
+    fields = dataclasses.asdict(module.config)
+    fields.pop("pretrained_path", None)
+    config.representation_config = fields  # (an EC² model's history must match --policy.history: checked)
+    return module
+
+
 class FewShotBCPolicy(PreTrainedPolicy):
     config_class = FewShotBCConfig
     name = "fewshot_bc"
@@ -135,6 +150,7 @@ class FewShotBCPolicy(PreTrainedPolicy):
         super().__init__(config)
         config.validate_features()
         self.config = config
+        trained = _read_representation(config) if not config.representation_config else None
         ec2 = config.representation == "ec2"
         self.representation = EC2Representation(config) if ec2 else FrameRepresentation(config)
         frozen = self.representation.model if config.representation == "ec2" else self.representation.encoder
@@ -144,6 +160,12 @@ class FewShotBCPolicy(PreTrainedPolicy):
         action_dim = config.output_features[ACTION_KEY].shape[0]
         self.head = bc_head(self.representation.dim + state_dim, config.hidden_dims, action_dim)
         self._frames: deque = deque(maxlen=config.history)
+        if trained is not None:  # a new policy from a trained representation (e.g. lerobot-train)
+            self.load_representation_weights(trained)
+            if config.prompt_kind == "language" and config.instruction:
+                from ucmr_policy.encoders.sentence import load_sentence_encoder
+
+                self.set_instruction(sentence=load_sentence_encoder().encode(config.instruction)[0])
 
     def train(self, mode: bool = True):
         super().train(mode)
