@@ -5,7 +5,7 @@ with `lerobot_policy_`; the real code lives in `ucmr_policy`. This module only r
 """
 
 import ucmr_policy  # noqa: F401  (registers the gymnasium ids)
-from ucmr_policy.envs.lerobot_config import UCMRPourEnvConfig  # noqa: F401
+from ucmr_policy.envs.lerobot_config import MetaWorldFewShotEnvConfig, UCMRPourEnvConfig  # noqa: F401
 from ucmr_policy.policies.fewshot_bc import (  # noqa: F401
     FewShotBCConfig,
     FewShotBCPolicy,

@@ -1,6 +1,7 @@
 """The few-shot BC policy (EC² A.3): its head's shape, its representations, the instruction, save/load."""
 
 import dataclasses
+import json
 from pathlib import Path
 
 import pytest
@@ -151,9 +152,10 @@ def test_per_frame_encodings_combined_are_the_representation_of_the_frames(repre
     assert torch.allclose(p.representation.combine(encoded), p.represent(frames), atol=1e-6)
 
 
-def test_lerobot_train_trains_the_policy_on_a_demo_dataset_from_a_saved_representation(tmp_path):
-    """The offline path the issue asks for: `lerobot-train --policy.type=fewshot_bc` on a BC demo dataset,
-    the representation read from its saved directory and the instruction embedded at construction."""
+def test_lerobot_train_then_lerobot_eval_on_a_metaworld_task(tmp_path):
+    """The LeRobot path: `lerobot-train --policy.type=fewshot_bc` on a BC demo dataset (the representation
+    read from its saved directory, the instruction embedded at construction), then `lerobot-eval` of the
+    saved folder in the MetaWorld env plugin."""
     import subprocess
     import sys
 
@@ -182,3 +184,13 @@ def test_lerobot_train_trains_the_policy_on_a_demo_dataset_from_a_saved_represen
     assert torch.allclose(saved.representation.prompt, expected)
     for name, value in r3m.state_dict().items():
         assert torch.equal(saved.representation.encoder.state_dict()[name], value), name
+    evaluated = tmp_path / "eval"
+    policy_dir = out / "checkpoints" / "last" / "pretrained_model"
+    cmd = [str(Path(sys.executable).parent / "lerobot-eval"), f"--policy.path={policy_dir}",
+           "--env.type=ucmr_metaworld", "--env.task=reach-v3", "--env.image_size=32", "--env.horizon=20",
+           "--eval.n_episodes=1", "--eval.batch_size=1", "--policy.device=cpu",
+           f"--output_dir={evaluated}"]  # fmt: skip
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    info = json.loads((evaluated / "eval_info.json").read_text())
+    assert len(info["per_task"][0]["metrics"]["successes"]) == 1
