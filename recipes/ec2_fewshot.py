@@ -277,11 +277,38 @@ def run_path(cfg: EC2FewShotConfig, task: str, representation: str, instruction:
     return cfg.root / "runs" / task / f"{representation}_{instruction}_{n}_seed{seed}.json"
 
 
+# The grid may grow between calls (more tasks, seeds, demo counts, representations, instructions);
+# everything else decides what a finished run means, so a work directory keeps one protocol.
+GRID_FIELDS = ("tasks", "demo_counts", "instructions", "representations", "seeds", "progress", "results_dir")
+
+
+def protocol(cfg: EC2FewShotConfig) -> dict:
+    """The settings every saved demo, model and run of `cfg.work` was made with (the EC² config's text too)."""
+    out = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in GRID_FIELDS}
+    out["ec2_config_text"] = Path(cfg.ec2_config).read_text()
+    return out
+
+
+def check_protocol(cfg: EC2FewShotConfig) -> None:
+    """Refuse to mix runs of two protocols in one work directory; record the protocol on first use."""
+    path, current = cfg.root / "protocol.json", protocol(cfg)
+    if path.exists():
+        saved = json.loads(path.read_text())
+        differ = sorted(k for k in {*saved, *current} if saved.get(k) != current.get(k))
+        if differ:
+            raise ValueError(f"{cfg.work} holds runs made with other settings ({', '.join(differ)}): "
+                             "use another work directory or the same settings")  # fmt: skip
+        return
+    cfg.root.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(current, indent=1))
+
+
 def run(cfg: EC2FewShotConfig) -> dict:
     from ucmr_policy.encoders import make_encoder
     from ucmr_policy.encoders.sentence import load_sentence_encoder
 
     t0 = time.perf_counter()
+    check_protocol(cfg)
     make_demos(cfg)
     videos, instructions = pretraining_set(cfg)
     encoder = load_sentence_encoder()

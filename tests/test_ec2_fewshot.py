@@ -1,5 +1,6 @@
 """`ucmr-ec2` end to end at toy size: demos, EC² and R3M pre-training, few-shot BC, the table, resume."""
 
+import dataclasses
 import json
 
 import pytest
@@ -48,6 +49,8 @@ def test_the_recipe_runs_every_stage_writes_the_table_and_skips_finished_runs(tm
 
     monkeypatch.setattr(ec2_fewshot, "bc_run", no_more_training)
     assert ec2_fewshot.run(cfg)["summary"] == out["summary"]
+    with pytest.raises(ValueError, match=r"other settings \(bc_steps, lr\)"):  # finished runs mean these settings
+        ec2_fewshot.run(dataclasses.replace(cfg, bc_steps=8, lr=0.01))
 
 
 def test_bad_config_names_every_problem():
