@@ -153,9 +153,7 @@ class FewShotBCPolicy(PreTrainedPolicy):
         trained = _read_representation(config) if not config.representation_config else None
         ec2 = config.representation == "ec2"
         self.representation = EC2Representation(config) if ec2 else FrameRepresentation(config)
-        frozen = self.representation.model if config.representation == "ec2" else self.representation.encoder
-        frozen.requires_grad_(False)
-        self._frozen = frozen
+        self._frozen.requires_grad_(False)
         state_dim = config.input_features[config.state_key].shape[0]
         action_dim = config.output_features[ACTION_KEY].shape[0]
         self.head = bc_head(self.representation.dim + state_dim, config.hidden_dims, action_dim)
@@ -166,6 +164,11 @@ class FewShotBCPolicy(PreTrainedPolicy):
                 from ucmr_policy.encoders.sentence import load_sentence_encoder
 
                 self.set_instruction(sentence=load_sentence_encoder().encode(config.instruction)[0])
+
+    @property
+    def _frozen(self) -> nn.Module:
+        """The frozen part: the EC² model, or the image encoder (the instruction layer trains)."""
+        return self.representation.model if self.config.representation == "ec2" else self.representation.encoder
 
     def train(self, mode: bool = True):
         super().train(mode)
