@@ -42,7 +42,7 @@ from ucmr_policy.encoders.backbones import build_trunk, load_local_state_dict, w
 from ucmr_policy.encoders.base import ImageEncoder
 from ucmr_policy.encoders.clips import subsample_keep_ends
 from ucmr_policy.encoders.factory import register_encoder
-from ucmr_policy.encoders.pretrained import load_pretrained
+from ucmr_policy.encoders.pretrained import load_pretrained, saved_or_new
 
 # block widths, blocks per layer, stem: "imagenet" (7x7/2 conv + 3x3/2 max-pool) or "small" (3x3/1 + 2x2 pool)
 LAYOUTS = {
@@ -335,8 +335,4 @@ class BCZPolicy(nn.Module, PyTorchModelHubMixin, library_name="ucmr_policy", tag
 @register_encoder("bcz")
 def make_bcz_encoder(path: str | None = None, **config_kwargs) -> BCZEncoder:
     """A saved BC-Z encoder (local dir / Hub id), or a fresh one from BCZConfig fields."""
-    if path is not None:
-        if config_kwargs:
-            raise ValueError("pass either a saved encoder path or config fields, not both")
-        return BCZEncoder.from_pretrained(path)
-    return BCZEncoder(BCZConfig(**config_kwargs))
+    return saved_or_new(BCZEncoder.from_pretrained, lambda **kw: BCZEncoder(BCZConfig(**kw)), path, config_kwargs)

@@ -40,7 +40,7 @@ from torch import nn
 from ucmr_policy.encoders.backbones import build_trunk
 from ucmr_policy.encoders.base import ImageEncoder
 from ucmr_policy.encoders.factory import register_encoder
-from ucmr_policy.encoders.pretrained import load_pretrained
+from ucmr_policy.encoders.pretrained import load_pretrained, saved_or_new
 
 PROMPT_KINDS = ("emergent", "language")
 
@@ -305,8 +305,6 @@ class EC2Model(nn.Module, PyTorchModelHubMixin, library_name="ucmr_policy", tags
 @register_encoder("ec2")
 def make_ec2_frame_encoder(path: str | None = None, **config_kwargs) -> FrameEncoder:
     """The frame encoder of a pre-trained EC² model (`path`), or a fresh one from EC2Config fields."""
-    if path is not None:
-        if config_kwargs:
-            raise ValueError("pass either a pretrained path or config fields, not both")
-        return EC2Model.load(path).frame_encoder
-    return FrameEncoder(EC2Config(**config_kwargs))
+    return saved_or_new(
+        lambda p: EC2Model.load(p).frame_encoder, lambda **kw: FrameEncoder(EC2Config(**kw)), path, config_kwargs
+    )

@@ -34,3 +34,12 @@ def load_pretrained(cls, config_cls, model_id: str, config, map_location: str = 
         hub = {k: kwargs[k] for k in HUB_KWARGS if k in kwargs}
         model_file = hf_hub_download(repo_id=model_id, filename=constants.SAFETENSORS_SINGLE_FILE, **hub)
     return cls._load_as_safetensor(model, model_file, map_location, strict)
+
+
+def saved_or_new(load, build, path: str | None, config_kwargs: dict):
+    """An encoder factory's body: `load(path)` for a saved model, else `build(**config_kwargs)`."""
+    if path is None:
+        return build(**config_kwargs)
+    if config_kwargs:
+        raise ValueError("pass either a saved model's path or config fields, not both")
+    return load(path)

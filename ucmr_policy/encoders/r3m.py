@@ -54,7 +54,7 @@ from ucmr_policy.encoders.backbones import build_trunk, load_local_state_dict, w
 from ucmr_policy.encoders.base import ImageEncoder
 from ucmr_policy.encoders.checkpoint import CheckpointManager
 from ucmr_policy.encoders.factory import register_encoder
-from ucmr_policy.encoders.pretrained import load_pretrained
+from ucmr_policy.encoders.pretrained import load_pretrained, saved_or_new
 
 logger = logging.getLogger(__name__)
 BACKBONES = ("resnet18", "resnet34", "resnet50", "resnet_small")
@@ -303,11 +303,7 @@ class R3MEncoder(ImageEncoder, PyTorchModelHubMixin, library_name="ucmr_policy",
 @register_encoder("r3m")
 def make_r3m_encoder(path: str | None = None, **config_kwargs) -> R3MEncoder:
     """A saved R3M from a local dir / Hub repo id (`path`), or a fresh one from R3MConfig fields."""
-    if path is not None:
-        if config_kwargs:
-            raise ValueError("pass either a saved encoder path or config fields, not both")
-        return R3MEncoder.from_pretrained(path)
-    return R3MEncoder(R3MConfig(**config_kwargs))
+    return saved_or_new(R3MEncoder.from_pretrained, lambda **kw: R3MEncoder(R3MConfig(**kw)), path, config_kwargs)
 
 
 # -------------------------------------------------------------------------------------- full loss

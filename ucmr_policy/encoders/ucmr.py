@@ -20,7 +20,7 @@ from torch import nn
 from ucmr_policy.constants import ENCODER_FEATURE_DIM, NUM_CLASSES
 from ucmr_policy.encoders.backbones import build_trunk
 from ucmr_policy.encoders.base import ImageEncoder
-from ucmr_policy.encoders.pretrained import load_pretrained
+from ucmr_policy.encoders.pretrained import load_pretrained, saved_or_new
 from ucmr_policy.encoders.simsiam import SimSiamHead
 
 
@@ -70,8 +70,6 @@ class UCMREncoder(ImageEncoder, PyTorchModelHubMixin, library_name="ucmr_policy"
 
 def make_ucmr_encoder(path: str | None = None, **config_kwargs) -> UCMREncoder:
     """A trained UCMR from a local dir / Hub repo id (`path`), or a fresh one from UCMREncoderConfig fields."""
-    if path is not None:
-        if config_kwargs:
-            raise ValueError("pass either a pretrained path or config fields, not both")
-        return UCMREncoder.from_pretrained(path)
-    return UCMREncoder(UCMREncoderConfig(**config_kwargs))
+    return saved_or_new(
+        UCMREncoder.from_pretrained, lambda **kw: UCMREncoder(UCMREncoderConfig(**kw)), path, config_kwargs
+    )
