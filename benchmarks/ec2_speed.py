@@ -23,26 +23,16 @@ from data_tools.cli import parse_config
 import argparse
 import json
 import statistics
-import time
 from pathlib import Path
 
 import torch
+from bench_common import timed  # benchmarks/ is the script's folder
 
 from ucmr_policy.encoders.ec2 import EC2Model
 from ucmr_policy.encoders.ec2_train import EC2TrainConfig
 
 REPO = Path(__file__).resolve().parents[1]
 TARGET = 1.3
-
-
-def _timed(fn, device) -> float:
-    if device.type == "cuda":
-        torch.cuda.synchronize()
-    t0 = time.perf_counter()
-    fn()
-    if device.type == "cuda":
-        torch.cuda.synchronize()
-    return time.perf_counter() - t0
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -85,7 +75,7 @@ def main(argv: list[str] | None = None) -> dict:
     while done < args.steps:
         n = min(args.block, args.steps - done)
         for name, fn in fns.items():
-            times[name] += [_timed(fn, device) for _ in range(n)]
+            times[name] += [timed(fn, device) for _ in range(n)]
         done += n
     median = {k: statistics.median(v) for k, v in times.items()}
     ratio = median["game"] / median["bare"]

@@ -23,11 +23,11 @@ from data_tools.cli import parse_config
 import argparse
 import json
 import statistics
-import time
 from pathlib import Path
 
 import torch
 import torch.nn.functional as F
+from bench_common import timed  # benchmarks/ is the script's folder
 
 from ucmr_policy.constants import NUM_CLASSES
 from ucmr_policy.encoders.simsiam import simsiam_loss
@@ -36,19 +36,6 @@ from ucmr_policy.testing.synthetic_encoder_data import SyntheticEncoderDataConfi
 
 REPO = Path(__file__).resolve().parents[1]
 TARGET = 1.2
-
-
-def _sync(device):
-    if device.type == "cuda":
-        torch.cuda.synchronize()
-
-
-def _timed(fn, device) -> float:
-    _sync(device)
-    t0 = time.perf_counter()
-    fn()
-    _sync(device)
-    return time.perf_counter() - t0
 
 
 def bench_stage(trainer: Trainer, stage: str, steps: int, warmup: int, block: int) -> dict:
@@ -93,7 +80,7 @@ def bench_stage(trainer: Trainer, stage: str, steps: int, warmup: int, block: in
     while done < steps:
         n = min(block, steps - done)
         for name, fn in fns.items():
-            times[name] += [_timed(fn, device) for _ in range(n)]
+            times[name] += [timed(fn, device) for _ in range(n)]
         done += n
     model.zero_grad(set_to_none=True)
     per_s = {k: bs / statistics.median(v) for k, v in times.items()}

@@ -33,14 +33,13 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import platform  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
-from bench_common import header, pin_to_one_core  # noqa: E402  (benchmarks/ is the script's folder)
+from bench_common import header, judge, pin_to_one_core, record_machine  # noqa: E402  (benchmarks/ is the script's folder)
 
 import ucmr_policy  # noqa: E402,F401
 from ucmr_policy.constants import LABEL_NAMES, OUTCOMES  # noqa: E402
@@ -183,15 +182,10 @@ def main() -> None:
             if key not in ("ticks", "episodes", "label_ticks"):
                 print(f"  {key:>26}: {value}")
     pour = result["pour"]
-    met = {key: pour[key] <= bound if op == "<=" else pour[key] >= bound for key, (op, bound) in TARGETS.items()}
-    result["meets_targets"] = all(met.values())
-    result["targets"] = {f"pour.{key}": f"{op} {bound:g}" for key, (op, bound) in TARGETS.items()}
+    judge(result, pour, TARGETS, prefix="pour.")
     result["image_size"] = args.image_size
     result["blocks"] = args.blocks
-    result["load_average_end"] = [round(x, 2) for x in os.getloadavg()]  # other processes share the machine
-    result["machine"] = (
-        f"{platform.processor() or platform.machine()}, 1 core pinned, MUJOCO_GL={os.environ['MUJOCO_GL']}"
-    )
+    record_machine(result)
     print(f"meets targets: {result['meets_targets']} {result['targets']}")
     print(json.dumps(result))
 

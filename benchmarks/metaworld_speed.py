@@ -29,12 +29,11 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import platform  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
-from bench_common import header, pin_to_one_core  # noqa: E402  (benchmarks/ is the script's folder)
+from bench_common import header, judge, pin_to_one_core, record_machine  # noqa: E402  (benchmarks/ is the script's folder)
 
 import ucmr_policy  # noqa: E402,F401  (MUJOCO_GL before mujoco)
 from ucmr_policy.envs.metaworld_env import make_metaworld_env, metaworld_sim  # noqa: E402
@@ -126,14 +125,9 @@ def main() -> None:
     result = measure(args)
     for key, value in result.items():
         print(f"  {key:>30}: {value}")
-    met = {key: result[key] <= bound if op == "<=" else result[key] >= bound for key, (op, bound) in TARGETS.items()}
-    result["meets_targets"] = all(met.values())
-    result["targets"] = {key: f"{op} {bound:g}" for key, (op, bound) in TARGETS.items()}
+    judge(result, result, TARGETS)
     result.update(task=args.task, camera=args.camera, steps=args.steps, blocks=args.blocks)
-    result["load_average_end"] = [round(x, 2) for x in os.getloadavg()]  # other processes share the machine
-    result["machine"] = (
-        f"{platform.processor() or platform.machine()}, 1 core pinned, MUJOCO_GL={os.environ['MUJOCO_GL']}"
-    )
+    record_machine(result)
     print(f"meets targets: {result['meets_targets']} {result['targets']}")
     print(json.dumps(result))
 
