@@ -37,6 +37,7 @@ import torch
 from tqdm.auto import tqdm
 
 from data_tools.cli import parse_config
+from ucmr_policy.encoders.base import images_from_hwc
 
 # The appendix's Table 1 (Franka Kitchen): success % by (demos, instruction) and method.
 APPENDIX_TABLE = {
@@ -135,17 +136,12 @@ def load_episodes(root: Path) -> list[dict]:
     return out
 
 
-def chw(frames: np.ndarray) -> torch.Tensor:
-    """(T, H, W, 3) uint8 -> (T, 3, H, W) uint8."""
-    return torch.from_numpy(np.ascontiguousarray(frames)).permute(0, 3, 1, 2).contiguous()
-
-
 # -- 2. pre-training -----------------------------------------------------------------------------
 def pretraining_set(cfg: EC2FewShotConfig) -> tuple[list[torch.Tensor], list[str]]:
     videos, instructions = [], []
     for task in cfg.tasks:
         for ep in load_episodes(cfg.root / "pretrain" / task):
-            videos.append(chw(ep["frames"]))
+            videos.append(images_from_hwc(ep["frames"]))
             instructions.append(ep["task"])
     return videos, instructions
 
@@ -202,13 +198,17 @@ def windows(encoded: torch.Tensor, history: int) -> torch.Tensor:
 
 @torch.no_grad()
 def represent_demos(policy, demos: list[dict], chunk: int = 64) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """The frozen representation of every demo frame (each frame encoded once), states and actions."""
-    rep = policy.representation
+    """The frozen representation of every demo frame, states and actions. A frame's encoding by the
+    frozen model is the same in every run (seed, demo count, instruction), so it is computed once per
+    representation and kept with the demo (`ep["encoded"]`) for the other runs of this call."""
+    rep, name = policy.representation, policy.config.representation
     reps, states, actions = [], [], []
     for ep in demos:
-        frames = chw(ep["frames"])
-        encoded = torch.cat([rep.per_frame(frames[i : i + chunk]) for i in range(0, len(frames), chunk)])
-        history = windows(encoded, policy.config.history)
+        cache = ep.setdefault("encoded", {})
+        if name not in cache:
+            frames = images_from_hwc(ep["frames"])
+            cache[name] = torch.cat([rep.per_frame(frames[i : i + chunk]) for i in range(0, len(frames), chunk)])
+        history = windows(cache[name], policy.config.history)
         for i in range(0, len(history), chunk):
             reps.append(rep.combine(history[i : i + chunk]))
         states.append(torch.from_numpy(ep["state"]))
@@ -228,7 +228,7 @@ def evaluate(policy, source, episodes: int, seed: int, max_steps: int) -> float:
         policy.reset()
         for _ in range(max_steps):
             state = torch.from_numpy(np.asarray(obs[OBS_AGENT_POS], np.float32))[None]
-            batch = {policy.config.image_key: chw(obs[OBS_PIXELS][None]), policy.config.state_key: state}
+            batch = {policy.config.image_key: images_from_hwc(obs[OBS_PIXELS][None]), policy.config.state_key: state}
             action = policy.select_action(batch)[0].numpy()
             obs, _, terminated, truncated, info = env.step(action)
             if terminated or truncated:
@@ -324,7 +324,7 @@ def run(cfg: EC2FewShotConfig) -> dict:
             for n in sorted(cfg.demo_counts) for s in range(cfg.seeds)]  # fmt: skip
     todo = [j for j in jobs if not run_path(cfg, *j).exists()]
     demos = {t: load_episodes(cfg.root / "bc" / t) for t in cfg.tasks}
-    prompt_videos = {t: chw(load_episodes(cfg.root / "pretrain" / t)[0]["frames"]) for t in cfg.tasks}
+    prompt_videos = {t: images_from_hwc(load_episodes(cfg.root / "pretrain" / t)[0]["frames"]) for t in cfg.tasks}
     for job in tqdm(todo, desc="few-shot BC runs", disable=not cfg.progress):
         task, rep, instr, n, seed = job
         if n > len(demos[task]):
