@@ -54,7 +54,14 @@ def bc_head(in_dim: int, hidden: list[int], out_dim: int) -> nn.Sequential:
 class Representation(nn.Module):
     """A frozen representation as two parts: `per_frame` (the costly encoder, once per frame) and
     `combine` (over the last `history` frames' encodings), so a rollout or a demo encodes each frame
-    once however long the history."""
+    once however long the history. Subclasses give `frozen` (the module that never trains), `language`
+    (the instruction is a sentence, else a video), the `prompt` buffer and `video_prompt`."""
+
+    language: bool
+
+    @torch.no_grad()
+    def set_instruction(self, sentence: torch.Tensor | None = None, video: torch.Tensor | None = None) -> None:
+        self.prompt.copy_(sentence.reshape(self.prompt.shape) if self.language else self.video_prompt(video))
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
         """(B, T, 3, H, W) -> (B, dim)."""
@@ -71,19 +78,20 @@ class EC2Representation(Representation):
         c = self.model.config
         if config.history != c.history:
             raise ValueError(f"the policy's history ({config.history}) must be the EC² model's ({c.history})")
-        self.kind = "language" if config.prompt_kind == "language" else "emergent"
-        shape = (c.language_dim,) if self.kind == "language" else (c.max_tokens, c.vocab_size)
+        self.language = config.prompt_kind == "language"
+        self.kind = "language" if self.language else "emergent"
+        shape = (c.language_dim,) if self.language else (c.max_tokens, c.vocab_size)
         self.register_buffer("prompt", torch.zeros(shape))
         self.dim = c.width
 
-    @torch.no_grad()
-    def set_instruction(self, sentence: torch.Tensor | None = None, video: torch.Tensor | None = None) -> None:
-        if self.kind == "language":
-            self.prompt.copy_(sentence.reshape(self.prompt.shape))
-        else:  # the speaker reads video_frames frames, first and last kept, evenly spaced between
-            keep = torch.as_tensor(subsample_keep_ends(len(video), self.model.config.video_frames))
-            frames = self.model.encode_video(video[keep][None].to(self.prompt.device))
-            self.prompt.copy_(self.model.message(frames).onehot[0])
+    @property
+    def frozen(self) -> nn.Module:
+        return self.model
+
+    def video_prompt(self, video: torch.Tensor) -> torch.Tensor:
+        """The speaker's message of a demo video (video_frames frames, first and last kept, evenly spaced)."""
+        keep = torch.as_tensor(subsample_keep_ends(len(video), self.model.config.video_frames))
+        return self.model.message(self.model.encode_video(video[keep][None].to(self.prompt.device))).onehot[0]
 
     def per_frame(self, frames: torch.Tensor) -> torch.Tensor:
         """(N, 3, H, W) -> (N, frame_dim): the frame encoder, the costly part, once per frame."""
@@ -112,12 +120,13 @@ class FrameRepresentation(Representation):
         self.language = config.prompt_kind == "language"
         self.dim = d + config.instruction_dim
 
-    @torch.no_grad()
-    def set_instruction(self, sentence: torch.Tensor | None = None, video: torch.Tensor | None = None) -> None:
-        if self.language:
-            self.prompt.copy_(sentence.reshape(self.prompt.shape))
-        else:
-            self.prompt.copy_(self.encoder(video.to(self.prompt.device)).mean(0))
+    @property
+    def frozen(self) -> nn.Module:
+        return self.encoder
+
+    def video_prompt(self, video: torch.Tensor) -> torch.Tensor:
+        """A demo video's mean features."""
+        return self.encoder(video.to(self.prompt.device)).mean(0)
 
     def per_frame(self, frames: torch.Tensor) -> torch.Tensor:
         return self.encoder(frames)
@@ -168,7 +177,7 @@ class FewShotBCPolicy(PreTrainedPolicy):
     @property
     def _frozen(self) -> nn.Module:
         """The frozen part: the EC² model, or the image encoder (the instruction layer trains)."""
-        return self.representation.model if self.config.representation == "ec2" else self.representation.encoder
+        return self.representation.frozen
 
     def train(self, mode: bool = True):
         super().train(mode)
