@@ -266,16 +266,17 @@ def current_labeler(scale: str) -> dict:
     return data_config(scale)["labeler"]
 
 
-def evidence_covers_current_labeler(scale: str) -> bool:
+def evidence_covers(current: dict) -> bool:
+    """Whether the committed labeler-change evidence was measured with the labeler config `current`."""
     path = Path(LABELER_CHANGE_EVIDENCE)
     if not path.exists():
         return False
-    return json.loads(path.read_text()).get("new_labeler_config") == current_labeler(scale)
+    return json.loads(path.read_text()).get("new_labeler_config") == current
 
 
-def earlier_labeler(labeler: dict | None, part: Part, scale: str) -> dict | None:
-    """The labeler config that labelled a water part's data, where it is not the current one."""
-    if labeler is None or part.task != TASK or labeler == current_labeler(scale):
+def earlier_labeler(labeler: dict | None, part: Part, current: dict) -> dict | None:
+    """The labeler config that labelled a water part's data, where it is not `current` (current_labeler)."""
+    if labeler is None or part.task != TASK or labeler == current:
         return None
     return labeler
 
@@ -288,10 +289,11 @@ def up_to_date(cfg: ReproduceConfig, part: Part) -> bool:
     if recorded is None:
         return False
     recorded, current = with_added_fields(recorded), fingerprint(cfg, part)
-    if earlier_labeler(recorded["data_config"].get("labeler"), part, cfg.scale) is not None:
-        if cfg.strict or not evidence_covers_current_labeler(cfg.scale):
+    labeler = current["data_config"]["labeler"]
+    if earlier_labeler(recorded["data_config"].get("labeler"), part, labeler) is not None:
+        if cfg.strict or not evidence_covers(labeler):
             return False
-        recorded["data_config"]["labeler"] = current["data_config"]["labeler"]
+        recorded["data_config"]["labeler"] = labeler
     return recorded == current
 
 
@@ -299,7 +301,7 @@ def _source(path: Path, data: dict, part: Part, scale: str) -> str:
     """A table's "From:" line for one part JSON; the labeler is the dataset's own where it was recorded."""
     line = f"`{path}` (`{data['command']}`)"
     recorded = data.get("dataset_labeler") or ((data.get("fingerprint") or {}).get("data_config") or {}).get("labeler")
-    labeler = earlier_labeler(recorded, part, scale)
+    labeler = earlier_labeler(recorded, part, current_labeler(scale))
     if labeler is not None:
         line += f"; its data were labelled by {_labeler_name(labeler)}, accepted as current: {LABELER_CHANGE_EVIDENCE}"
     return line

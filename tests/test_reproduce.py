@@ -109,7 +109,7 @@ def test_a_part_whose_data_an_earlier_labeler_labelled_counts_as_current_unless_
     part = reproduce.PARTS["table3"]
     path = part.out(str(tmp_path), "cpu").with_suffix(".json")
     recorded = reproduce.fingerprint(cfg, part)
-    assert reproduce.earlier_labeler(recorded["data_config"]["labeler"], part, "cpu") is None
+    assert reproduce.earlier_labeler(recorded["data_config"]["labeler"], part, reproduce.current_labeler("cpu")) is None
     recorded["data_config"]["labeler"] = {"cluster_features": ["centroid_hz"], "max_loud_components": 3,
                                           "min_loud_gap_db": 10.0, "climb_threshold": 0.3, "seed": 0}  # fmt: skip
     path.write_text(json.dumps({"fingerprint": recorded}))
