@@ -218,7 +218,8 @@ def represent_demos(policy, demos: list[dict], chunk: int = 64) -> tuple[torch.T
 
 @torch.no_grad()
 def evaluate(policy, source, episodes: int, seed: int, max_steps: int) -> float:
-    """Success rate over `episodes` rollouts (the env's judgement at the final step)."""
+    """Success rate over `episodes` rollouts (the env's judgement at the final step); actions are clipped to
+    the env's action box (MetaWorld clips them itself, the pour env refuses them)."""
     from ucmr_policy.constants import OBS_AGENT_POS, OBS_PIXELS
 
     env, wins = source.environment(), 0
@@ -229,18 +230,27 @@ def evaluate(policy, source, episodes: int, seed: int, max_steps: int) -> float:
         for _ in range(max_steps):
             state = torch.from_numpy(np.asarray(obs[OBS_AGENT_POS], np.float32))[None]
             batch = {policy.config.image_key: images_from_hwc(obs[OBS_PIXELS][None]), policy.config.state_key: state}
-            action = policy.select_action(batch)[0].numpy()
-            obs, _, terminated, truncated, info = env.step(action)
+            action = policy.select_action(batch)[0].numpy()  # the head is unbounded: clip to the env's box
+            obs, _, terminated, truncated, info = env.step(np.clip(action, env.action_space.low, env.action_space.high))
             if terminated or truncated:
                 break
         wins += bool(info["is_success"])
     return wins / episodes
 
 
-def bc_run(cfg: EC2FewShotConfig, task: str, representation: str, instruction: str, n: int, seed: int,
-           module, demos: list[dict], prompt_video: torch.Tensor, sentence: torch.Tensor) -> dict:  # fmt: skip
+def task_source(cfg: EC2FewShotConfig, task: str):
+    """The env a task's demos were recorded in (`ucmr-bc-demos`), to evaluate BC policies in. Building it
+    costs seconds (MetaWorld compiles its model), so one serves every run of the task: each evaluation
+    rollout starts with `reset(seed)`, as each demo attempt did in the one env that recorded them all."""
     from data_tools.bc_demos import demo_source
 
+    return demo_source(demos_config(cfg, "bc", max(cfg.demo_counts)), task)
+
+
+def bc_run(cfg: EC2FewShotConfig, task: str, representation: str, instruction: str, n: int, seed: int,
+           module, demos: list[dict], prompt_video: torch.Tensor, sentence: torch.Tensor,
+           source=None) -> dict:  # fmt: skip
+    """One few-shot BC run; `source` is the task's `task_source` (built and closed here when not given)."""
     t0 = time.perf_counter()
     torch.manual_seed(seed)
     d = demos[:n]
@@ -254,7 +264,9 @@ def bc_run(cfg: EC2FewShotConfig, task: str, representation: str, instruction: s
     reps, states, actions = represent_demos(policy, d)
     opt = torch.optim.Adam(policy.get_optim_params(), lr=cfg.lr)
     gen = torch.Generator().manual_seed(seed)
-    source = demo_source(demos_config(cfg, "bc", max(cfg.demo_counts)), task)
+    own_source = source is None
+    if own_source:
+        source = task_source(cfg, task)
     max_steps = source.horizon
     evals = []
     for step in range(1, cfg.bc_steps + 1):
@@ -265,9 +277,10 @@ def bc_run(cfg: EC2FewShotConfig, task: str, representation: str, instruction: s
         opt.step()
         if step % cfg.eval_every == 0 or step == cfg.bc_steps:
             rate = evaluate(policy, source, cfg.eval_episodes, cfg.eval_seed + 1000 * seed, max_steps)
-            evals.append({"step": step, "success": rate, "loss": float(loss)})
+            evals.append({"step": step, "success": rate, "loss": loss.item()})
             policy.train()
-    source.close()
+    if own_source:
+        source.close()
     return {"task": task, "representation": representation, "instruction": instruction, "demos": n, "seed": seed,
             "evals": evals, "best": max(e["success"] for e in evals), "final": evals[-1]["success"],
             "wall_s": round(time.perf_counter() - t0, 1)}  # fmt: skip
@@ -325,15 +338,26 @@ def run(cfg: EC2FewShotConfig) -> dict:
     todo = [j for j in jobs if not run_path(cfg, *j).exists()]
     demos = {t: load_episodes(cfg.root / "bc" / t) for t in cfg.tasks}
     prompt_videos = {t: images_from_hwc(load_episodes(cfg.root / "pretrain" / t)[0]["frames"]) for t in cfg.tasks}
-    for job in tqdm(todo, desc="few-shot BC runs", disable=not cfg.progress):
-        task, rep, instr, n, seed = job
-        if n > len(demos[task]):
-            raise ValueError(f"{n} demos asked of {task}, whose dataset has {len(demos[task])}")
-        sentence = encoder.encode(demos[task][0]["task"])[0]
-        result = bc_run(cfg, task, rep, instr, n, seed, modules[rep], demos[task], prompt_videos[task], sentence)
-        path = run_path(cfg, *job)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(result, indent=1))
+    sources = {}
+    try:
+        for job in tqdm(todo, desc="few-shot BC runs", disable=not cfg.progress):
+            task, rep, instr, n, seed = job
+            if run_path(cfg, *job).exists():  # finished meanwhile by another call (e.g. one per task)
+                continue
+            if n > len(demos[task]):
+                raise ValueError(f"{n} demos asked of {task}, whose dataset has {len(demos[task])}")
+            sentence = encoder.encode(demos[task][0]["task"])[0]
+            if task not in sources:
+                sources[task] = task_source(cfg, task)
+            result = bc_run(cfg, task, rep, instr, n, seed, modules[rep], demos[task], prompt_videos[task], sentence,
+                            sources[task])  # fmt: skip
+            path = run_path(cfg, *job)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.with_suffix(".tmp").write_text(json.dumps(result, indent=1))
+            path.with_suffix(".tmp").replace(path)  # a run file is complete or absent
+    finally:
+        for source in sources.values():
+            source.close()
     return write_table(cfg, [json.loads(run_path(cfg, *j).read_text()) for j in jobs], time.perf_counter() - t0)
 
 
