@@ -211,3 +211,17 @@ def iter_episode_frames(root: str | Path, image_size: int | None = None):
             n = int(ep["length"])
             frames = np.stack([decoded[first + j][1] for j in range(n)])
             yield int(ep["episode_index"]), _resize(frames, image_size)
+
+
+def episode_instructions(root: str | Path) -> dict[int, str]:
+    """episode_index -> its LeRobot `task` string (the instruction a policy trained by lerobot-train sees
+    as batch["task"]), from the frames' `task_index` and `meta/tasks.parquet`."""
+    root = Path(root)
+    tasks = pq.read_table(root / "meta" / "tasks.parquet").to_pandas()
+    by_index = {int(i): str(t) for t, i in zip(tasks.index, tasks["task_index"], strict=True)}
+    cols = read_columns(root, ["episode_index", "task_index"])
+    out: dict[int, str] = {}
+    for ep, ti in zip(cols["episode_index"].tolist(), cols["task_index"].tolist(), strict=True):
+        if out.setdefault(int(ep), by_index[int(ti)]) != by_index[int(ti)]:
+            raise ValueError(f"episode {ep} of {root} has frames of two tasks")
+    return out

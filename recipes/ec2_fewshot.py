@@ -119,20 +119,20 @@ def make_demos(cfg: EC2FewShotConfig) -> None:
 
 
 def load_episodes(root: Path) -> list[dict]:
-    """Every episode of a BC demo dataset: frames (T, H, W, 3) uint8, state, action, instruction."""
-    from data_tools.dataset import iter_episode_frames
+    """Every episode of a BC demo dataset: frames (T, H, W, 3) uint8, state, action, and its instruction
+    (the LeRobot task string: "open the drawer", not the task's name)."""
+    from data_tools.dataset import episode_instructions, iter_episode_frames
     from data_tools.finalize import read_columns
-    from data_tools.schema import read_episode_records
     from ucmr_policy.constants import ACTION_KEY, STATE_KEY
 
     cols = read_columns(root, ["episode_index", "frame_index", STATE_KEY, ACTION_KEY])
-    records = {r.episode_index: r for r in read_episode_records(root)}
+    instructions = episode_instructions(root)
     out = []
     for ep, frames in iter_episode_frames(root):
         rows = np.flatnonzero(cols["episode_index"] == ep)
         rows = rows[np.argsort(cols["frame_index"][rows])]
         out.append({"frames": frames, "state": np.asarray(cols[STATE_KEY][rows], np.float32),
-                    "action": np.asarray(cols[ACTION_KEY][rows], np.float32), "task": records[ep].task})  # fmt: skip
+                    "action": np.asarray(cols[ACTION_KEY][rows], np.float32), "task": instructions[ep]})  # fmt: skip
     return out
 
 

@@ -35,6 +35,8 @@ def test_the_recipe_runs_every_stage_writes_the_table_and_skips_finished_runs(tm
         eval_episodes=1, work=str(tmp_path / "work"), results_dir=str(tmp_path / "results"), progress=False,
     )  # fmt: skip
     out = ec2_fewshot.run(cfg)
+    episodes = ec2_fewshot.load_episodes(tmp_path / "work" / "bc" / "reach-v3")
+    assert {ep["task"] for ep in episodes} == {"reach the goal position"}  # the sentence, not the task's name
     assert len(out["runs"]) == 2 * 2 * 2  # representations x instructions x demo counts
     run = out["runs"][0]
     assert [e["step"] for e in run["evals"]] == [2, 4] and run["best"] == max(e["success"] for e in run["evals"])
