@@ -9,11 +9,14 @@ The protocol (EC² appendix A.3 and C, R3M's evaluation), every step resumable:
    (`ucmr-bc-demos`); the 5- and 10-demo sets are the first 5 and 10 of those.
 2. pre-training on the pre-training videos of all tasks: EC² (the referential game, then masked
    trajectory completion prompted by the emergent message and the instruction's sentence
-   embedding in turn) and R3M (time-contrastive, language alignment, sparsity). The UCMR encoder is
-   the one given by `ucmr_encoder_path` (trained on pouring frames; no row without it).
+   embedding in turn) and R3M (time-contrastive, language alignment, sparsity). BC-Z is a BC method:
+   its pre-training is multi-task BC on the same demos, so it alone also reads their actions (its
+   FiLM ResNet, conditioned on another demo's video, with the language regression). The UCMR encoder
+   is the one given by `ucmr_encoder_path` (trained on pouring frames; no row without it).
 3. BC: per task, demo count, instruction kind (language: the instruction's sentence embedding;
    video: the first pre-training demo's video of that task), representation and seed, the few-shot
-   BC policy (`--policy.type=fewshot_bc`: frozen representation, BatchNorm + MLP [256, 256]) trains
+   BC policy (`--policy.type=fewshot_bc`: frozen representation, BatchNorm + MLP [256, 256]; BC-Z's
+   is its FiLM ResNet conditioned on the instruction's task embedding) trains
    its head for `bc_steps` on the demo frames (representations computed once: the representation is
    frozen) with Adam at `lr`, batch `batch_size`, and is evaluated every `eval_every` steps on
    `eval_episodes` rollouts from seeds no demo used; success is the env's judgement at the final
@@ -46,7 +49,7 @@ APPENDIX_TABLE = {
     (25, "language"): {"ec2": 59.8, "r3m": 56.0},
     (25, "video"): {"ec2": 63.2, "r3m": 58.7},
 }
-REPRESENTATIONS = ("ec2", "r3m", "ucmr")
+REPRESENTATIONS = ("ec2", "r3m", "bcz", "ucmr")
 INSTRUCTIONS = ("language", "video")
 
 
@@ -69,6 +72,10 @@ class EC2FewShotConfig:
     r3m_steps: int = 300
     r3m_batch_size: int = 8
     r3m_backbone: str = "resnet_small"
+    bcz_steps: int = 300  # BC-Z's gin: 50,000
+    bcz_videos_per_batch: int = 4  # demos per BC-Z step (batch_size samples in all)
+    bcz_lr: float = 2.5e-4  # BC-Z's gin
+    bcz_backbone: str = "resnet_small"  # FiLM trunk and video encoder (BC-Z: resnet18)
     ucmr_encoder_path: str | None = "outputs/encoder_cpu_v2/encoder"
     bc_steps: int = 2000  # paper 20,000 (A.3)
     batch_size: int = 32  # A.3
@@ -137,41 +144,65 @@ def load_episodes(root: Path) -> list[dict]:
 
 
 # -- 2. pre-training -----------------------------------------------------------------------------
-def pretraining_set(cfg: EC2FewShotConfig) -> tuple[list[torch.Tensor], list[str]]:
-    videos, instructions = [], []
-    for task in cfg.tasks:
-        for ep in load_episodes(cfg.root / "pretrain" / task):
-            videos.append(images_from_hwc(ep["frames"]))
-            instructions.append(ep["task"])
-    return videos, instructions
+# Where each pre-trained model is saved under `work` (found there: loaded, not trained again).
+SAVED_MODEL = {"ec2": "ec2/model", "r3m": "r3m/encoder", "bcz": "bcz/encoder"}
+PRETRAIN_TIMES = "pretrain_wall_s.json"  # {representation: seconds its pre-training took}
+
+
+def saved_model(cfg: EC2FewShotConfig, name: str) -> Path | None:
+    path = cfg.root / SAVED_MODEL[name]
+    return path if (path / "model.safetensors").exists() else None
+
+
+def pretraining_set(cfg: EC2FewShotConfig) -> list[dict]:
+    """The pre-training demos of every task, each with its video (T, 3, H, W) uint8."""
+    episodes = [ep for task in cfg.tasks for ep in load_episodes(cfg.root / "pretrain" / task)]
+    for ep in episodes:
+        ep["video"] = images_from_hwc(ep["frames"])
+    return episodes
 
 
 def pretrain_ec2(cfg: EC2FewShotConfig, videos, sentences: torch.Tensor):
     from ucmr_policy.encoders.ec2 import EC2Model
     from ucmr_policy.encoders.ec2_train import EC2TrainConfig, EC2Trainer
 
-    out = cfg.root / "ec2"
-    if (out / "model" / "model.safetensors").exists():
-        return EC2Model.load(out / "model")
+    if saved := saved_model(cfg, "ec2"):
+        return EC2Model.load(saved)
     tc = parse_config(EC2TrainConfig, [f"--config_path={cfg.ec2_config}"])
-    tc = dataclasses.replace(tc, prompt="both", output_dir=str(out), progress=cfg.progress)
+    tc = dataclasses.replace(tc, prompt="both", output_dir=str(cfg.root / "ec2"), progress=cfg.progress)
     return EC2Trainer(tc, videos, sentences).train()
 
 
 def pretrain_r3m(cfg: EC2FewShotConfig, videos, sentences: torch.Tensor):
     from ucmr_policy.encoders.r3m import R3MConfig, R3MEncoder, R3MTrainConfig, train_r3m
 
-    out = cfg.root / "r3m"
-    if (out / "encoder" / "model.safetensors").exists():
-        return R3MEncoder.from_pretrained(str(out / "encoder"))
+    if saved := saved_model(cfg, "r3m"):
+        return R3MEncoder.from_pretrained(str(saved))
     length = min(len(v) for v in videos)  # R3M's loader reads equal-length clips: the first `length` frames
     stacked = torch.stack([v[:length] for v in videos])
     batch = min(cfg.r3m_batch_size, len(videos))
     model = R3MConfig(backbone=cfg.r3m_backbone, image_size=cfg.image_size, lang_dim=sentences.shape[1],
                       num_negatives=min(3, batch - 1))  # R3M's 3 other videos, fewer in a tiny set  # fmt: skip
     tc = R3MTrainConfig(model=model, steps=cfg.r3m_steps, batch_size=batch,
-                        output_dir=str(out), save_every=max(1, cfg.r3m_steps // 5), progress=cfg.progress)  # fmt: skip
+                        output_dir=str(cfg.root / "r3m"), save_every=max(1, cfg.r3m_steps // 5),
+                        progress=cfg.progress)  # fmt: skip
     return train_r3m(tc, stacked, sentences)[0]
+
+
+def pretrain_bcz(cfg: EC2FewShotConfig, episodes: list[dict], sentences: torch.Tensor):
+    from ucmr_policy.encoders.bcz import BCZConfig, BCZEncoder, BCZTrainConfig, train_bcz
+
+    if saved := saved_model(cfg, "bcz"):
+        return BCZEncoder.from_pretrained(str(saved))
+    states = [torch.from_numpy(ep["state"]) for ep in episodes]
+    actions = [torch.from_numpy(ep["action"]) for ep in episodes]
+    model = BCZConfig(backbone=cfg.bcz_backbone, video_backbone=cfg.bcz_backbone, image_size=cfg.image_size,
+                      lang_dim=sentences.shape[1], proprio_dim=max(s.shape[1] for s in states),
+                      action_dim=max(a.shape[1] for a in actions))  # fmt: skip
+    tc = BCZTrainConfig(model=model, steps=cfg.bcz_steps, batch_size=cfg.batch_size,
+                        videos_per_batch=cfg.bcz_videos_per_batch, lr=cfg.bcz_lr, output_dir=str(cfg.root / "bcz"),
+                        save_every=max(1, cfg.bcz_steps // 5), progress=cfg.progress)  # fmt: skip
+    return train_bcz(tc, [ep["video"] for ep in episodes], states, actions, sentences)[0].encoder
 
 
 # -- 3. BC ---------------------------------------------------------------------------------------
@@ -199,16 +230,18 @@ def windows(encoded: torch.Tensor, history: int) -> torch.Tensor:
 @torch.no_grad()
 def represent_demos(policy, demos: list[dict], chunk: int = 64) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The frozen representation of every demo frame, states and actions. A frame's encoding by the
-    frozen model is the same in every run (seed, demo count, instruction), so it is computed once per
-    representation and kept with the demo (`ep["encoded"]`) for the other runs of this call."""
+    frozen model is the same in every run (seed, demo count, and the instruction unless it conditions
+    the frame encoder, as BC-Z's FiLM does), so it is computed once per representation (and prompt)
+    and kept with the demo (`ep["encoded"]`) for the other runs of this call."""
     rep, name = policy.representation, policy.config.representation
+    key = (name, rep.prompt.cpu().numpy().tobytes()) if rep.conditions_frames else name
     reps, states, actions = [], [], []
     for ep in demos:
         cache = ep.setdefault("encoded", {})
-        if name not in cache:
+        if key not in cache:
             frames = images_from_hwc(ep["frames"])
-            cache[name] = torch.cat([rep.per_frame(frames[i : i + chunk]) for i in range(0, len(frames), chunk)])
-        history = windows(cache[name], policy.config.history)
+            cache[key] = torch.cat([rep.per_frame(frames[i : i + chunk]) for i in range(0, len(frames), chunk)])
+        history = windows(cache[key], policy.config.history)
         for i in range(0, len(history), chunk):
             reps.append(rep.combine(history[i : i + chunk]))
         states.append(torch.from_numpy(ep["state"]))
@@ -307,7 +340,9 @@ def check_protocol(cfg: EC2FewShotConfig) -> None:
     path, current = cfg.root / "protocol.json", protocol(cfg)
     if path.exists():
         saved = json.loads(path.read_text())
-        differ = sorted(k for k in {*saved, *current} if saved.get(k) != current.get(k))
+        # a setting added since the directory was made held its default there
+        defaults = {k: v for k, v in dataclasses.asdict(EC2FewShotConfig()).items() if k not in saved}
+        differ = sorted(k for k in {*saved, *current} if saved.get(k, defaults.get(k)) != current.get(k))
         if differ:
             raise ValueError(f"{cfg.work} holds runs made with other settings ({', '.join(differ)}): "
                              "use another work directory or the same settings")  # fmt: skip
@@ -323,14 +358,20 @@ def run(cfg: EC2FewShotConfig) -> dict:
     t0 = time.perf_counter()
     check_protocol(cfg)
     make_demos(cfg)
-    videos, instructions = pretraining_set(cfg)
+    episodes = pretraining_set(cfg)
+    videos = [ep["video"] for ep in episodes]
     encoder = load_sentence_encoder()
-    sentences = encoder.encode(instructions)
+    sentences = encoder.encode([ep["task"] for ep in episodes])
     modules = {}
-    if "ec2" in cfg.representations:
-        modules["ec2"] = pretrain_ec2(cfg, videos, sentences).eval()
-    if "r3m" in cfg.representations:
-        modules["r3m"] = pretrain_r3m(cfg, videos, sentences).eval()
+    pretrain = {"ec2": (pretrain_ec2, videos), "r3m": (pretrain_r3m, videos), "bcz": (pretrain_bcz, episodes)}
+    for name, (fn, data) in pretrain.items():
+        if name in cfg.representations:
+            fresh, t = saved_model(cfg, name) is None, time.perf_counter()
+            modules[name] = fn(cfg, data, sentences).eval()
+            if fresh:
+                times = cfg.root / PRETRAIN_TIMES
+                done = json.loads(times.read_text()) if times.exists() else {}
+                times.write_text(json.dumps(done | {name: round(time.perf_counter() - t, 1)}))
     if "ucmr" in cfg.representations and cfg.ucmr_encoder_path and Path(cfg.ucmr_encoder_path).exists():
         modules["ucmr"] = make_encoder("ucmr", path=cfg.ucmr_encoder_path).eval()
     jobs = [(t, r, i, n, s) for t in cfg.tasks for r in modules for i in cfg.instructions
@@ -375,15 +416,22 @@ def summarize(runs: list[dict]) -> dict:
     return out
 
 
-def markdown(summary: dict, cfg: EC2FewShotConfig, wall_s: float) -> str:
+def markdown(summary: dict, cfg: EC2FewShotConfig, wall_s: float, runs_s: float, pretrain_s: dict) -> str:
     reps = [r for r in REPRESENTATIONS if any(k.endswith("|" + r) for k in summary)]
+    pretrained = [r for r in reps if r in SAVED_MODEL]
+    pretraining = ", ".join(f"{r} {round(pretrain_s[r])} s" if r in pretrain_s else f"{r} not recorded"
+                            for r in pretrained)  # fmt: skip
     lines = [f"# EC² few-shot BC ({cfg.scale} scale)", "",
              f"From `ucmr-ec2 --config_path recipes/configs/ec2_fewshot_{cfg.scale}.yaml` "
-             f"(`results/ec2_{cfg.scale}.json`), {round(wall_s)} s of this call. "
+             f"(`results/ec2_{cfg.scale}.json`). Time: the BC runs took {round(runs_s)} s together (each "
+             f"run's own time is in the JSON), pre-training {pretraining or 'none'}, this call {round(wall_s)} s. "
              "Best evaluation over checkpoints (R3M's measure), mean ± std over seeds, success %; the final "
              "policy's in brackets. Appendix Table 1 is Franka Kitchen (not available here), for orientation.", "",
              "| task | demos | instruction | " + " | ".join(reps) + " | appendix EC² / R3M (Kitchen) |",
              "|---|---|---|" + "---|" * len(reps) + "---|"]  # fmt: skip
+    if "bcz" in reps:
+        lines.insert(3, "BC-Z is pre-trained by multi-task BC on the pre-training demos: unlike EC² and R3M it "
+                        "also reads their actions (its method).")  # fmt: skip
     keys = sorted({tuple(k.split("|")[:3]) for k in summary}, key=lambda k: (k[0], int(k[1]), k[2]))
     for task, n, instr in keys:
         cells = []
@@ -398,10 +446,13 @@ def markdown(summary: dict, cfg: EC2FewShotConfig, wall_s: float) -> str:
 
 def write_table(cfg: EC2FewShotConfig, runs: list[dict], wall_s: float) -> dict:
     summary = summarize(runs)
+    times = cfg.root / PRETRAIN_TIMES
+    pretrain_s = json.loads(times.read_text()) if times.exists() else {}
     out = {
         "command": f"ucmr-ec2 --config_path recipes/configs/ec2_fewshot_{cfg.scale}.yaml",
         "config": dataclasses.asdict(cfg),
         "wall_s_this_call": wall_s,
+        "pretrain_wall_s": pretrain_s,
         "summary": summary,
         "runs": runs,
         "appendix_table": {f"{n}|{i}": v for (n, i), v in APPENDIX_TABLE.items()},
@@ -409,7 +460,7 @@ def write_table(cfg: EC2FewShotConfig, runs: list[dict], wall_s: float) -> dict:
     path = Path(cfg.results_dir) / f"ec2_{cfg.scale}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(out, indent=1) + "\n")
-    path.with_suffix(".md").write_text(markdown(summary, cfg, wall_s))
+    path.with_suffix(".md").write_text(markdown(summary, cfg, wall_s, sum(r["wall_s"] for r in runs), pretrain_s))
     return out
 
 

@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 from safetensors.torch import save_file
 from torchvision.models import resnet18
 
@@ -16,8 +17,10 @@ from ucmr_policy.encoders.bcz import (
     BCZConfig,
     BCZEncoder,
     BCZPolicy,
+    BCZTrainConfig,
     FiLMResNet,
     language_regression_loss,
+    train_bcz,
 )
 from ucmr_policy.encoders.clips import subsample_keep_ends
 
@@ -221,3 +224,93 @@ def test_config_lists_every_problem_in_one_error():
         BCZConfig(backbone="resnet50", condition_on="both", bc_loss="l1", video_frames=1, film_layers=(True,))
     for field in ("backbone", "condition_on", "bc_loss", "video_frames", "film_layers"):
         assert field in str(err.value)
+
+
+# ---------------------------------------------------------------- pre-training
+def _demos(n_per_task=2, tasks=2, length=8):
+    """Random frames whose first pixel is d in demo d, so a frame or a video names its demo; task t's
+    instruction is e_t."""
+    videos, states, actions, lang = [], [], [], []
+    g = torch.Generator().manual_seed(0)
+    for t in range(tasks):
+        for k in range(n_per_task):
+            d = t * n_per_task + k
+            videos.append(torch.randint(0, 256, (length, 3, 32, 32), generator=g, dtype=torch.uint8))
+            videos[-1][:, 0, 0, 0] = d
+            states.append(torch.full((length, 2 if t else 3), float(t)))  # narrower states are padded
+            actions.append(torch.full((length, 2), 0.5 if t else -0.5))
+            lang.append(torch.eye(8)[t])
+    return videos, states, actions, torch.stack(lang)
+
+
+def _train_cfg(tmp_path, steps, name="run"):
+    return BCZTrainConfig(model=TINY, steps=steps, batch_size=8, videos_per_batch=2, lr=1e-3,
+                          output_dir=str(tmp_path / name), save_every=2, progress=False)  # fmt: skip
+
+
+def test_pretraining_conditions_each_demo_on_another_demo_of_its_task(tmp_path, monkeypatch):
+    seen = []
+    original = BCZPolicy.loss
+
+    def spy(self, images, proprio, actions, video=None, lang=None, rng=None, generator=None, sample_task=None):
+        own = images[:, 0, 0, 0].long()  # the demo each sample comes from
+        cond = torch.stack([v[0, 0, 0, 0] for v in video]).long()[sample_task]  # the demo conditioning it
+        seen.append((own, cond, lang[sample_task].argmax(-1)))
+        return original(self, images, proprio, actions, video, lang, rng, generator, sample_task)
+
+    monkeypatch.setattr(BCZPolicy, "loss", spy)
+    train_bcz(_train_cfg(tmp_path, 6), *_demos())
+    own, cond, task = (torch.cat(x) for x in zip(*seen))
+    assert len(own) == 6 * 8
+    assert (own != cond).all()  # never its own video: that would show it the trajectory it imitates
+    assert torch.equal(own // 2, cond // 2) and torch.equal(task, own // 2)  # the same task's video and sentence
+
+
+def test_pretraining_learns_the_tasks_and_a_resumed_run_is_the_uninterrupted_one(tmp_path):
+    data = _demos()
+    policy, history = train_bcz(dataclasses.replace(_train_cfg(tmp_path, 40), save_every=20, lr=3e-3), *data)
+    assert history[-1]["bc"] < 0.25 * history[0]["bc"]
+    videos, states, actions, _ = data
+    with torch.no_grad():
+        policy.eval()
+        for d in range(4):  # conditioned on the other demo of its task, it acts as the task's demos do
+            z = policy.encoder.task_from_video(videos[d ^ 1][None])
+            pred = policy(videos[d], F.pad(states[d], (0, 3 - states[d].shape[1])), z.expand(len(videos[d]), -1))
+            assert (pred.sign() == actions[d].sign()).all()
+    train_bcz(_train_cfg(tmp_path, 2, "resumed"), *data)  # killed after step 2, then continued
+    resumed, _ = train_bcz(_train_cfg(tmp_path, 4, "resumed"), *data)
+    straight, _ = train_bcz(_train_cfg(tmp_path, 4, "straight"), *data)
+    for (name, a), b in zip(resumed.state_dict().items(), straight.state_dict().values()):
+        assert torch.equal(a, b), name
+    loaded = BCZEncoder.from_pretrained(str(tmp_path / "straight" / "encoder"))
+    assert all(torch.equal(a, b) for a, b in zip(loaded.state_dict().values(), straight.encoder.state_dict().values()))
+    with pytest.raises(ValueError, match="different lr"):
+        train_bcz(dataclasses.replace(_train_cfg(tmp_path, 6, "straight"), lr=0.1), *data)
+    other_actions = [-a for a in data[2]]
+    with pytest.raises(ValueError, match="different training data"):
+        train_bcz(_train_cfg(tmp_path, 6, "straight"), data[0], data[1], other_actions, data[3])
+
+
+def test_a_shared_task_example_conditions_its_samples_as_per_sample_copies_would():
+    """`sample_task` encodes each video once; the loss is the one with every sample's own copy."""
+    torch.manual_seed(0)
+    policy = BCZPolicy(TINY).eval()  # no embedding noise, evenly spaced video frames
+    _randomise_film(policy.encoder.trunk)
+    videos, lang = [torch.rand(8, 3, 32, 32), torch.rand(10, 3, 32, 32)], torch.randn(2, 8)
+    images, proprio, actions = torch.rand(5, 3, 32, 32), torch.randn(5, 3), torch.rand(5, 2)
+    sample_task = torch.tensor([1, 0, 1, 1, 0])
+    shared = policy.loss(images, proprio, actions, video=videos, lang=lang, sample_task=sample_task)
+    copies = policy.loss(images, proprio, actions, video=[videos[i] for i in sample_task], lang=lang[sample_task])
+    assert torch.allclose(shared["bc"], copies["bc"], atol=1e-6)
+
+
+def test_pretraining_input_problems_are_named():
+    videos, states, actions, lang = _demos()
+    with pytest.raises(ValueError, match="lang"):
+        train_bcz(BCZTrainConfig(model=TINY, steps=1), videos, states, actions, lang[:1])
+    with pytest.raises(ValueError, match=">= 6 frames"):
+        train_bcz(BCZTrainConfig(model=TINY, steps=1), [v[:3] for v in videos], states, actions, lang)
+    with pytest.raises(ValueError, match="states of width 5 exceed the model's 3"):
+        train_bcz(BCZTrainConfig(model=TINY, steps=1), videos, [torch.zeros(8, 5)] * 4, actions, lang)
+    with pytest.raises(ValueError, match="videos_per_batch 9 exceeds batch_size 8.*lr must be > 0"):
+        BCZTrainConfig(model=TINY, batch_size=8, videos_per_batch=9, lr=0)

@@ -3,6 +3,7 @@
 import dataclasses
 import json
 
+import numpy as np
 import pytest
 
 pytest.importorskip("metaworld", reason="MetaWorld is installed by the Makefile (pip --no-deps)")
@@ -29,19 +30,22 @@ completion: {steps: 2, batch_size: 2, checkpoint_every: 2}
 def test_the_recipe_runs_every_stage_writes_the_table_and_skips_finished_runs(tmp_path, monkeypatch):
     (tmp_path / "ec2.yaml").write_text(TINY_EC2)
     cfg = ec2_fewshot.EC2FewShotConfig(
-        tasks=["reach-v3"], demo_counts=[1, 2], instructions=["language", "video"], representations=["ec2", "r3m"],
-        seeds=1, pretrain_demos=2, horizon=55, image_size=32, ec2_config=str(tmp_path / "ec2.yaml"),
-        r3m_steps=1, r3m_batch_size=2, ucmr_encoder_path=None, bc_steps=4, batch_size=4, eval_every=2,
+        tasks=["reach-v3"], demo_counts=[1, 2], instructions=["language", "video"],
+        representations=["ec2", "r3m", "bcz"], seeds=1, pretrain_demos=2, horizon=55, image_size=32,
+        ec2_config=str(tmp_path / "ec2.yaml"), r3m_steps=1, r3m_batch_size=2, bcz_steps=1, bcz_videos_per_batch=2,
+        ucmr_encoder_path=None, bc_steps=4, batch_size=4, eval_every=2,
         eval_episodes=1, work=str(tmp_path / "work"), results_dir=str(tmp_path / "results"), progress=False,
     )  # fmt: skip
     out = ec2_fewshot.run(cfg)
     episodes = ec2_fewshot.load_episodes(tmp_path / "work" / "bc" / "reach-v3")
     assert {ep["task"] for ep in episodes} == {"reach the goal position"}  # the sentence, not the task's name
-    assert len(out["runs"]) == 2 * 2 * 2  # representations x instructions x demo counts
+    assert len(out["runs"]) == 3 * 2 * 2  # representations x instructions x demo counts
+    assert set(out["pretrain_wall_s"]) == {"ec2", "r3m", "bcz"}
     run = out["runs"][0]
     assert [e["step"] for e in run["evals"]] == [2, 4] and run["best"] == max(e["success"] for e in run["evals"])
     table = (tmp_path / "results" / "ec2_cpu.md").read_text()
     assert "| reach-v3 | 2 | video |" in table and "48.4 / 41.8" not in table  # no appendix row for 1 or 2 demos
+    assert "| ec2 | r3m | bcz |" in table and "BC-Z is pre-trained by multi-task BC" in table
     assert json.loads((tmp_path / "results" / "ec2_cpu.json").read_text())["summary"] == json.loads(
         json.dumps(out["summary"])
     )
@@ -66,3 +70,39 @@ def test_demo_windows_are_what_select_action_sees():
 
     w = ec2_fewshot.windows(torch.arange(5.0)[:, None], 3)[:, :, 0]
     assert w.tolist() == [[0, 0, 0], [0, 0, 1], [0, 1, 2], [1, 2, 3], [2, 3, 4]]
+
+
+def test_a_setting_added_since_a_work_directory_was_made_counts_as_its_default_there(tmp_path):
+    cfg = ec2_fewshot.EC2FewShotConfig(work=str(tmp_path / "work"))
+    ec2_fewshot.check_protocol(cfg)
+    path = tmp_path / "work" / "protocol.json"
+    saved = json.loads(path.read_text())
+    del saved["bcz_steps"]  # a directory made before BC-Z joined the grid
+    path.write_text(json.dumps(saved))
+    ec2_fewshot.check_protocol(cfg)  # the default: the same protocol
+    with pytest.raises(ValueError, match=r"other settings \(bcz_steps\)"):
+        ec2_fewshot.check_protocol(dataclasses.replace(cfg, bcz_steps=cfg.bcz_steps + 1))
+
+
+def test_demo_encodings_are_reused_across_runs_unless_the_instruction_conditions_the_frames():
+    """BC-Z's FiLM makes a frame's encoding depend on the instruction: its cache is per prompt."""
+    import torch
+
+    from ucmr_policy.encoders.bcz import BCZConfig, BCZEncoder
+    from ucmr_policy.encoders.r3m import R3MConfig, R3MEncoder
+
+    torch.manual_seed(0)
+    demos = [{"frames": np.random.default_rng(0).integers(0, 256, (5, 16, 16, 3), dtype=np.uint8),
+              "state": np.zeros((5, 4), np.float32), "action": np.zeros((5, 4), np.float32)}]  # fmt: skip
+    encoder = BCZEncoder(BCZConfig(backbone="resnet_small", video_backbone="resnet_small", image_size=16, task_dim=8))
+    for gen in encoder.trunk.film.values():  # a trained-like trunk: a fresh one's FiLM is zero
+        gen.weight.data.normal_(0, 0.5)
+    bcz = ec2_fewshot.make_policy("bcz", encoder, "language", 4, 4, 16).eval()
+    bcz.set_instruction(sentence=torch.randn(384))
+    first = ec2_fewshot.represent_demos(bcz, demos)[0]
+    bcz.set_instruction(sentence=torch.randn(384))
+    assert not torch.allclose(first, ec2_fewshot.represent_demos(bcz, demos)[0], atol=1e-4)
+    r3m = ec2_fewshot.make_policy("r3m", R3MEncoder(R3MConfig(backbone="resnet_small", image_size=16)), "language",
+                                  4, 4, 16).eval()  # fmt: skip
+    ec2_fewshot.represent_demos(r3m, demos)
+    assert len(demos[0]["encoded"]) == 3  # two BC-Z prompts, one R3M entry for every instruction

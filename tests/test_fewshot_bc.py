@@ -16,6 +16,8 @@ EC2 = EC2Config(
     layers=1, heads=2, width=32, dropout=0.0, kept_frames=3, history=4, language_dim=12,
 )  # fmt: skip
 R3M = {"backbone": "resnet_small", "image_size": 16, "lang_dim": 12}
+BCZ = {"backbone": "resnet_small", "video_backbone": "resnet_small", "image_size": 16, "task_dim": 8,
+       "lang_dim": 12, "video_frames": 4, "video_hidden": 8, "proprio_dim": 4, "action_dim": 4}  # fmt: skip
 
 
 def policy(representation="ec2", prompt_kind="language", **kw) -> FewShotBCPolicy:
@@ -23,7 +25,7 @@ def policy(representation="ec2", prompt_kind="language", **kw) -> FewShotBCPolic
     if representation == "ec2":
         rep_cfg, history = dataclasses.asdict(EC2), EC2.history
     else:
-        rep_cfg, history = R3M, 1
+        rep_cfg, history = {"bcz": BCZ}.get(representation, R3M), 1
     cfg = FewShotBCConfig(representation=representation, representation_config=rep_cfg, prompt_kind=prompt_kind,
                           language_dim=12, history=history, device="cpu", **kw)  # fmt: skip
     cfg.default_features((3, 16, 16), state_dim=4, action_dim=4)
@@ -97,6 +99,33 @@ def test_the_instruction_prompts_the_ec2_representation():
     assert video.representation.prompt.sum(-1).tolist() == [1.0] * EC2.max_tokens  # one-hot message tokens
 
 
+def _film_on(p: FewShotBCPolicy) -> None:
+    """A trained-like BC-Z trunk: a fresh one's FiLM generators are zero (the plain ResNet)."""
+    g = torch.Generator().manual_seed(1)
+    for gen in p.representation.encoder.trunk.film.values():
+        gen.weight.data = 0.5 * torch.randn(gen.weight.shape, generator=g)
+
+
+def test_the_instruction_conditions_bczs_frame_features_through_its_task_embedding():
+    p = policy("bcz").eval()
+    _film_on(p)
+    frames = torch.rand(3, 3, 16, 16)
+    sentence = torch.randn(12)
+    p.set_instruction(sentence=sentence)
+    encoder = p.representation.encoder
+    assert torch.allclose(p.representation.prompt, encoder.task_from_language(sentence[None])[0])
+    first = p.representation.per_frame(frames)
+    assert torch.allclose(first, encoder(frames, encoder.task_from_language(sentence[None]).expand(3, -1)))
+    p.set_instruction(sentence=torch.randn(12))
+    assert not torch.allclose(first, p.representation.per_frame(frames), atol=1e-4)
+    assert p.representation.conditions_frames and not policy("r3m").representation.conditions_frames
+    video = policy("bcz", prompt_kind="video").eval()
+    demo = torch.rand(10, 3, 16, 16)
+    video.set_instruction(video=demo)
+    expected = video.representation.encoder.task_from_video(demo[None])[0]
+    assert torch.allclose(video.representation.prompt, expected)
+
+
 def test_select_action_keeps_the_history_and_reset_clears_it():
     p = policy("ec2").eval()
     p.set_instruction(sentence=torch.randn(12))
@@ -113,9 +142,11 @@ def test_select_action_keeps_the_history_and_reset_clears_it():
     assert torch.allclose(first, p.act(p.represent(frames[0][:, None].expand(-1, EC2.history, -1, -1, -1)), state))
 
 
-@pytest.mark.parametrize("representation,prompt_kind", [("ec2", "video"), ("r3m", "language")])
+@pytest.mark.parametrize("representation,prompt_kind", [("ec2", "video"), ("r3m", "language"), ("bcz", "video")])
 def test_save_then_load_gives_identical_actions(tmp_path, representation, prompt_kind):
     p = policy(representation, prompt_kind).eval()
+    if representation == "bcz":
+        _film_on(p)
     if prompt_kind == "video":
         p.set_instruction(video=torch.rand(EC2.video_frames, 3, 16, 16))
     else:
@@ -142,7 +173,7 @@ def test_a_trained_ec2_model_loads_into_the_policy_and_bad_input_is_named():
         FewShotBCConfig(representation="clip", history=3)
 
 
-@pytest.mark.parametrize("representation", ["ec2", "r3m"])
+@pytest.mark.parametrize("representation", ["ec2", "r3m", "bcz"])
 def test_per_frame_encodings_combined_are_the_representation_of_the_frames(representation):
     """What lets rollouts and demos encode each frame once: combine(per_frame) == forward."""
     p = policy(representation).eval()

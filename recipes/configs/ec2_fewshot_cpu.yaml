@@ -1,11 +1,11 @@
-# Few-shot BC through EC2, R3M and UCMR at CPU scale: two MetaWorld tasks and pouring water,
+# Few-shot BC through EC2, R3M, BC-Z and UCMR at CPU scale: two MetaWorld tasks and pouring water,
 # 64 px frames, 150-step MetaWorld episodes (paper 500), 2,000 BC steps (paper 20,000), 10
 # evaluation rollouts per checkpoint (R3M: 50).
 scale: cpu
 tasks: [drawer-open-v3, button-press-topdown-v3, water]
 demo_counts: [5, 10, 25]
 instructions: [language, video]
-representations: [ec2, r3m, ucmr]
+representations: [ec2, r3m, bcz, ucmr]
 seeds: 5
 pretrain_demos: 10
 horizon: 150
@@ -14,6 +14,10 @@ ec2_config: recipes/configs/ec2_cpu.yaml
 r3m_steps: 300
 r3m_batch_size: 8
 r3m_backbone: resnet_small
+bcz_steps: 300               # BC-Z's gin: 50,000
+bcz_videos_per_batch: 4
+bcz_lr: 0.00025
+bcz_backbone: resnet_small
 ucmr_encoder_path: outputs/encoder_cpu_v2/encoder
 bc_steps: 2000
 batch_size: 32

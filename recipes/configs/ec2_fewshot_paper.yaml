@@ -4,7 +4,7 @@ scale: paper
 tasks: [drawer-open-v3, button-press-topdown-v3, hammer-v3, assembly-v3, bin-picking-v3, water]
 demo_counts: [5, 10, 25]
 instructions: [language, video]
-representations: [ec2, r3m, ucmr]
+representations: [ec2, r3m, bcz, ucmr]
 seeds: 5
 pretrain_demos: 100
 horizon: 500
@@ -13,6 +13,10 @@ ec2_config: recipes/configs/ec2_paper.yaml
 r3m_steps: 100000
 r3m_batch_size: 16
 r3m_backbone: resnet50
+bcz_steps: 50000
+bcz_videos_per_batch: 4
+bcz_lr: 0.00025
+bcz_backbone: resnet18
 ucmr_encoder_path: outputs/encoder_paper/encoder
 bc_steps: 20000
 batch_size: 32

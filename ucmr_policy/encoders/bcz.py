@@ -25,21 +25,27 @@ Our choices where the papers do not say (or where the open BC-Z code has no coun
 * one action per step from a plain MLP, not BC-Z's 10 waypoints over per-component heads; the BC loss
   is Huber (BC-Z's; "mse" is R3M's and EC²'s) averaged over action dims;
 * the 20-frame subsample: 0 and T-1 plus n-2 distinct interior frames drawn at random (training),
-  or evenly spaced (no rng, evaluation).
+  or evenly spaced (no rng, evaluation);
+* `train_bcz` (multi-task pre-training): a step draws `videos_per_batch` demos and conditions each
+  one's samples on the video of another demo of the same task; no image augmentation.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 from huggingface_hub import PyTorchModelHubMixin
 from torch import nn
+from tqdm.auto import tqdm
 
 from ucmr_policy.encoders.backbones import build_trunk, load_local_state_dict, weights_from_checkpoint
 from ucmr_policy.encoders.base import ImageEncoder
+from ucmr_policy.encoders.checkpoint import CheckpointManager, tensor_fingerprint
 from ucmr_policy.encoders.clips import subsample_keep_ends
 from ucmr_policy.encoders.factory import register_encoder
 from ucmr_policy.encoders.pretrained import load_pretrained, saved_or_new
@@ -249,8 +255,13 @@ class BCZEncoder(ImageEncoder, PyTorchModelHubMixin, library_name="ucmr_policy",
             raise ValueError(f"expected sentence embeddings (B, {self.config.lang_dim}), got {tuple(lang.shape)}")
         return F.normalize(self.language_projection(lang.to(self._mean.device).float()), dim=-1)
 
-    def task_from_video(self, video: torch.Tensor, rng: np.random.Generator | None = None) -> torch.Tensor:
-        """Demo videos (B, T, 3, H, W), uint8 or float [0, 1], T >= video_frames -> unit task embeddings."""
+    def task_from_video(
+        self, video: torch.Tensor | list[torch.Tensor], rng: np.random.Generator | None = None
+    ) -> torch.Tensor:
+        """Demo videos (B, T, 3, H, W), uint8 or float [0, 1], T >= video_frames, or a list of B
+        (T_b, 3, H, W) videos of different lengths -> unit task embeddings (B, task_dim)."""
+        if isinstance(video, (list, tuple)):
+            return torch.cat([self.task_from_video(v[None], rng) for v in video])
         if video.ndim != 5 or video.shape[2] != 3:
             raise ValueError(f"expected demo videos (B, T, 3, H, W), got shape {tuple(video.shape)}")
         n = self.config.video_frames
@@ -301,18 +312,24 @@ class BCZPolicy(nn.Module, PyTorchModelHubMixin, library_name="ucmr_policy", tag
         lang: torch.Tensor | None = None,
         rng: np.random.Generator | None = None,
         generator: torch.Generator | None = None,
+        sample_task: torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor]:
         """BC on (image, proprio, action) samples, each with its task's demo video and/or sentence embedding.
 
-        The policy is conditioned on the `condition_on` embedding (plus noise in training mode); the
-        language regression is added when both are given. `rng` draws the video subsample, `generator`
-        the embedding noise. Returns {"loss", "bc", "lang_regression"}."""
+        `video` (K, T, 3, H, W) or a list of K videos and `lang` (K, lang_dim) hold K task examples;
+        `sample_task` (B,) says which one conditions each sample (default: example b conditions sample
+        b, K = B), so a video shared by many samples is encoded once. The policy is conditioned on the
+        `condition_on` embedding (plus noise in training mode); the language regression over the K
+        examples is added when both are given. `rng` draws the video subsample, `generator` the
+        embedding noise. Returns {"loss", "bc", "lang_regression"}."""
         cfg = self.config
         z_video = None if video is None else self.encoder.task_from_video(video, rng)
         z_lang = None if lang is None else self.encoder.task_from_language(lang)
         task = z_video if cfg.condition_on == "video" else z_lang
         if task is None:
             raise ValueError(f"condition_on={cfg.condition_on!r} needs the {cfg.condition_on} of each sample")
+        if sample_task is not None:
+            task = task[sample_task.to(task.device)]
         if self.training and cfg.task_noise_std > 0:
             noise = torch.randn(task.shape, generator=generator).to(task.device)
             task = task + cfg.task_noise_std * noise
@@ -336,3 +353,117 @@ class BCZPolicy(nn.Module, PyTorchModelHubMixin, library_name="ucmr_policy", tag
 def make_bcz_encoder(path: str | None = None, **config_kwargs) -> BCZEncoder:
     """A saved BC-Z encoder (local dir / Hub id), or a fresh one from BCZConfig fields."""
     return saved_or_new(BCZEncoder.from_pretrained, lambda **kw: BCZEncoder(BCZConfig(**kw)), path, config_kwargs)
+
+
+# ---------------------------------------------------------------------------------- pre-training
+@dataclass
+class BCZTrainConfig:
+    model: BCZConfig = field(default_factory=BCZConfig)
+    steps: int = 50_000  # BC-Z's gin configs
+    batch_size: int = 32  # BC-Z's gin configs
+    videos_per_batch: int = 4  # demos per step; each gives batch_size / videos_per_batch samples (ours)
+    lr: float = 2.5e-4  # BC-Z's gin configs (Adam)
+    seed: int = 0
+    output_dir: str = "outputs/bcz"
+    save_every: int = 1000  # steps between checkpoints (and history rows)
+    resume: bool = True  # continue from output_dir/checkpoints/last if it exists
+    progress: bool = True
+
+    def __post_init__(self):
+        problems = []
+        for name in ("steps", "batch_size", "videos_per_batch", "save_every"):
+            if getattr(self, name) < 1:
+                problems.append(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.videos_per_batch > self.batch_size:
+            problems.append(f"videos_per_batch {self.videos_per_batch} exceeds batch_size {self.batch_size}")
+        if self.lr <= 0:
+            problems.append(f"lr must be > 0, got {self.lr}")
+        if problems:
+            raise ValueError("invalid BC-Z training config: " + "; ".join(problems))
+
+
+BCZ_RESUME_KEYS = ("model", "batch_size", "videos_per_batch", "lr", "seed")
+
+
+def _padded(x: torch.Tensor, width: int, what: str) -> torch.Tensor:
+    if x.shape[1] > width:
+        raise ValueError(f"{what} of width {x.shape[1]} exceed the model's {width}")
+    return F.pad(x.float(), (0, width - x.shape[1]))
+
+
+def train_bcz(
+    cfg: BCZTrainConfig,
+    videos: list[torch.Tensor],
+    states: list[torch.Tensor],
+    actions: list[torch.Tensor],
+    lang: torch.Tensor,
+    device: str | torch.device = "cpu",
+) -> tuple[BCZPolicy, list[dict]]:
+    """Multi-task BC-Z on demos: videos (T_i, 3, H, W) uint8 with their states (T_i, P_i) and actions
+    (T_i, A_i), and each demo's instruction embedding `lang` (N, lang_dim); demos with equal
+    instructions are one task. Resumable; writes `output_dir/policy` and `output_dir/encoder`.
+
+    Step s (its own seeds, so a resumed run repeats the uninterrupted one) draws `videos_per_batch`
+    demos and from each `batch_size / videos_per_batch` random frames with their state and action.
+    Each demo's samples are conditioned on the video of *another* demo of its task (its own video
+    would show the policy the rest of the very trajectory it imitates), and that video's embedding
+    regresses onto the task's sentence (BC-Z's language regression). States and actions narrower than
+    `proprio_dim` / `action_dim` are zero-padded: one model across tasks whose state sizes differ.
+    Returns (policy, history rows of mean losses)."""
+    n, m = len(videos), cfg.model
+    if not n or not len(states) == len(actions) == n or lang.shape != (n, m.lang_dim):
+        raise ValueError(f"need N videos, states, actions and lang (N, {m.lang_dim}); got {len(videos)}, "
+                         f"{len(states)}, {len(actions)}, {tuple(lang.shape)}")  # fmt: skip
+    for v, st, a in zip(videos, states, actions, strict=True):
+        if v.ndim != 4 or len(v) < m.video_frames or not len(st) == len(a) == len(v):
+            raise ValueError(f"a demo needs >= {m.video_frames} frames (T, 3, H, W) and one state and action "
+                             f"per frame; got video {tuple(v.shape)}, states {len(st)}, actions {len(a)}")  # fmt: skip
+    states = [_padded(x, m.proprio_dim, "states") for x in states]
+    actions = [_padded(x, m.action_dim, "actions") for x in actions]
+    _, task_of = torch.unique(lang, dim=0, return_inverse=True)
+    out, ckpt = Path(cfg.output_dir), CheckpointManager(cfg.output_dir)
+    fingerprint = tensor_fingerprint(*videos, *states, *actions, lang)
+    torch.manual_seed(cfg.seed)
+    policy = BCZPolicy(m).to(device)
+    optimizer = torch.optim.Adam([p for p in policy.parameters() if p.requires_grad], lr=cfg.lr)
+    start, history = 0, []
+    resumed = ckpt.resume_point(dataclasses.asdict(cfg), BCZ_RESUME_KEYS, fingerprint, cfg.resume)
+    if resumed is not None:
+        found, state = resumed
+        ckpt.load_model(found, policy)
+        ckpt.load_optimizer(found, optimizer)
+        start, history = state["step"], state["history"]
+    policy.train()
+    window: list[dict[str, float]] = []
+    k = min(cfg.videos_per_batch, n)
+    per_demo = [cfg.batch_size // k + (i < cfg.batch_size % k) for i in range(k)]
+    for step in tqdm(range(start, cfg.steps), desc="bc-z", initial=start, total=cfg.steps, disable=not cfg.progress):
+        gen = torch.Generator().manual_seed(cfg.seed * 1_000_003 + step)
+        rng = np.random.default_rng([cfg.seed, step])
+        demos = torch.randperm(n, generator=gen)[:k].tolist()
+        images, proprio, target, conditions = [], [], [], []
+        for d, count in zip(demos, per_demo):
+            rows = torch.randint(0, len(videos[d]), (count,), generator=gen)
+            images.append(videos[d][rows])
+            proprio.append(states[d][rows])
+            target.append(actions[d][rows])
+            others = torch.nonzero((task_of == task_of[d]) & (torch.arange(n) != d)).flatten()
+            pick = torch.randint(0, len(others), (1,), generator=gen) if len(others) else None
+            conditions.append(d if pick is None else int(others[pick]))
+        parts = policy.loss(
+            torch.cat(images).to(device), torch.cat(proprio).to(device), torch.cat(target).to(device),
+            video=[videos[c].to(device) for c in conditions], lang=lang[conditions].to(device), rng=rng,
+            generator=gen, sample_task=torch.repeat_interleave(torch.arange(k), torch.tensor(per_demo)),
+        )  # fmt: skip
+        optimizer.zero_grad(set_to_none=True)
+        parts["loss"].backward()
+        optimizer.step()
+        window.append({key: float(v.detach()) for key, v in parts.items()})
+        if (step + 1) % cfg.save_every == 0 or step + 1 == cfg.steps:
+            history.append({"step": step + 1} | {key: sum(r[key] for r in window) / len(window) for key in window[0]})
+            window = []
+            state = {"step": step + 1, "config": dataclasses.asdict(cfg), "data_fingerprint": fingerprint}
+            ckpt.save(policy, optimizer, state | {"history": history})
+    policy.save_pretrained(out / "policy")
+    policy.encoder.save_pretrained(out / "encoder")
+    return policy, history

@@ -10,6 +10,7 @@ leaves a complete checkpoint behind.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import shutil
 from pathlib import Path
@@ -42,6 +43,16 @@ def optimizer_state_from_safetensors(path: Path) -> dict:
         pid, key = name.split(".", 1)
         state.setdefault(int(pid), {})[key] = value
     return {"state": state, "param_groups": json.loads(meta["param_groups"])}
+
+
+def tensor_fingerprint(*tensors: torch.Tensor | None) -> str:
+    """A hash of the shapes and bytes of the training tensors (None skipped): what `resume_point` compares."""
+    h = hashlib.sha1()
+    for t in tensors:
+        if t is not None:
+            h.update(str(tuple(t.shape)).encode())
+            h.update(t.detach().cpu().contiguous().view(-1).view(torch.uint8).numpy().tobytes())
+    return h.hexdigest()
 
 
 class CheckpointManager:
@@ -88,3 +99,23 @@ class CheckpointManager:
     @staticmethod
     def load_optimizer(ckpt: Path, optimizer: torch.optim.Optimizer) -> None:
         optimizer.load_state_dict(optimizer_state_from_safetensors(ckpt / "optimizer.safetensors"))
+
+    def resume_point(
+        self, config: dict, keys: tuple[str, ...], fingerprint: str, resume: bool
+    ) -> tuple[Path, dict] | None:
+        """(checkpoint, its state) to continue a run with `config` on data `fingerprint`, or None if there
+        is none; one error if resuming is off or the checkpoint was made with other `keys` or data."""
+        found = self.find()
+        if found is None:
+            return None
+        if not resume:
+            where = self.root.parent
+            raise ValueError(f"{where} already has a checkpoint ({found}); pass resume=True or another output_dir")
+        state = self.load_state(found)
+        now = json.loads(json.dumps(config, default=str))
+        different = [k for k in keys if state["config"].get(k) != now.get(k)]
+        if state.get("data_fingerprint") != fingerprint:
+            different.append("training data")
+        if different:
+            raise ValueError(f"checkpoint in {self.root.parent} was made with a different {', '.join(different)}")
+        return found, state

@@ -37,8 +37,6 @@ trunk through `pretrained_path`. Inputs go through `ImageEncoder.forward` like e
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 import logging
 import math
 from dataclasses import dataclass, field
@@ -52,7 +50,7 @@ from tqdm.auto import tqdm
 
 from ucmr_policy.encoders.backbones import build_trunk, load_local_state_dict, weights_from_checkpoint
 from ucmr_policy.encoders.base import ImageEncoder
-from ucmr_policy.encoders.checkpoint import CheckpointManager
+from ucmr_policy.encoders.checkpoint import CheckpointManager, tensor_fingerprint
 from ucmr_policy.encoders.factory import register_encoder
 from ucmr_policy.encoders.pretrained import load_pretrained, saved_or_new
 
@@ -380,14 +378,6 @@ class R3MTrainConfig:
             raise ValueError("invalid R3M training config: " + "; ".join(problems))
 
 
-def _fingerprint(videos: torch.Tensor, lang: torch.Tensor | None) -> str:
-    h = hashlib.sha1(str(tuple(videos.shape)).encode())
-    for t in (videos, lang):
-        if t is not None:
-            h.update(t.detach().cpu().contiguous().view(-1).view(torch.uint8).numpy().tobytes())
-    return h.hexdigest()
-
-
 def train_r3m(
     cfg: R3MTrainConfig, videos: torch.Tensor, lang: torch.Tensor | None = None, device: str | torch.device = "cpu"
 ) -> tuple[R3MEncoder, list[dict]]:
@@ -401,22 +391,14 @@ def train_r3m(
     if lang is not None and lang.shape != (len(videos), cfg.model.lang_dim):
         raise ValueError(f"lang must be ({len(videos)}, {cfg.model.lang_dim}), got {tuple(lang.shape)}")
     sample_frame_indices(1, videos.shape[1])  # too-short videos fail here, before any training
-    out, ckpt, fingerprint = Path(cfg.output_dir), CheckpointManager(cfg.output_dir), _fingerprint(videos, lang)
+    out, ckpt, fingerprint = Path(cfg.output_dir), CheckpointManager(cfg.output_dir), tensor_fingerprint(videos, lang)
     torch.manual_seed(cfg.seed)
     model = R3MEncoder(cfg.model).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     start, history = 0, []
-    found = ckpt.find()
-    if found is not None:
-        if not cfg.resume:
-            raise ValueError(f"{out} already has a checkpoint ({found}); pass resume=True or another output_dir")
-        state = ckpt.load_state(found)
-        now = json.loads(json.dumps(dataclasses.asdict(cfg), default=str))
-        different = [k for k in RESUME_KEYS if state["config"].get(k) != now.get(k)]
-        if state.get("data_fingerprint") != fingerprint:
-            different.append("training data")
-        if different:
-            raise ValueError(f"checkpoint in {out} was made with a different {', '.join(different)}")
+    resumed = ckpt.resume_point(dataclasses.asdict(cfg), RESUME_KEYS, fingerprint, cfg.resume)
+    if resumed is not None:
+        found, state = resumed
         ckpt.load_model(found, model)
         ckpt.load_optimizer(found, optimizer)
         start, history = state["step"], state["history"]

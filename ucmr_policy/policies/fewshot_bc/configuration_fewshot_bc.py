@@ -18,8 +18,9 @@ from ucmr_policy.constants import ACTION_KEY, IMAGE_KEY, STATE_KEY
 
 # "ec2": the EC² language model's embodied representation of the current and past frames, prompted
 # by the instruction; the others: a frozen image encoder's features of the current frame (by its
-# `make_encoder` name), beside a one-layer instruction representation.
-REPRESENTATIONS = ("ec2", "r3m", "ucmr", "resnet50", "simple_cnn")
+# `make_encoder` name), beside a one-layer instruction representation; "bcz": BC-Z's FiLM ResNet
+# conditioned on the instruction's task embedding.
+REPRESENTATIONS = ("ec2", "bcz", "r3m", "ucmr", "resnet50", "simple_cnn")
 PROMPT_KINDS = ("language", "video")
 
 

@@ -7,6 +7,9 @@ Representations:
   ec2     the EC² language model's embodied representation m_t of the current and past frames,
           prompted by the instruction: the sentence's embedding, or the speaker's message of a
           demonstration video (`set_instruction`);
+  bcz     BC-Z's FiLM ResNet, pre-trained by multi-task BC, on the current frame, FiLM-conditioned
+          on the instruction's task embedding (the sentence through its language projection, or a
+          demonstration video through its video encoder): BC-Z's features through the same head;
   others  a frozen image encoder's features of the current frame (R3M, UCMR, ...), beside a
           one-layer representation of the instruction (the sentence's embedding, or the mean
           features of a demonstration video), as the appendix does for R3M (D.2).
@@ -58,10 +61,15 @@ class Representation(nn.Module):
     (the instruction is a sentence, else a video), the `prompt` buffer and `video_prompt`."""
 
     language: bool
+    conditions_frames = False  # True: per_frame depends on the instruction (BC-Z's FiLM)
 
     @torch.no_grad()
     def set_instruction(self, sentence: torch.Tensor | None = None, video: torch.Tensor | None = None) -> None:
-        self.prompt.copy_(sentence.reshape(self.prompt.shape) if self.language else self.video_prompt(video))
+        self.prompt.copy_(self.language_prompt(sentence) if self.language else self.video_prompt(video))
+
+    def language_prompt(self, sentence: torch.Tensor) -> torch.Tensor:
+        """A sentence embedding as the saved prompt (itself, unless the representation maps it)."""
+        return sentence.reshape(self.prompt.shape)
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
         """(B, T, 3, H, W) -> (B, dim)."""
@@ -137,6 +145,40 @@ class FrameRepresentation(Representation):
         return torch.cat([current, self.instruction(self.prompt).expand(len(current), -1)], dim=-1)
 
 
+class BCZRepresentation(Representation):
+    """(B, 1, 3, H, W) -> BC-Z's FiLM-ResNet features of the current frame (B, feature_dim), conditioned
+    on the saved task embedding of the instruction."""
+
+    conditions_frames = True
+
+    def __init__(self, config: FewShotBCConfig):
+        super().__init__()
+        self.encoder = make_encoder("bcz", **config.representation_config)
+        self.language = config.prompt_kind == "language"
+        self.register_buffer("prompt", torch.zeros(self.encoder.config.task_dim))
+        self.dim = self.encoder.feature_dim
+
+    @property
+    def frozen(self) -> nn.Module:
+        return self.encoder
+
+    def language_prompt(self, sentence: torch.Tensor) -> torch.Tensor:
+        return self.encoder.task_from_language(sentence.reshape(1, -1).to(self.prompt.device))[0]
+
+    def video_prompt(self, video: torch.Tensor) -> torch.Tensor:
+        """The video encoder's task embedding of a demo video (video_frames frames, ends kept, evenly spaced)."""
+        return self.encoder.task_from_video(video[None].to(self.prompt.device))[0]
+
+    def per_frame(self, frames: torch.Tensor) -> torch.Tensor:
+        return self.encoder(frames, self.prompt.expand(len(frames), -1))
+
+    def combine(self, features: torch.Tensor) -> torch.Tensor:
+        return features[:, -1]
+
+
+REPRESENTATION_CLASSES = {"ec2": EC2Representation, "bcz": BCZRepresentation}  # the rest: FrameRepresentation
+
+
 def _read_representation(config: FewShotBCConfig) -> nn.Module | None:
     """The trained model at `representation_path`, its architecture written into the config."""
     if config.representation_path is None:
@@ -160,8 +202,7 @@ class FewShotBCPolicy(PreTrainedPolicy):
         config.validate_features()
         self.config = config
         trained = _read_representation(config) if not config.representation_config else None
-        ec2 = config.representation == "ec2"
-        self.representation = EC2Representation(config) if ec2 else FrameRepresentation(config)
+        self.representation = REPRESENTATION_CLASSES.get(config.representation, FrameRepresentation)(config)
         self._frozen.requires_grad_(False)
         state_dim = config.input_features[config.state_key].shape[0]
         action_dim = config.output_features[ACTION_KEY].shape[0]
@@ -176,7 +217,7 @@ class FewShotBCPolicy(PreTrainedPolicy):
 
     @property
     def _frozen(self) -> nn.Module:
-        """The frozen part: the EC² model, or the image encoder (the instruction layer trains)."""
+        """The frozen part: the EC² model, BC-Z's encoder, or the image encoder (the instruction layer trains)."""
         return self.representation.frozen
 
     def train(self, mode: bool = True):
@@ -187,7 +228,7 @@ class FewShotBCPolicy(PreTrainedPolicy):
     def set_instruction(self, sentence: torch.Tensor | None = None, video: torch.Tensor | None = None) -> None:
         """The task's instruction: a (language_dim,) sentence embedding, or a (T, 3, H, W) demo video."""
         if self.config.prompt_kind == "language":
-            width = self.representation.prompt.numel()
+            width = self.config.language_dim
             if sentence is None or sentence.numel() != width:
                 raise ValueError(f"a language instruction is a ({width},) sentence embedding")
         elif video is None or video.ndim != 4:
