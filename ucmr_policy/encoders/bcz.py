@@ -32,7 +32,6 @@ Our choices where the papers do not say (or where the open BC-Z code has no coun
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,11 +40,10 @@ import torch
 import torch.nn.functional as F
 from huggingface_hub import PyTorchModelHubMixin
 from torch import nn
-from tqdm.auto import tqdm
 
 from ucmr_policy.encoders.backbones import build_trunk, load_local_state_dict, weights_from_checkpoint
 from ucmr_policy.encoders.base import ImageEncoder
-from ucmr_policy.encoders.checkpoint import CheckpointManager, tensor_fingerprint
+from ucmr_policy.encoders.checkpoint import tensor_fingerprint, train_resumable
 from ucmr_policy.encoders.clips import subsample_keep_ends
 from ucmr_policy.encoders.factory import register_encoder
 from ucmr_policy.encoders.pretrained import load_pretrained, saved_or_new
@@ -421,23 +419,15 @@ def train_bcz(
     states = [_padded(x, m.proprio_dim, "states") for x in states]
     actions = [_padded(x, m.action_dim, "actions") for x in actions]
     _, task_of = torch.unique(lang, dim=0, return_inverse=True)
-    out, ckpt = Path(cfg.output_dir), CheckpointManager(cfg.output_dir)
+    out = Path(cfg.output_dir)
     fingerprint = tensor_fingerprint(*videos, *states, *actions, lang)
     torch.manual_seed(cfg.seed)
     policy = BCZPolicy(m).to(device)
     optimizer = torch.optim.Adam([p for p in policy.parameters() if p.requires_grad], lr=cfg.lr)
-    start, history = 0, []
-    resumed = ckpt.resume_point(dataclasses.asdict(cfg), BCZ_RESUME_KEYS, fingerprint, cfg.resume)
-    if resumed is not None:
-        found, state = resumed
-        ckpt.load_model(found, policy)
-        ckpt.load_optimizer(found, optimizer)
-        start, history = state["step"], state["history"]
-    policy.train()
-    window: list[dict[str, float]] = []
     k = min(cfg.videos_per_batch, n)
     per_demo = [cfg.batch_size // k + (i < cfg.batch_size % k) for i in range(k)]
-    for step in tqdm(range(start, cfg.steps), desc="bc-z", initial=start, total=cfg.steps, disable=not cfg.progress):
+
+    def step_loss(step: int) -> dict[str, torch.Tensor]:
         gen = torch.Generator().manual_seed(cfg.seed * 1_000_003 + step)
         rng = np.random.default_rng([cfg.seed, step])
         demos = torch.randperm(n, generator=gen)[:k].tolist()
@@ -450,20 +440,14 @@ def train_bcz(
             others = torch.nonzero((task_of == task_of[d]) & (torch.arange(n) != d)).flatten()
             pick = torch.randint(0, len(others), (1,), generator=gen) if len(others) else None
             conditions.append(d if pick is None else int(others[pick]))
-        parts = policy.loss(
+        return policy.loss(
             torch.cat(images).to(device), torch.cat(proprio).to(device), torch.cat(target).to(device),
             video=[videos[c].to(device) for c in conditions], lang=lang[conditions].to(device), rng=rng,
             generator=gen, sample_task=torch.repeat_interleave(torch.arange(k), torch.tensor(per_demo)),
         )  # fmt: skip
-        optimizer.zero_grad(set_to_none=True)
-        parts["loss"].backward()
-        optimizer.step()
-        window.append({key: float(v.detach()) for key, v in parts.items()})
-        if (step + 1) % cfg.save_every == 0 or step + 1 == cfg.steps:
-            history.append({"step": step + 1} | {key: sum(r[key] for r in window) / len(window) for key in window[0]})
-            window = []
-            state = {"step": step + 1, "config": dataclasses.asdict(cfg), "data_fingerprint": fingerprint}
-            ckpt.save(policy, optimizer, state | {"history": history})
+
+    history = train_resumable(policy, optimizer, cfg, step_loss, keys=BCZ_RESUME_KEYS, fingerprint=fingerprint,
+                              desc="bc-z")  # fmt: skip
     policy.save_pretrained(out / "policy")
     policy.encoder.save_pretrained(out / "encoder")
     return policy, history

@@ -10,6 +10,7 @@ leaves a complete checkpoint behind.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import shutil
@@ -119,3 +120,36 @@ class CheckpointManager:
         if different:
             raise ValueError(f"checkpoint in {self.root.parent} was made with a different {', '.join(different)}")
         return found, state
+
+
+def train_resumable(model: torch.nn.Module, optimizer: torch.optim.Optimizer, cfg, step_loss, *,
+                    keys: tuple[str, ...], fingerprint: str, desc: str) -> list[dict]:  # fmt: skip
+    """Steps `start..cfg.steps` of `step_loss(step) -> {"loss": ..., other parts}` (the loss is minimised),
+    continuing `cfg.output_dir`'s checkpoint when there is one (`resume_point` checks `keys` and data).
+    Every `cfg.save_every` steps and at the end: a history row of the parts' means, and a checkpoint.
+    `step_loss` draws from seeds of its step alone, so a resumed run repeats the uninterrupted one.
+    Returns the history (rows of earlier calls included)."""
+    from tqdm.auto import tqdm
+
+    ckpt = CheckpointManager(cfg.output_dir)
+    start, history = 0, []
+    resumed = ckpt.resume_point(dataclasses.asdict(cfg), keys, fingerprint, cfg.resume)
+    if resumed is not None:
+        found, state = resumed
+        ckpt.load_model(found, model)
+        ckpt.load_optimizer(found, optimizer)
+        start, history = state["step"], state["history"]
+    model.train()
+    window: list[dict[str, float]] = []
+    for step in tqdm(range(start, cfg.steps), desc=desc, initial=start, total=cfg.steps, disable=not cfg.progress):
+        parts = step_loss(step)
+        optimizer.zero_grad(set_to_none=True)
+        parts["loss"].backward()
+        optimizer.step()
+        window.append({k: float(v.detach()) for k, v in parts.items()})
+        if (step + 1) % cfg.save_every == 0 or step + 1 == cfg.steps:
+            history.append({"step": step + 1} | {k: sum(r[k] for r in window) / len(window) for k in window[0]})
+            window = []
+            state = {"step": step + 1, "config": dataclasses.asdict(cfg), "data_fingerprint": fingerprint}
+            ckpt.save(model, optimizer, state | {"history": history})
+    return history

@@ -36,7 +36,6 @@ trunk through `pretrained_path`. Inputs go through `ImageEncoder.forward` like e
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 from dataclasses import dataclass, field
@@ -46,11 +45,10 @@ import torch
 import torch.nn.functional as F
 from huggingface_hub import PyTorchModelHubMixin
 from torch import nn
-from tqdm.auto import tqdm
 
 from ucmr_policy.encoders.backbones import build_trunk, load_local_state_dict, weights_from_checkpoint
 from ucmr_policy.encoders.base import ImageEncoder
-from ucmr_policy.encoders.checkpoint import CheckpointManager, tensor_fingerprint
+from ucmr_policy.encoders.checkpoint import tensor_fingerprint, train_resumable
 from ucmr_policy.encoders.factory import register_encoder
 from ucmr_policy.encoders.pretrained import load_pretrained, saved_or_new
 
@@ -384,38 +382,23 @@ def train_r3m(
     """Train R3M on videos (N, T, 3, H, W) uint8 [+ instruction embeddings (N, lang_dim)]; resumable.
 
     Step s draws its batch, frames, negatives and crops from a generator seeded by (seed, s), so a run
-    resumed from a checkpoint reproduces the uninterrupted one. Writes checkpoints (CheckpointManager) and
+    resumed from a checkpoint reproduces the uninterrupted one. Writes checkpoints (train_resumable) and
     at the end `output_dir/encoder` (save_pretrained). Returns (model, history rows of mean losses)."""
     if videos.ndim != 5 or len(videos) < cfg.batch_size:
         raise ValueError(f"need videos (N >= batch_size={cfg.batch_size}, T, 3, H, W), got {tuple(videos.shape)}")
     if lang is not None and lang.shape != (len(videos), cfg.model.lang_dim):
         raise ValueError(f"lang must be ({len(videos)}, {cfg.model.lang_dim}), got {tuple(lang.shape)}")
     sample_frame_indices(1, videos.shape[1])  # too-short videos fail here, before any training
-    out, ckpt, fingerprint = Path(cfg.output_dir), CheckpointManager(cfg.output_dir), tensor_fingerprint(videos, lang)
+    out, fingerprint = Path(cfg.output_dir), tensor_fingerprint(videos, lang)
     torch.manual_seed(cfg.seed)
     model = R3MEncoder(cfg.model).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    start, history = 0, []
-    resumed = ckpt.resume_point(dataclasses.asdict(cfg), RESUME_KEYS, fingerprint, cfg.resume)
-    if resumed is not None:
-        found, state = resumed
-        ckpt.load_model(found, model)
-        ckpt.load_optimizer(found, optimizer)
-        start, history = state["step"], state["history"]
-    model.train()
-    window: list[dict[str, float]] = []
-    for step in tqdm(range(start, cfg.steps), desc="r3m", initial=start, total=cfg.steps, disable=not cfg.progress):
+
+    def step_loss(step: int) -> dict[str, torch.Tensor]:
         gen = torch.Generator().manual_seed(cfg.seed * 1_000_003 + step)
         batch = torch.randperm(len(videos), generator=gen)[: cfg.batch_size]
-        parts = r3m_loss(model, videos[batch].to(device), None if lang is None else lang[batch], gen)
-        optimizer.zero_grad(set_to_none=True)
-        parts["loss"].backward()
-        optimizer.step()
-        window.append({k: float(v.detach()) for k, v in parts.items()})
-        if (step + 1) % cfg.save_every == 0 or step + 1 == cfg.steps:
-            history.append({"step": step + 1} | {k: sum(r[k] for r in window) / len(window) for k in window[0]})
-            window = []
-            state = {"step": step + 1, "config": dataclasses.asdict(cfg), "data_fingerprint": fingerprint}
-            ckpt.save(model, optimizer, state | {"history": history})
+        return r3m_loss(model, videos[batch].to(device), None if lang is None else lang[batch], gen)
+
+    history = train_resumable(model, optimizer, cfg, step_loss, keys=RESUME_KEYS, fingerprint=fingerprint, desc="r3m")
     model.save_pretrained(out / "encoder")
     return model, history
