@@ -312,5 +312,5 @@ def test_pretraining_input_problems_are_named():
         train_bcz(BCZTrainConfig(model=TINY, steps=1), [v[:3] for v in videos], states, actions, lang)
     with pytest.raises(ValueError, match="states of width 5 exceed the model's 3"):
         train_bcz(BCZTrainConfig(model=TINY, steps=1), videos, [torch.zeros(8, 5)] * 4, actions, lang)
-    with pytest.raises(ValueError, match="videos_per_batch 9 exceeds batch_size 8.*lr must be > 0"):
+    with pytest.raises(ValueError, match=r"lr must be > 0.*videos_per_batch must be in \[1, batch_size=8\], got 9"):
         BCZTrainConfig(model=TINY, batch_size=8, videos_per_batch=9, lr=0)

@@ -43,7 +43,7 @@ from torch import nn
 
 from ucmr_policy.encoders.backbones import build_trunk, load_local_state_dict, weights_from_checkpoint
 from ucmr_policy.encoders.base import ImageEncoder
-from ucmr_policy.encoders.checkpoint import tensor_fingerprint, train_resumable
+from ucmr_policy.encoders.checkpoint import ResumableTrainConfig, tensor_fingerprint, train_resumable
 from ucmr_policy.encoders.clips import subsample_keep_ends
 from ucmr_policy.encoders.factory import register_encoder
 from ucmr_policy.encoders.pretrained import load_pretrained, saved_or_new
@@ -355,27 +355,20 @@ def make_bcz_encoder(path: str | None = None, **config_kwargs) -> BCZEncoder:
 
 # ---------------------------------------------------------------------------------- pre-training
 @dataclass
-class BCZTrainConfig:
+class BCZTrainConfig(ResumableTrainConfig):
     model: BCZConfig = field(default_factory=BCZConfig)
     steps: int = 50_000  # BC-Z's gin configs
     batch_size: int = 32  # BC-Z's gin configs
     videos_per_batch: int = 4  # demos per step; each gives batch_size / videos_per_batch samples (ours)
     lr: float = 2.5e-4  # BC-Z's gin configs (Adam)
-    seed: int = 0
     output_dir: str = "outputs/bcz"
-    save_every: int = 1000  # steps between checkpoints (and history rows)
-    resume: bool = True  # continue from output_dir/checkpoints/last if it exists
-    progress: bool = True
 
     def __post_init__(self):
-        problems = []
-        for name in ("steps", "batch_size", "videos_per_batch", "save_every"):
-            if getattr(self, name) < 1:
-                problems.append(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.videos_per_batch > self.batch_size:
-            problems.append(f"videos_per_batch {self.videos_per_batch} exceeds batch_size {self.batch_size}")
-        if self.lr <= 0:
-            problems.append(f"lr must be > 0, got {self.lr}")
+        problems = self.problems()
+        if self.videos_per_batch < 1 or self.videos_per_batch > self.batch_size:
+            problems.append(
+                f"videos_per_batch must be in [1, batch_size={self.batch_size}], got {self.videos_per_batch}"
+            )
         if problems:
             raise ValueError("invalid BC-Z training config: " + "; ".join(problems))
 

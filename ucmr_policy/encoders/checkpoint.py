@@ -14,6 +14,7 @@ import dataclasses
 import hashlib
 import json
 import shutil
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -44,6 +45,28 @@ def optimizer_state_from_safetensors(path: Path) -> dict:
         pid, key = name.split(".", 1)
         state.setdefault(int(pid), {})[key] = value
     return {"state": state, "param_groups": json.loads(meta["param_groups"])}
+
+
+@dataclass
+class ResumableTrainConfig:
+    """The settings `train_resumable` reads, and the checks every pre-training config shares
+    (`problems`; a subclass adds its model and its own checks, then raises once)."""
+
+    steps: int = 1000
+    batch_size: int = 16
+    lr: float = 1e-4  # Adam
+    seed: int = 0
+    output_dir: str = "outputs/pretrain"
+    save_every: int = 1000  # steps between checkpoints (and history rows)
+    resume: bool = True  # continue from output_dir/checkpoints/last if it exists
+    progress: bool = True
+
+    def problems(self) -> list[str]:
+        out = [f"{name} must be >= 1, got {getattr(self, name)}"
+               for name in ("steps", "batch_size", "save_every") if getattr(self, name) < 1]  # fmt: skip
+        if self.lr <= 0:
+            out.append(f"lr must be > 0, got {self.lr}")
+        return out
 
 
 def tensor_fingerprint(*tensors: torch.Tensor | None) -> str:

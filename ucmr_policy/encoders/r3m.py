@@ -48,7 +48,7 @@ from torch import nn
 
 from ucmr_policy.encoders.backbones import build_trunk, load_local_state_dict, weights_from_checkpoint
 from ucmr_policy.encoders.base import ImageEncoder
-from ucmr_policy.encoders.checkpoint import tensor_fingerprint, train_resumable
+from ucmr_policy.encoders.checkpoint import ResumableTrainConfig, tensor_fingerprint, train_resumable
 from ucmr_policy.encoders.factory import register_encoder
 from ucmr_policy.encoders.pretrained import load_pretrained, saved_or_new
 
@@ -351,27 +351,18 @@ RESUME_KEYS = ("model", "batch_size", "lr", "seed")  # what a resumed run must s
 
 
 @dataclass
-class R3MTrainConfig:
+class R3MTrainConfig(ResumableTrainConfig):
     model: R3MConfig = field(default_factory=R3MConfig)
     steps: int = 1_500_000  # appendix D.2: 1.5 M steps
     batch_size: int = 16  # R3M README's release command
     lr: float = 1e-4  # appendix D.2 (Adam)
-    seed: int = 0
     output_dir: str = "outputs/r3m"
-    save_every: int = 1000  # steps between checkpoints (and history rows)
-    resume: bool = True  # continue from output_dir/checkpoints/last if it exists
-    progress: bool = True
 
     def __post_init__(self):
-        problems = []
-        for name in ("steps", "batch_size", "save_every"):
-            if getattr(self, name) < 1:
-                problems.append(f"{name} must be >= 1, got {getattr(self, name)}")
+        problems = self.problems()
         if self.batch_size < self.model.num_negatives + 1:
             n_neg = self.model.num_negatives
             problems.append(f"batch_size {self.batch_size} leaves fewer than num_negatives={n_neg} other videos")
-        if self.lr <= 0:
-            problems.append(f"lr must be > 0, got {self.lr}")
         if problems:
             raise ValueError("invalid R3M training config: " + "; ".join(problems))
 
