@@ -416,14 +416,17 @@ def summarize(runs: list[dict]) -> dict:
     return out
 
 
-def markdown(summary: dict, cfg: EC2FewShotConfig, wall_s: float, runs_s: float, pretrain_s: dict) -> str:
+def markdown(results: dict) -> str:
+    """The table of a results JSON (`write_table`): every number in it comes from there."""
+    summary, scale, pretrain_s = results["summary"], results["config"]["scale"], results["pretrain_wall_s"]
+    wall_s, runs_s = results["wall_s_this_call"], sum(r["wall_s"] for r in results["runs"])
     reps = [r for r in REPRESENTATIONS if any(k.endswith("|" + r) for k in summary)]
     pretrained = [r for r in reps if r in SAVED_MODEL]
     pretraining = ", ".join(f"{r} {round(pretrain_s[r])} s" if r in pretrain_s else f"{r} not recorded"
                             for r in pretrained)  # fmt: skip
-    lines = [f"# EC² few-shot BC ({cfg.scale} scale)", "",
-             f"From `ucmr-ec2 --config_path recipes/configs/ec2_fewshot_{cfg.scale}.yaml` "
-             f"(`results/ec2_{cfg.scale}.json`). Time: the BC runs took {round(runs_s)} s together (each "
+    lines = [f"# EC² few-shot BC ({scale} scale)", "",
+             f"From `ucmr-ec2 --config_path recipes/configs/ec2_fewshot_{scale}.yaml` "
+             f"(`results/ec2_{scale}.json`). Time: the BC runs took {round(runs_s)} s together (each "
              f"run's own time is in the JSON), pre-training {pretraining or 'none'}, this call {round(wall_s)} s. "
              "Best evaluation over checkpoints (R3M's measure), mean ± std over seeds, success %; the final "
              "policy's in brackets. Appendix Table 1 is Franka Kitchen (not available here), for orientation.", "",
@@ -460,7 +463,7 @@ def write_table(cfg: EC2FewShotConfig, runs: list[dict], wall_s: float) -> dict:
     path = Path(cfg.results_dir) / f"ec2_{cfg.scale}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(out, indent=1) + "\n")
-    path.with_suffix(".md").write_text(markdown(summary, cfg, wall_s, sum(r["wall_s"] for r in runs), pretrain_s))
+    path.with_suffix(".md").write_text(markdown(json.loads(path.read_text())))
     return out
 
 

@@ -17,6 +17,10 @@ Encoders: "ucmr" (the paper's), and "generic", what the paper calls "pretrained 
 weights cannot be fetched here, so it is the offline stand-in of `encoder_generic_<scale>.yaml` (the
 same network trained with SimSiam on the raw frames: no mixup, no audio labels); each table says so.
 After the parts, `results/table2_<scale>_water.md` is rebuilt from whatever part JSON exists.
+
+The second paper's table is the part "ec2": `ucmr-ec2` with `recipes/configs/ec2_fewshot_<scale>.yaml`
+(its own resumable recipe, `recipes/ec2_fewshot.py`), up to date while `results/ec2_<scale>.json`
+was written with that config.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ from data_tools import cli
 
 # isort: split
 
+import dataclasses
 import json
 import shlex
 import sys
@@ -168,9 +173,9 @@ class ReproduceConfig:
         problems = []
         if self.scale not in SCALES:
             problems.append(f"scale must be one of {SCALES}, got {self.scale!r}")
-        unknown = [p for p in self.only if p not in PARTS]
+        unknown = [p for p in self.only if p not in PARTS and p not in RECIPE_PARTS]
         if unknown:
-            problems.append(f"unknown part(s) {unknown}; parts: {list(PARTS)}")
+            problems.append(f"unknown part(s) {unknown}; parts: {[*PARTS, *RECIPE_PARTS]}")
         if self.parallel < 1:
             problems.append(f"parallel must be >= 1, got {self.parallel}")
         if problems:
@@ -524,6 +529,29 @@ TABLES = {"table2": table2_markdown, "table3": table3_markdown, "fig9": fig9_mar
 TABLE_TASKS = {"table2": TASK, "table3": TASK, "fig9": "quantitative", "table4": "sand"}
 
 
+# -- the EC² table: a recipe of its own ----------------------------------------------------------------
+RECIPE_PARTS = ("ec2",)
+
+
+def ec2_config(cfg: ReproduceConfig):
+    from recipes.ec2_fewshot import EC2FewShotConfig
+
+    path = f"--config_path=recipes/configs/ec2_fewshot_{cfg.scale}.yaml"
+    return dataclasses.replace(cli.parse_config(EC2FewShotConfig, [path]), results_dir=cfg.results_dir)
+
+
+def ec2_up_to_date(cfg: ReproduceConfig) -> bool:
+    """`results/ec2_<scale>.json` exists and was written with the current config (its whole grid: the
+    recipe writes the table only when every run of the grid is done)."""
+    path = Path(cfg.results_dir) / f"ec2_{cfg.scale}.json"
+    if not path.exists():
+        return False
+    saved = json.loads(path.read_text())["config"]
+    now = json.loads(json.dumps(dataclasses.asdict(ec2_config(cfg))))
+    ignore = ("progress", "results_dir")
+    return {k: v for k, v in saved.items() if k not in ignore} == {k: v for k, v in now.items() if k not in ignore}
+
+
 def table_path(results_dir: str, name: str, scale: str) -> Path:
     return Path(results_dir) / f"{name}_{scale}_{TABLE_TASKS[name]}.md"
 
@@ -538,8 +566,11 @@ def write_tables(cfg: ReproduceConfig) -> list[Path]:
 
 
 def run(cfg: ReproduceConfig) -> dict:
-    parts = [PARTS[p] for p in (cfg.only or PARTS)]
+    wanted = cfg.only or [*PARTS, *RECIPE_PARTS]
+    parts = [PARTS[p] for p in wanted if p in PARTS]
     status = {p.name: ("up to date" if up_to_date(cfg, p) else "to run") for p in parts}
+    if "ec2" in wanted:
+        status["ec2"] = "up to date" if ec2_up_to_date(cfg) else "to run"
     print(json.dumps({"scale": cfg.scale, "parts": status}, indent=1), flush=True)
     if cfg.dry_run:
         return status
@@ -549,6 +580,12 @@ def run(cfg: ReproduceConfig) -> dict:
             print(f"running {part.name}", flush=True)
             run_part(cfg, part, inputs)
             status[part.name] = "done"
+    if status.get("ec2") == "to run":
+        from recipes import ec2_fewshot
+
+        print("running ec2", flush=True)
+        ec2_fewshot.run(ec2_config(cfg))
+        status["ec2"] = "done"
     tables = write_tables(cfg)
     print(f"wrote {[str(t) for t in tables]}; inputs built this call: {inputs.timings}", flush=True)
     return status

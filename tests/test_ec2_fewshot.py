@@ -106,3 +106,13 @@ def test_demo_encodings_are_reused_across_runs_unless_the_instruction_conditions
                                   4, 4, 16).eval()  # fmt: skip
     ec2_fewshot.represent_demos(r3m, demos)
     assert len(demos[0]["encoded"]) == 3  # two BC-Z prompts, one R3M entry for every instruction
+
+
+@pytest.mark.parametrize("scale", ["cpu", "paper"])
+def test_a_committed_ec2_table_is_its_json_rendered(scale):
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "results" / f"ec2_{scale}.json"
+    if not path.exists():
+        pytest.skip(f"{path.name} is not committed")
+    assert ec2_fewshot.markdown(json.loads(path.read_text())) == path.with_suffix(".md").read_text()

@@ -62,6 +62,19 @@ def test_the_generic_encoder_parts_fingerprint_the_generic_encoder_config(monkey
     assert generic["encoder_config"]["crom"]["epochs"] == 0  # no audio labels
 
 
+def test_the_ec2_part_is_up_to_date_while_its_json_has_the_current_config(tmp_path, monkeypatch):
+    import dataclasses
+
+    monkeypatch.chdir(REPO)
+    cfg = reproduce.ReproduceConfig(scale="cpu", only=["ec2"], results_dir=str(tmp_path), dry_run=True)
+    assert reproduce.run(cfg) == {"ec2": "to run"}
+    config = dataclasses.asdict(reproduce.ec2_config(cfg))
+    (tmp_path / "ec2_cpu.json").write_text(json.dumps({"config": config | {"progress": False}}))
+    assert reproduce.run(cfg) == {"ec2": "up to date"}
+    (tmp_path / "ec2_cpu.json").write_text(json.dumps({"config": config | {"bc_steps": 1}}))
+    assert reproduce.run(cfg) == {"ec2": "to run"}
+
+
 def test_unknown_parts_and_scales_are_named_in_one_error():
     with pytest.raises(ValueError, match=r"scale must be one of.*; unknown part\(s\) \['table9'\]"):
         reproduce.ReproduceConfig(scale="gpu", only=["table9"])
