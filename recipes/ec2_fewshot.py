@@ -22,9 +22,14 @@ The protocol (EC² appendix A.3 and C, R3M's evaluation), every step resumable:
    `eval_episodes` rollouts from seeds no demo used; success is the env's judgement at the final
    step. Reported: the best evaluation (R3M's "max over checkpoints") and the last, mean ± std over
    seeds.
-Each BC run writes `<work>/runs/<task>/<representation>_<instruction>_<demos>_seed<k>.json` when it
-ends; a rerun skips finished runs. The table sits beside the appendix's Table 1 (Franka Kitchen,
-which cannot be fetched here: its numbers are for orientation, not a like-for-like comparison).
+Each BC run writes `<runs_dir>/<task>/<representation>_<instruction>_<demos>_seed<k>.json` when it
+ends; a rerun skips finished runs. `runs_dir` (default `<work>/runs`; the scale configs put it under
+`results/` so finished runs are committed as they accumulate and survive a lost `outputs/`) also
+holds the protocol the runs were made with (`protocol.json`) and a fingerprint of each pre-trained
+model (`models.json`): a call whose models differ (say, retrained after `<work>` was lost and not
+bit-identical) is refused instead of mixing runs of two models. The table sits beside the
+appendix's Table 1 (Franka Kitchen, which cannot be fetched here: its numbers are for orientation,
+not a like-for-like comparison).
 """
 
 from __future__ import annotations
@@ -83,6 +88,7 @@ class EC2FewShotConfig:
     eval_every: int = 1000
     eval_episodes: int = 10  # R3M: 50
     work: str = "outputs/ec2_fewshot/cpu"
+    runs_dir: str | None = None  # finished runs, protocol.json, models.json (default <work>/runs)
     results_dir: str = "results"
     progress: bool = True
 
@@ -104,6 +110,10 @@ class EC2FewShotConfig:
     @property
     def root(self) -> Path:
         return Path(self.work)
+
+    @property
+    def runs(self) -> Path:
+        return Path(self.runs_dir) if self.runs_dir else self.root / "runs"
 
 
 # -- 1. demos ------------------------------------------------------------------------------------
@@ -320,12 +330,13 @@ def bc_run(cfg: EC2FewShotConfig, task: str, representation: str, instruction: s
 
 
 def run_path(cfg: EC2FewShotConfig, task: str, representation: str, instruction: str, n: int, seed: int) -> Path:
-    return cfg.root / "runs" / task / f"{representation}_{instruction}_{n}_seed{seed}.json"
+    return cfg.runs / task / f"{representation}_{instruction}_{n}_seed{seed}.json"
 
 
 # The grid may grow between calls (more tasks, seeds, demo counts, representations, instructions);
 # everything else decides what a finished run means, so a work directory keeps one protocol.
-GRID_FIELDS = ("tasks", "demo_counts", "instructions", "representations", "seeds", "progress", "results_dir")
+GRID_FIELDS = ("tasks", "demo_counts", "instructions", "representations", "seeds", "progress", "results_dir",
+               "runs_dir")  # fmt: skip
 
 
 def protocol(cfg: EC2FewShotConfig) -> dict:
@@ -337,7 +348,7 @@ def protocol(cfg: EC2FewShotConfig) -> dict:
 
 def check_protocol(cfg: EC2FewShotConfig) -> None:
     """Refuse to mix runs of two protocols in one work directory; record the protocol on first use."""
-    path, current = cfg.root / "protocol.json", protocol(cfg)
+    path, current = cfg.runs / "protocol.json", protocol(cfg)
     if path.exists():
         saved = json.loads(path.read_text())
         # a setting added since the directory was made held its default there
@@ -347,8 +358,23 @@ def check_protocol(cfg: EC2FewShotConfig) -> None:
             raise ValueError(f"{cfg.work} holds runs made with other settings ({', '.join(differ)}): "
                              "use another work directory or the same settings")  # fmt: skip
         return
-    cfg.root.mkdir(parents=True, exist_ok=True)
+    cfg.runs.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(current, indent=1))
+
+
+def check_models(cfg: EC2FewShotConfig, modules: dict) -> None:
+    """Refuse models other than the ones the finished runs were made with; record new ones."""
+    from ucmr_policy.encoders.checkpoint import tensor_fingerprint
+
+    path = cfg.runs / "models.json"
+    saved = json.loads(path.read_text()) if path.exists() else {}
+    now = {name: tensor_fingerprint(*m.state_dict().values()) for name, m in modules.items()}
+    differ = sorted(k for k in now if k in saved and saved[k] != now[k])
+    if differ:
+        raise ValueError(f"the {', '.join(differ)} model(s) differ from those the runs in {cfg.runs} were made "
+                         "with (retrained?): restore them, or use another runs_dir")  # fmt: skip
+    if saved | now != saved:
+        path.write_text(json.dumps(saved | now, indent=1))
 
 
 def run(cfg: EC2FewShotConfig) -> dict:
@@ -374,6 +400,7 @@ def run(cfg: EC2FewShotConfig) -> dict:
                 times.write_text(json.dumps(done | {name: round(time.perf_counter() - t, 1)}))
     if "ucmr" in cfg.representations and cfg.ucmr_encoder_path and Path(cfg.ucmr_encoder_path).exists():
         modules["ucmr"] = make_encoder("ucmr", path=cfg.ucmr_encoder_path).eval()
+    check_models(cfg, modules)
     jobs = [(t, r, i, n, s) for t in cfg.tasks for r in modules for i in cfg.instructions
             for n in sorted(cfg.demo_counts) for s in range(cfg.seeds)]  # fmt: skip
     todo = [j for j in jobs if not run_path(cfg, *j).exists()]

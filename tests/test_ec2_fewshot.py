@@ -55,6 +55,22 @@ def test_the_recipe_runs_every_stage_writes_the_table_and_skips_finished_runs(tm
 
     monkeypatch.setattr(ec2_fewshot, "bc_run", no_more_training)
     assert ec2_fewshot.run(cfg)["summary"] == out["summary"]
+    assert set(json.loads((tmp_path / "work" / "runs" / "models.json").read_text())) == {"ec2", "r3m", "bcz"}
+    import shutil
+
+    import torch
+
+    from ucmr_policy.encoders.r3m import R3MEncoder
+
+    shutil.rmtree(tmp_path / "work" / "r3m")  # a lost model trained again: the same seeds give the same model
+    assert ec2_fewshot.run(cfg)["summary"] == out["summary"]
+    saved = tmp_path / "work" / "r3m" / "encoder"
+    other = R3MEncoder.from_pretrained(str(saved))
+    with torch.no_grad():
+        next(other.parameters()).add_(1e-3)  # a model that is not the one the runs were made with
+    other.save_pretrained(str(saved))
+    with pytest.raises(ValueError, match=r"the r3m model\(s\) differ from those the runs"):
+        ec2_fewshot.run(cfg)
     with pytest.raises(ValueError, match=r"other settings \(bc_steps, lr\)"):  # finished runs mean these settings
         ec2_fewshot.run(dataclasses.replace(cfg, bc_steps=8, lr=0.01))
 
@@ -75,7 +91,7 @@ def test_demo_windows_are_what_select_action_sees():
 def test_a_setting_added_since_a_work_directory_was_made_counts_as_its_default_there(tmp_path):
     cfg = ec2_fewshot.EC2FewShotConfig(work=str(tmp_path / "work"))
     ec2_fewshot.check_protocol(cfg)
-    path = tmp_path / "work" / "protocol.json"
+    path = tmp_path / "work" / "runs" / "protocol.json"
     saved = json.loads(path.read_text())
     del saved["bcz_steps"]  # a directory made before BC-Z joined the grid
     path.write_text(json.dumps(saved))

@@ -25,3 +25,4 @@ lr: 0.001
 eval_every: 2000           # CPU scale: one evaluation, at the end (best = final)
 eval_episodes: 10
 work: outputs/ec2_fewshot/cpu
+runs_dir: results/ec2_cpu_runs      # finished BC runs, committed as they accumulate

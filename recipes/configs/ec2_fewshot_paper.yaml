@@ -24,3 +24,4 @@ lr: 0.001
 eval_every: 1000
 eval_episodes: 50
 work: outputs/ec2_fewshot/paper
+runs_dir: results/ec2_paper_runs      # finished BC runs, committed as they accumulate
