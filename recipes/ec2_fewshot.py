@@ -392,9 +392,11 @@ def run(cfg: EC2FewShotConfig) -> dict:
     pretrain = {"ec2": (pretrain_ec2, videos), "r3m": (pretrain_r3m, videos), "bcz": (pretrain_bcz, episodes)}
     for name, (fn, data) in pretrain.items():
         if name in cfg.representations:
-            fresh, t = saved_model(cfg, name) is None, time.perf_counter()
+            # timed only when trained from scratch here: a resumed training's earlier part is unknown
+            scratch = saved_model(cfg, name) is None and not (cfg.root / name / "checkpoints").exists()
+            t = time.perf_counter()
             modules[name] = fn(cfg, data, sentences).eval()
-            if fresh:
+            if scratch:
                 times = cfg.root / PRETRAIN_TIMES
                 done = json.loads(times.read_text()) if times.exists() else {}
                 times.write_text(json.dumps(done | {name: round(time.perf_counter() - t, 1)}))
