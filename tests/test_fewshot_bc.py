@@ -126,6 +126,25 @@ def test_the_instruction_conditions_bczs_frame_features_through_its_task_embeddi
     assert torch.allclose(video.representation.prompt, expected)
 
 
+@pytest.mark.parametrize("representation", ["ec2", "r3m", "bcz"])
+def test_a_video_instruction_leaves_the_frozen_model_as_it_was_and_is_deterministic(representation):
+    """A new policy is in training mode; its video prompt must still come from the frozen model in eval
+    mode (no sampled message, no moved BatchNorm statistics: the demos are encoded without them)."""
+    p = policy(representation, prompt_kind="video")
+    assert p.training
+    before = {k: v.clone() for k, v in p.representation.frozen.state_dict().items()}
+    video = torch.rand(12, 3, 16, 16)
+    p.set_instruction(video=video)
+    first = p.representation.prompt.clone()
+    p.set_instruction(video=video)
+    assert torch.equal(first, p.representation.prompt)
+    after = p.representation.frozen.state_dict()
+    assert all(torch.equal(before[k], after[k]) for k in before), [
+        k for k in before if not torch.equal(before[k], after[k])
+    ]
+    assert not p.representation.frozen.training
+
+
 def test_select_action_keeps_the_history_and_reset_clears_it():
     p = policy("ec2").eval()
     p.set_instruction(sentence=torch.randn(12))

@@ -65,6 +65,9 @@ class Representation(nn.Module):
 
     @torch.no_grad()
     def set_instruction(self, sentence: torch.Tensor | None = None, video: torch.Tensor | None = None) -> None:
+        # the frozen model in eval mode: a training-mode pass would sample the speaker's message and
+        # move the frozen BatchNorm statistics, which the demos were (or will be) encoded without
+        self.frozen.eval()
         self.prompt.copy_(self.language_prompt(sentence) if self.language else self.video_prompt(video))
 
     def language_prompt(self, sentence: torch.Tensor) -> torch.Tensor:
@@ -204,6 +207,7 @@ class FewShotBCPolicy(PreTrainedPolicy):
         trained = _read_representation(config) if not config.representation_config else None
         self.representation = REPRESENTATION_CLASSES.get(config.representation, FrameRepresentation)(config)
         self._frozen.requires_grad_(False)
+        self._frozen.eval()  # always: see `train`
         state_dim = config.input_features[config.state_key].shape[0]
         action_dim = config.output_features[ACTION_KEY].shape[0]
         self.head = bc_head(self.representation.dim + state_dim, config.hidden_dims, action_dim)
