@@ -388,7 +388,8 @@ def make_task_demos(cfg: BCDemosConfig, task: str) -> dict:
             "attempts": tried,
             "success": "final step" if source.source == "metaworld" else "the simulator's judgement at the end",
         }
-        write_dataset_meta(root, meta)
+        if meta != previous:  # a complete dataset is only read: callers may share it (one per core)
+            write_dataset_meta(root, meta)
     store.close()
     if len(kept) < cfg.demos:
         raise BCDemosError(

@@ -94,8 +94,10 @@ def test_rerunning_continues_and_never_redoes_an_attempt(button_demos, monkeypat
         return attempt(self, seed)
 
     monkeypatch.setattr(bc_demos.MetaWorldDemos, "attempt", spy)
-    again = make_task_demos(cfg, BUTTON)  # the same command: nothing to do
+    written = {f: f.stat().st_mtime_ns for f in root.rglob("*") if f.is_file()}
+    again = make_task_demos(cfg, BUTTON)  # the same command: nothing to do, and nothing written
     assert seeds == [] and again["new_demos"] == 0 and metadata(root).total_episodes == 2
+    assert {f: f.stat().st_mtime_ns for f in root.rglob("*") if f.is_file()} == written
     more = make_task_demos(config(cfg.root, tasks=[BUTTON], demos=3, horizon=SHORT_HORIZON), BUTTON)
     assert min(seeds) == cfg.seed + 4  # attempts 0 and 2 are known failures: not simulated again
     keys = [r.key for r in read_episode_records(root)]
