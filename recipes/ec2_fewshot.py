@@ -292,8 +292,8 @@ def task_source(cfg: EC2FewShotConfig, task: str):
 
 def bc_run(cfg: EC2FewShotConfig, task: str, representation: str, instruction: str, n: int, seed: int,
            module, demos: list[dict], prompt_video: torch.Tensor, sentence: torch.Tensor,
-           source=None) -> dict:  # fmt: skip
-    """One few-shot BC run; `source` is the task's `task_source` (built and closed here when not given)."""
+           source) -> dict:  # fmt: skip
+    """One few-shot BC run; `source` is the task's `task_source` (its caller builds and closes it)."""
     t0 = time.perf_counter()
     torch.manual_seed(seed)
     d = demos[:n]
@@ -307,9 +307,6 @@ def bc_run(cfg: EC2FewShotConfig, task: str, representation: str, instruction: s
     reps, states, actions = represent_demos(policy, d)
     opt = torch.optim.Adam(policy.get_optim_params(), lr=cfg.lr)
     gen = torch.Generator().manual_seed(seed)
-    own_source = source is None
-    if own_source:
-        source = task_source(cfg, task)
     max_steps = source.horizon
     evals = []
     for step in range(1, cfg.bc_steps + 1):
@@ -322,8 +319,6 @@ def bc_run(cfg: EC2FewShotConfig, task: str, representation: str, instruction: s
             rate = evaluate(policy, source, cfg.eval_episodes, cfg.eval_seed + 1000 * seed, max_steps)
             evals.append({"step": step, "success": rate, "loss": loss.item()})
             policy.train()
-    if own_source:
-        source.close()
     return {"task": task, "representation": representation, "instruction": instruction, "demos": n, "seed": seed,
             "evals": evals, "best": max(e["success"] for e in evals), "final": evals[-1]["success"],
             "wall_s": round(time.perf_counter() - t0, 1)}  # fmt: skip
