@@ -215,6 +215,16 @@ def pretrain_bcz(cfg: EC2FewShotConfig, episodes: list[dict], sentences: torch.T
     return train_bcz(tc, [ep["video"] for ep in episodes], states, actions, sentences)[0].encoder
 
 
+def ec2_game(cfg: EC2FewShotConfig, model, episodes: list[dict]) -> dict:
+    """What the EC² model's messages tell apart (`referential_game_report` over the pre-training
+    videos, grouped by task) and how long it was pre-trained: the table's comparison reads it."""
+    from ucmr_policy.encoders.ec2_train import EC2TrainConfig, referential_game_report
+
+    tc = parse_config(EC2TrainConfig, [f"--config_path={cfg.ec2_config}"])
+    report = referential_game_report(model, [ep["video"] for ep in episodes], [ep["task"] for ep in episodes])
+    return report | {"game_steps": tc.game.steps, "completion_steps": tc.completion.steps}
+
+
 # -- 3. BC ---------------------------------------------------------------------------------------
 def make_policy(representation: str, module, instruction: str, state_dim: int, action_dim: int, image_size: int):
     from ucmr_policy.policies.fewshot_bc import FewShotBCConfig, FewShotBCPolicy
@@ -398,6 +408,7 @@ def run(cfg: EC2FewShotConfig) -> dict:
     if "ucmr" in cfg.representations and cfg.ucmr_encoder_path and Path(cfg.ucmr_encoder_path).exists():
         modules["ucmr"] = make_encoder("ucmr", path=cfg.ucmr_encoder_path).eval()
     check_models(cfg, modules)
+    game = ec2_game(cfg, modules["ec2"], episodes) if "ec2" in modules else None
     jobs = [(t, r, i, n, s) for t in cfg.tasks for r in modules for i in cfg.instructions
             for n in sorted(cfg.demo_counts) for s in range(cfg.seeds)]  # fmt: skip
     todo = [j for j in jobs if not run_path(cfg, *j).exists()]
@@ -423,7 +434,8 @@ def run(cfg: EC2FewShotConfig) -> dict:
     finally:
         for source in sources.values():
             source.close()
-    return write_table(cfg, [json.loads(run_path(cfg, *j).read_text()) for j in jobs], time.perf_counter() - t0)
+    runs = [json.loads(run_path(cfg, *j).read_text()) for j in jobs]
+    return write_table(cfg, runs, time.perf_counter() - t0, game)
 
 
 # -- 4. the table --------------------------------------------------------------------------------
@@ -468,10 +480,74 @@ def markdown(results: dict) -> str:
         paper = APPENDIX_TABLE.get((int(n), instr))
         ref = f"{paper['ec2']} / {paper['r3m']}" if paper else "-"
         lines.append(f"| {task} | {n} | {instr} | " + " | ".join(cells) + f" | {ref} |")
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines + comparison(results)) + "\n"
 
 
-def write_table(cfg: EC2FewShotConfig, runs: list[dict], wall_s: float) -> dict:
+def comparison(results: dict) -> list[str]:
+    """Where this table's ordering differs from the appendix's, counted from the summary, and what the
+    EC² model's referential game shows (the reason we give for it)."""
+    summary = results["summary"]
+    best = {tuple(k.split("|")): v["best"][0] for k, v in summary.items()}
+    cells = sorted({k[:3] for k in best})
+
+    def above(a: str, b: str, keep=lambda cell: True) -> str:
+        return "{} of {}".format(*count_above(best, [c for c in cells if keep(c)], a, b))
+
+    reps = [r for r in REPRESENTATIONS if any(k[3] == r for k in best)]
+    high = {c: max(best.get((*c, q), -1.0) for q in reps) for c in cells}
+    top = {r: sum(best.get((*c, r)) == high[c] for c in cells) for r in reps}
+    lines = ["", "## Against the appendix", ""]
+    if "ec2" in reps and "r3m" in reps:
+        in_appendix = [c for c in cells if (int(c[1]), c[2]) in APPENDIX_TABLE]
+        at_counts = above("ec2", "r3m", lambda c: c in in_appendix)
+        lines.append(f"- EC² above R3M: in {above('ec2', 'r3m')} cells ({at_counts} at the appendix's demo "
+                     f"counts); the appendix has EC² above R3M in all {len(APPENDIX_TABLE)} of "
+                     "its cells.")  # fmt: skip
+    for rep in reps:
+        lines.append(f"- {rep}: video instruction above language in "
+                     f"{above_instr(best, rep, cells)} (task, demos) pairs; the best (or tied best) of "
+                     f"the table in {top[rep]} of {len(cells)} cells.")  # fmt: skip
+    lines.append("- The appendix has the video instruction above language for both EC² and R3M at 10 and 25 demos.")
+    game, wins = results.get("ec2_game"), count_above(best, cells, "ec2", "r3m")
+    if game and wins[0] < wins[1] / 2:
+        carry = ("one message per task: the game was solved as far as the task and no further"
+                 if game["distinct_messages"] == game["groups"] else "")  # fmt: skip
+        lines += ["", "Why we think EC² ranks lower here. Its representation is what pre-training taught it, and "
+                  f"at this scale that is {game['game_steps']} referential-game and {game['completion_steps']} "
+                  f"completion steps on {game['videos']} videos of {game['groups']} tasks (the appendix: "
+                  "ResNet-50 and a 25.8 M-parameter transformer on its full pre-training set). The referential "
+                  f"game over all {game['videos']} pre-training videos at once (argmax messages, eval mode) shows "
+                  f"what the messages carry: {game['distinct_messages']} distinct messages"
+                  f"{'; ' + carry if carry else ''}; the listener picks the right video "
+                  f"{100 * game['video_accuracy']:.0f} % of the time (chance {100 / game['videos']:.0f} %; a "
+                  f"listener that knows only the task would score {100 * game['group_only_accuracy']:.0f} %) and "
+                  f"a video of the right task {100 * game['group_accuracy']:.0f} %. A message that names the task "
+                  "adds nothing to a BC policy that serves one task (its instruction is a constant), and a frame "
+                  f"encoder that only had to tell {game['groups']} tasks apart "
+                  "was never asked to tell the frames within a video apart, which is what acting needs. "
+                  "R3M's time-contrastive objective asks exactly that, and BC-Z's trunk is trained on the demos' "
+                  "actions themselves. We did not tune EC² further: its CPU-scale settings are fixed in "
+                  f"`{results['config']['ec2_config']}`."]  # fmt: skip
+    lines += ["", f"Spread: {results['config']['eval_episodes']} evaluation rollouts per seed, "
+              f"{results['config']['seeds']} seeds; a difference within one std is not an ordering."]  # fmt: skip
+    return lines
+
+
+def count_above(best: dict, cells: list[tuple], a: str, b: str) -> tuple[int, int]:
+    """(cells where representation a scores above b, cells where both ran)."""
+    pairs = [(best[(*c, a)], best[(*c, b)]) for c in cells if (*c, a) in best and (*c, b) in best]
+    return sum(x > y for x, y in pairs), len(pairs)
+
+
+def above_instr(best: dict, rep: str, cells: list[tuple]) -> str:
+    pairs = sorted({c[:2] for c in cells})
+    found = [(best[(*p, "video", rep)], best[(*p, "language", rep)]) for p in pairs
+             if (*p, "video", rep) in best and (*p, "language", rep) in best]  # fmt: skip
+    return f"{sum(v > lang for v, lang in found)} of {len(found)}"
+
+
+def write_table(cfg: EC2FewShotConfig, runs: list[dict], wall_s: float, ec2_game: dict | None = None) -> dict:
+    """`ec2_game`: what `ec2_game` says of the EC² model behind the runs (None without EC²)."""
     summary = summarize(runs)
     times = cfg.root / PRETRAIN_TIMES
     pretrain_s = json.loads(times.read_text()) if times.exists() else {}
@@ -480,6 +556,7 @@ def write_table(cfg: EC2FewShotConfig, runs: list[dict], wall_s: float) -> dict:
         "config": dataclasses.asdict(cfg),
         "wall_s_this_call": wall_s,
         "pretrain_wall_s": pretrain_s,
+        "ec2_game": ec2_game,
         "summary": summary,
         "runs": runs,
         "appendix_table": {f"{n}|{i}": v for (n, i), v in APPENDIX_TABLE.items()},

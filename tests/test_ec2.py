@@ -194,3 +194,34 @@ def test_the_frame_encoder_is_available_by_name_and_loads_from_a_saved_model(tmp
     images = torch.randint(0, 256, (3, 3, 16, 16), dtype=torch.uint8)
     frames = make_encoder("ec2", path=str(tmp_path / "ec2")).eval()(images)
     assert frames.shape == (3, TINY.frame_dim) and torch.equal(frames, model.frame_encoder(images))
+
+
+def test_the_game_report_tells_a_message_naming_the_task_from_one_naming_the_video():
+    """Six videos of two tasks; the listener's scores are written out by hand."""
+    from ucmr_policy.encoders.ec2_train import game_report
+
+    groups = ["a", "a", "a", "b", "b", "b"]
+    ids = torch.arange(6)[:, None].repeat(1, 3)
+    exact = game_report(torch.eye(6), ids, groups)
+    assert exact["video_accuracy"] == 1 and exact["group_accuracy"] == 1 and exact["distinct_messages"] == 6
+    # every message picks the first video of its own task: the task is known, the video is not
+    by_task = torch.zeros(6, 6)
+    by_task[:3, 0] = by_task[3:, 3] = 1
+    task_ids = torch.tensor([[0, 0], [0, 0], [0, 0], [1, 1], [1, 1], [1, 1]])
+    named = game_report(by_task, task_ids, groups)
+    assert named["video_accuracy"] == pytest.approx(2 / 6) and named["group_accuracy"] == 1
+    assert named["group_only_accuracy"] == pytest.approx(1 / 3) and named["distinct_messages"] == 2
+    with pytest.raises(ValueError, match="6 groups need"):
+        game_report(torch.eye(5), ids, groups)
+
+
+def test_the_referential_game_report_reads_the_model_in_eval_mode_and_restores_its_mode():
+    from ucmr_policy.encoders.ec2_train import referential_game_report
+
+    torch.manual_seed(0)
+    model = EC2Model(dataclasses.replace(TINY, vocab_size=16, max_tokens=3, dropout=0.5)).train()
+    videos = [torch.randint(0, 255, (TINY.video_frames + k, 3, 16, 16), dtype=torch.uint8) for k in range(4)]
+    first = referential_game_report(model, videos, [0, 0, 1, 1])
+    assert model.training
+    assert referential_game_report(model, videos, [0, 0, 1, 1]) == first  # argmax messages; dropout (0.5) is off
+    assert first["videos"] == 4 and first["groups"] == 2 and 1 <= first["distinct_messages"] <= 4

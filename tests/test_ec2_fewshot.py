@@ -132,3 +132,24 @@ def test_a_committed_ec2_table_is_its_json_rendered(scale):
     if not path.exists():
         pytest.skip(f"{path.name} is not committed")
     assert ec2_fewshot.markdown(json.loads(path.read_text())) == path.with_suffix(".md").read_text()
+
+
+def test_the_table_counts_where_its_ordering_differs_from_the_appendix_and_explains_only_then():
+    def results(ec2: float) -> dict:
+        summary = {}
+        for n in (10, 25):
+            for instr, bonus in (("language", 0.0), ("video", 5.0)):
+                for rep, score in (("ec2", ec2), ("r3m", 50.0)):
+                    summary[f"drawer|{n}|{instr}|{rep}"] = {"best": [score + bonus, 1.0], "final": [0, 0], "seeds": 5}
+        game = {"videos": 30, "groups": 3, "video_accuracy": 0.1, "group_accuracy": 1.0, "group_only_accuracy": 0.1,
+                "distinct_messages": 3, "game_steps": 300, "completion_steps": 300}  # fmt: skip
+        config = {"scale": "cpu", "eval_episodes": 10, "seeds": 5, "ec2_config": "c.yaml"}
+        return {"summary": summary, "config": config, "ec2_game": game, "pretrain_wall_s": {},
+                "wall_s_this_call": 1.0, "runs": []}  # fmt: skip
+
+    lower = ec2_fewshot.markdown(results(ec2=40.0))
+    assert "EC² above R3M: in 0 of 4 cells (0 of 4 at the appendix's demo counts)" in lower
+    assert "- ec2: video instruction above language in 2 of 2 (task, demos) pairs" in lower
+    assert "Why we think EC² ranks lower here" in lower and "3 distinct messages; one message per task" in lower
+    higher = ec2_fewshot.markdown(results(ec2=60.0))
+    assert "EC² above R3M: in 4 of 4 cells" in higher and "Why we think" not in higher

@@ -154,3 +154,46 @@ class EC2Trainer:
         self.model.eval()
         self.model.save_pretrained(self.out / "model")
         return self.model
+
+
+def game_report(scores: torch.Tensor, message_ids: torch.Tensor, groups: list) -> dict:
+    """What a referential game over n videos shows, from the listener's (n, n) `scores` (message i
+    against video j), the speaker's (n, max_tokens) `message_ids` and each video's group (its task).
+
+    `video_accuracy`: message i picks video i (chance 1 / n); `group_accuracy`: it picks a video of
+    i's group; `group_only_accuracy`: the video accuracy of a listener that tells groups apart and
+    guesses within one, what messages naming the task alone would score; `distinct_messages`: how
+    many different token sequences the n videos get.
+    """
+    n = len(groups)
+    if scores.shape != (n, n) or len(message_ids) != n:
+        raise ValueError(f"{n} groups need ({n}, {n}) scores and {n} messages, got {tuple(scores.shape)}, "
+                         f"{len(message_ids)}")  # fmt: skip
+    pick = scores.argmax(-1).tolist()
+    sizes = {g: groups.count(g) for g in groups}
+    return {
+        "videos": n,
+        "groups": len(sizes),
+        "video_accuracy": float(np.mean([p == i for i, p in enumerate(pick)])),
+        "group_accuracy": float(np.mean([groups[p] == groups[i] for i, p in enumerate(pick)])),
+        "group_only_accuracy": float(np.mean([1 / sizes[g] for g in groups])),
+        "distinct_messages": len({tuple(m) for m in message_ids.tolist()}),
+    }
+
+
+@torch.no_grad()
+def referential_game_report(model: EC2Model, videos: list[torch.Tensor], groups: list) -> dict:
+    """`game_report` of one game over all `videos` at once (each video's evenly spaced frames, the
+    speaker's argmax message, eval mode; the model's mode is restored after)."""
+    check_videos(videos, model.config.video_frames)
+    was_training = model.training
+    model.eval()
+    try:
+        clips = torch.stack(
+            [v[torch.as_tensor(subsample_keep_ends(len(v), model.config.video_frames))] for v in videos]
+        )
+        frames = model.encode_video(clips)
+        message = model.message(frames)
+        return game_report(model.listener.scores(message, frames), message.ids, list(groups))
+    finally:
+        model.train(was_training)
