@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from recipes import policy_results
+from recipes import against_paper, policy_results
 
 SCALES = ("cpu", "paper")
 TASK = "water"
@@ -444,6 +444,7 @@ def table2_markdown(results_dir: str, scale: str) -> str:
         + " | ".join(str(policy_results.PAPER_GENERALIZATION.get(c, "-")) for c in TABLE2_COLUMNS)
         + " |"
     )
+    lines += against_paper.table2_section(runs, results_dir, scale, _part_runs(results_dir, scale, "table3")[0])
     lines += ["", "Training wall time per part (sum over its runs, 2 runs side by side on 2 cores):", ""]
     lines += [f"- {name}: {s / 60:.0f} min of runs" for name, s in seconds.items()]
     lines += ["", "From:", "", *[f"- {s}" for s in sources]]
@@ -481,6 +482,7 @@ def table3_markdown(results_dir: str, scale: str) -> str:
         best = _cell(runs, lambda r: r["best_val_success"])
         final = _cell(runs, lambda r: r["test"]["success_rate"])
         lines.append(f"| {label} | {best} | {final} | {paper} |")
+    lines += against_paper.table3_section(ours.get("self_bc"), single)
     lines += ["", "From:", "", *[f"- {s}" for s in (ours_src, single_src) if s]]
     return "\n".join(lines) + "\n"
 

@@ -1,0 +1,238 @@
+"""Where our Tables II and III order the methods differently from the paper, and why we think they do.
+
+Protocol. Each comparison is one the paper's table makes (a above b in its best-success column); ours
+is read from the same runs the table shows: it *holds* when a's mean is above b's, and is called
+*within the spread* when the two means are closer than the larger of their two standard deviations
+over seeds (at 5 seeds such a gap is no ordering). Every comparison that does not hold is
+followed by the reason we give, built from measurements that are committed beside the tables
+(the runs' last-iteration diagnostics, `results/reward_landscape_<scale>_water.json`,
+`results/scene_probe_<scale>_water.json`, Table III's runs); a reason with no measurement behind it
+says so. Nothing here is typed by hand but the prose.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from recipes.policy_results import PAPER_BEST, PAPER_GENERALIZATION
+
+BEST, FINAL = "best_val_success", "final"
+SPREAD_NOTE = (
+    'Each line is a comparison the paper\'s table makes (its best-success column). "Within the spread": '
+    "the two means are closer than the larger standard deviation over seeds, no ordering at 5 seeds."
+)
+
+
+def _values(runs: list[dict], measure: str) -> np.ndarray:
+    if measure == FINAL:
+        return np.array([r["test"]["success_rate"] for r in runs], float) * 100
+    if measure == "new_cups":
+        return np.array([np.mean([v["success_rate"] for v in r["test_other_cups"].values()]) for r in runs]) * 100
+    return np.array([r[measure] for r in runs], float) * 100
+
+
+@dataclass
+class Comparison:
+    name: str  # what the reason is keyed on
+    a: str
+    b: str
+    paper_a: float
+    paper_b: float
+    ours_a: tuple[float, float]  # mean, std in %
+    ours_b: tuple[float, float]
+    measure: str = "best"
+    kind: str = "above"  # "above": a's mean above b's; "close": a's mean at most the spread below b's
+
+    @property
+    def spread(self) -> float:
+        return max(self.ours_a[1], self.ours_b[1])
+
+    @property
+    def holds(self) -> bool:
+        if self.kind == "close":
+            return self.ours_a[0] >= self.ours_b[0] - self.spread
+        return self.ours_a[0] > self.ours_b[0]
+
+    @property
+    def within_spread(self) -> bool:
+        return self.kind == "above" and abs(self.ours_a[0] - self.ours_b[0]) < self.spread
+
+    def line(self) -> str:
+        if self.kind == "above" and self.ours_a[0] == self.ours_b[0]:
+            verdict = "**tied**"
+        else:
+            verdict = "holds" if self.holds else "**reversed**" if self.kind == "above" else "**does not hold**"
+        if self.within_spread:
+            verdict += " (within the spread over seeds)"
+        relation = "above" if self.kind == "above" else "close to"
+        ours = f"{self.ours_a[0]:.1f} ± {self.ours_a[1]:.1f} vs {self.ours_b[0]:.1f} ± {self.ours_b[1]:.1f}"
+        paper = f"paper {self.paper_a} vs {self.paper_b}"
+        return f"- {self.a} {relation} {self.b}: {paper}; here {ours} ({self.measure}): {verdict}"
+
+
+def _compare(name, a, b, runs_a, runs_b, paper_a, paper_b, measure=BEST) -> Comparison | None:
+    if not runs_a or not runs_b:
+        return None
+    va, vb = _values(runs_a, measure), _values(runs_b, measure)
+    label = "best" if measure == BEST else ("final, new cups vs training cup" if measure == "new_cups" else measure)
+    return Comparison(name, a, b, paper_a, paper_b, (va.mean(), va.std()), (vb.mean(), vb.std()), label)
+
+
+def _read(path: Path) -> dict | None:
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def _largest_swing(runs: list[dict]) -> float:
+    """Mean over runs of the largest change of validation success between consecutive evaluations (%)."""
+    swings = [max(abs(b["success_rate"] - a["success_rate"]) for a, b in zip(h, h[1:]))
+              for h in (r["history"] for r in runs) if len(h) > 1]  # fmt: skip
+    return 100 * float(np.mean(swings)) if swings else float("nan")
+
+
+def _diagnostic(runs: list[dict], key: str) -> float | None:
+    got = [r["last_iteration"][key] for r in runs if key in r.get("last_iteration", {})]
+    return float(np.mean(got)) if got else None
+
+
+def _gap_widened(c: Comparison) -> bool:
+    """a's lead over b is more than twice the paper's, as a ratio (an ordering that holds, by far more)."""
+    return c.ours_a[0] > 2 * (c.paper_a / max(c.paper_b, 1e-9)) * max(c.ours_b[0], 1.0)
+
+
+def table2_comparisons(runs: dict[str, dict[str, list[dict]]]) -> list[Comparison]:
+    """`runs`: encoder row -> variant -> runs, as Table II reads them."""
+    u, g = runs.get("ucmr", {}), runs.get("generic", {})
+    p = PAPER_BEST
+    out = [
+        _compare("self_bc", "ours with Self-BC", "ours without", u.get("self_bc"), u.get("no_self_bc"),
+                 p["self_bc"], p["no_self_bc"]),
+        _compare("self_bc", "ACGD with Self-BC", "ACGD without", u.get("acgd_self_bc"), u.get("acgd_no_self_bc"),
+                 p["acgd_self_bc"], p["acgd_no_self_bc"]),
+        _compare("self_bc", "GAIfO with Self-BC", "GAIfO without", u.get("gaifo_self_bc"), u.get("gaifo_no_self_bc"),
+                 p["gaifo_self_bc"], p["gaifo_no_self_bc"]),
+    ]  # fmt: skip
+    for suffix, words in (("self_bc", "with Self-BC"), ("no_self_bc", "without Self-BC")):
+        ours, acgd, gaifo = u.get(suffix), u.get(f"acgd_{suffix}"), u.get(f"gaifo_{suffix}")
+        out += [
+            _compare("acgd", f"ours {words}", f"ACGD {words}", ours, acgd, p[suffix], p[f"acgd_{suffix}"]),
+            _compare("gaifo", f"ACGD {words}", f"GAIfO {words}", acgd, gaifo, p[f"acgd_{suffix}"],
+                     p[f"gaifo_{suffix}"]),
+            _compare("generic", f"UCMR encoder, ours {words}", f"ResNet50 stand-in, ours {words}", ours,
+                     g.get(suffix), p[suffix], 0.0),
+        ]  # fmt: skip
+    ours = u.get("self_bc")
+    if ours and all("test_other_cups" in r for r in ours):
+        new, train = _values(ours, "new_cups"), _values(ours, FINAL)
+        # the paper's claim: new cups cost little (its best on them is 1 point below the training cup's)
+        out.append(Comparison("cups", "the two new cups (ours with Self-BC)", "the training cup",
+                              PAPER_GENERALIZATION["self_bc"], p["self_bc"], (new.mean(), new.std()),
+                              (train.mean(), train.std()), "ours final, paper best", kind="close"))  # fmt: skip
+    return [c for c in out if c is not None]
+
+
+def table2_reasons(runs, comparisons: list[Comparison], results_dir: str, scale: str, table3: dict) -> list[str]:
+    """One paragraph per kind of comparison that does not hold."""
+    u = runs.get("ucmr", {})
+    failed = {c.name for c in comparisons if not c.holds}
+    out = []
+    if "self_bc" in failed:
+        all_runs = [r for v in ("self_bc", "no_self_bc", "acgd_self_bc", "acgd_no_self_bc") for r in u.get(v, [])]
+        finals = {v: _values(u[v], FINAL).mean() for v in ("self_bc", "no_self_bc") if u.get(v)}
+        final = (f" On the final policy ours with Self-BC scores {finals['self_bc']:.1f} % and without "
+                 f"{finals['no_self_bc']:.1f} %." if len(finals) == 2 else "")  # fmt: skip
+        out.append("*Self-BC.* The best-success column is the maximum over a run's validations, and a run's "
+                   f"validation success moves by {_largest_swing(all_runs):.0f} points between consecutive "
+                   "evaluations (largest move, mean over the runs with and without Self-BC), so five maxima "
+                   f"order these variants poorly.{final}")  # fmt: skip
+    if "gaifo" in failed or any(c.name == "gaifo" and c.ours_b[0] == 0 for c in comparisons):
+        gaifo = [r for v in ("gaifo_self_bc", "gaifo_no_self_bc") for r in u.get(v, [])]
+        expert, agent = _diagnostic(gaifo, "disc_expert_acc"), _diagnostic(gaifo, "disc_agent_acc")
+        reward = _diagnostic(gaifo, "reward_mean")
+        if expert is not None and agent is not None and reward is not None:
+            out.append(f"*GAIfO.* At the last iteration its discriminator classifies {100 * expert:.0f} % of the "
+                       f"expert pairs and {100 * agent:.0f} % of the agent's correctly and the reward averages "
+                       f"{reward:.4f} per step: it tells the agent from the demos completely, so −log(1 − D) is "
+                       "close to 0 for everything the agent does and PPO has nothing to climb. The paper's "
+                       "discriminator (real images, its own training schedule) kept some signal; we did not "
+                       "weaken ours to match.")  # fmt: skip
+    if "acgd" in failed or any(c.name == "acgd" and _gap_widened(c) for c in comparisons):
+        landscape = _read(Path(results_dir) / f"reward_landscape_{scale}_water.json")
+        image = table3.get("image_reward_self_bc")
+        text = "*ACGD.* ACGD's reward is Eq. 4's image term alone, so the reward does not explain its gap to ours"
+        if image:
+            text += (
+                f": ours with that same image-only reward reaches {_values(image, BEST).mean():.1f} % best (Table III)"
+            )
+        text += ". What ACGD adds is its curriculum, and the curriculum judges success by ACGD's own reward."
+        if landscape and "own_success_signal" in landscape:
+            s = landscape["own_success_signal"]
+            text += (f" On validation episodes that signal calls {100 * (1 - s['true_negative_rate']):.0f} % of the "
+                     f"failed episodes successful (balanced accuracy {100 * s['balanced_accuracy']:.0f} % at its "
+                     f"threshold; `results/reward_landscape_{scale}_water.json`): the curriculum counts episodes "
+                     "that did not pour as successes and raises the difficulty on them.")  # fmt: skip
+        out.append(
+            text + " The paper does not say what success signal its ACGD read; a signal from the "
+            "simulator's truth would give ACGD information our method never sees, so we keep its own."
+        )
+    if "generic" in failed:
+        probe = _read(Path(results_dir) / f"scene_probe_{scale}_water.json")
+        text = ("*ResNet50.* The paper's ResNet50 is ImageNet-pretrained and scores 0 %; ours is an offline stand-in "
+                "trained on this env's own frames (SimSiam, no audio labels), so it has seen the scenes the policy "
+                "acts in.")  # fmt: skip
+        if probe:
+            enc = probe["scenes"]["default"]["encoders"].get("ResNet50 (random init)", {})
+            if "probe_heldout_acc_unmixed" in enc:
+                text += (" And the default scene is easy to read: a linear probe on *random* ResNet50 features tells "
+                         f"the audio class {100 * enc['probe_heldout_acc_unmixed']:.0f} % of the time "
+                         f"(`results/scene_probe_{scale}_water.json`).")  # fmt: skip
+        out.append(text)
+    if "cups" in failed:
+        probe = _read(Path(results_dir) / f"scene_probe_{scale}_water.json")
+        text = ("*New cups.* The UCMR encoder at this scale was trained on episodes with the white cup only. We have "
+                "not measured the cups alone;")  # fmt: skip
+        if probe:
+            d, v = (probe["scenes"][k]["encoders"]["UCMR"]["probe_heldout_acc_unmixed"]
+                    for k in ("default", "varied (--scene train)"))  # fmt: skip
+            text += (f" the nearest measurement, its audio-class probe, falls from {100 * d:.0f} % on the default "
+                     f"scene to {100 * v:.0f} % on scenes it did not see (`results/scene_probe_{scale}_water.json`),"
+                     " and the reward sees through the same encoder.")  # fmt: skip
+        else:
+            text += " the scene probe that would be the nearest measurement is not committed."
+        out.append(text)
+    return out
+
+
+def table2_section(runs, results_dir: str, scale: str, table3: dict) -> list[str]:
+    comparisons = table2_comparisons(runs)
+    if not comparisons:
+        return []
+    lines = ["", "## Against the paper's ordering", "", SPREAD_NOTE, "", *[c.line() for c in comparisons]]
+    reasons = table2_reasons(runs, comparisons, results_dir, scale, table3)
+    if reasons:
+        lines += ["", "Why we think it differs (our reading of the measurements named):", ""]
+        lines += [r for reason in reasons for r in (reason, "")][:-1]
+    return lines
+
+
+def table3_section(ours: list[dict] | None, single: dict) -> list[str]:
+    p = PAPER_BEST
+    comparisons = [
+        _compare("image", "multimodal", "image only", ours, single.get("image_reward_self_bc"), p["self_bc"],
+                 p["image_reward_self_bc"]),
+        _compare("audio", "multimodal", "audio only", ours, single.get("audio_reward_self_bc"), p["self_bc"],
+                 p["audio_reward_self_bc"]),
+    ]  # fmt: skip
+    comparisons = [c for c in comparisons if c is not None]
+    if not comparisons:
+        return []
+    lines = ["", "## Against the paper's ordering", "", SPREAD_NOTE, "", *[c.line() for c in comparisons]]
+    audio = single.get("audio_reward_self_bc")
+    if audio and _values(audio, BEST).mean() < p["audio_reward_self_bc"] / 2:
+        lines += ["", "The audio-only reward falls far below the paper's single-modal figure. We have not measured "
+                  "why; the measurement that would tell is the audio term's own separation of successful from "
+                  "failed episodes (`recipes.reward_landscape` scores combined rewards only)."]  # fmt: skip
+    return lines

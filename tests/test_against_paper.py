@@ -1,0 +1,59 @@
+"""The comparison of our Tables II and III with the paper's ordering (`recipes/against_paper.py`)."""
+
+from __future__ import annotations
+
+import json
+
+from recipes import against_paper
+
+
+def runs(*best: float, final: float = 0.5, diagnostics: dict | None = None, history=None) -> list[dict]:
+    return [{"best_val_success": b, "test": {"success_rate": final}, "last_iteration": diagnostics or {},
+             "history": history or [{"success_rate": 0.0}, {"success_rate": b}]} for b in best]  # fmt: skip
+
+
+def ucmr(**variants) -> dict:
+    return {"ucmr": variants}
+
+
+def test_a_comparison_is_reversed_tied_or_within_the_spread_from_the_runs_means_and_stds():
+    reversed_far = against_paper._compare("x", "a", "b", runs(0.1, 0.1), runs(0.9, 0.9), 80, 20)
+    assert not reversed_far.holds and "**reversed**" in reversed_far.line() and "spread" not in reversed_far.line()
+    close = against_paper._compare("x", "a", "b", runs(0.4, 0.6), runs(0.5, 0.55), 80, 20)  # 50±10 vs 52.5±2.5
+    assert not close.holds and "**reversed** (within the spread over seeds)" in close.line()
+    assert "**tied**" in against_paper._compare("x", "a", "b", runs(0.0), runs(0.0), 80, 20).line()
+    assert against_paper._compare("x", "a", "b", runs(0.9), runs(0.1), 80, 20).holds
+    assert against_paper._compare("x", "a", "b", runs(0.9), None, 80, 20) is None  # a part not run: no line
+
+
+def test_only_the_comparisons_that_fail_get_a_reason_and_each_reads_its_measurement(tmp_path):
+    gaifo = {"disc_expert_acc": 1.0, "disc_agent_acc": 0.98, "reward_mean": 0.0012}
+    table = ucmr(self_bc=runs(0.9, 0.8), no_self_bc=runs(0.5, 0.4), acgd_self_bc=runs(0.7, 0.6),
+                 acgd_no_self_bc=runs(0.45, 0.4), gaifo_self_bc=runs(0.2, 0.2, diagnostics=gaifo),
+                 gaifo_no_self_bc=runs(0.1, 0.1, diagnostics=gaifo))  # fmt: skip
+    lines = against_paper.table2_section(table, str(tmp_path), "cpu", {})
+    assert all(" holds" in line for line in lines if line.startswith("- "))
+    assert not any(line.startswith("*") for line in lines)  # the paper's ordering holds: nothing to explain
+
+    table["ucmr"]["gaifo_self_bc"] = table["ucmr"]["gaifo_no_self_bc"] = runs(0.0, 0.0, diagnostics=gaifo)
+    table["ucmr"]["acgd_self_bc"] = runs(0.02, 0.04)  # a gap to ours far wider than the paper's
+    (tmp_path / "reward_landscape_cpu_water.json").write_text(json.dumps(
+        {"own_success_signal": {"true_negative_rate": 0.6, "balanced_accuracy": 0.75}}))  # fmt: skip
+    text = "\n".join(against_paper.table2_section(table, str(tmp_path), "cpu", {}))
+    assert "*GAIfO.*" in text and "100 % of the expert pairs and 98 % of the agent's" in text and "0.0012" in text
+    assert "*ACGD.*" in text and "calls 40 % of the failed episodes successful" in text
+    assert "*Self-BC.*" in text  # GAIfO with and without Self-BC tie at 0
+    assert "*ResNet50.*" not in text and "*New cups.*" not in text  # those rows were not run
+
+
+def test_the_new_cup_comparison_fails_only_when_the_new_cups_fall_more_than_the_spread():
+    def cups(new: float) -> list[dict]:
+        out = runs(0.8, 0.8)
+        for r, final in zip(out, (0.5, 0.7)):  # the training cup: 60 ± 10 %
+            r["test"]["success_rate"] = final
+            r["test_other_cups"] = {"blue": {"success_rate": new}, "green": {"success_rate": new}}
+        return out
+
+    near = [c for c in against_paper.table2_comparisons(ucmr(self_bc=cups(0.55))) if c.name == "cups"][0]
+    far = [c for c in against_paper.table2_comparisons(ucmr(self_bc=cups(0.1))) if c.name == "cups"][0]
+    assert near.holds and not far.holds and "**does not hold**" in far.line()
