@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import shlex
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -82,6 +83,7 @@ class EC2FewShotConfig:
     bcz_lr: float = 2.5e-4  # BC-Z's gin
     bcz_backbone: str = "resnet_small"  # FiLM trunk and video encoder (BC-Z: resnet18)
     ucmr_encoder_path: str | None = "outputs/encoder_cpu_v2/encoder"
+    ec2_history: int = 0  # frames EC²'s BC head reads (0: the model's own, A.3's current + 9 past)
     bc_steps: int = 2000  # paper 20,000 (A.3)
     batch_size: int = 32  # A.3
     lr: float = 1e-3  # A.3
@@ -90,6 +92,7 @@ class EC2FewShotConfig:
     work: str = "outputs/ec2_fewshot/cpu"
     runs_dir: str | None = None  # finished runs, protocol.json, models.json (default <work>/runs)
     results_dir: str = "results"
+    ablations: list[str] = field(default_factory=list)  # results JSONs of variants, shown beside the table
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -102,6 +105,8 @@ class EC2FewShotConfig:
             problems.append(f"demo_counts must be positive, got {self.demo_counts}")
         if self.seeds < 1 or self.eval_episodes < 1 or self.bc_steps < 1 or self.eval_every < 1:
             problems.append("seeds, eval_episodes, bc_steps and eval_every must be >= 1")
+        if self.ec2_history < 0:
+            problems.append(f"ec2_history must be >= 0 (0: the model's own), got {self.ec2_history}")
         if self.pretrain_demos < 2:
             problems.append(f"pretrain_demos must be >= 2 (the game needs distractors), got {self.pretrain_demos}")
         if problems:
@@ -226,12 +231,16 @@ def ec2_game(cfg: EC2FewShotConfig, model, episodes: list[dict]) -> dict:
 
 
 # -- 3. BC ---------------------------------------------------------------------------------------
-def make_policy(representation: str, module, instruction: str, state_dim: int, action_dim: int, image_size: int):
+def make_policy(representation: str, module, instruction: str, state_dim: int, action_dim: int, image_size: int,
+                ec2_history: int = 0):  # fmt: skip
+    """`ec2_history`: frames EC²'s head reads, 0 for the model's own (`EC2Config.history`)."""
     from ucmr_policy.policies.fewshot_bc import FewShotBCConfig, FewShotBCPolicy
 
     rep_cfg = dataclasses.asdict(module.config)  # the architecture; the weights are copied in below
     rep_cfg.pop("pretrained_path", None)
-    history = module.config.history if representation == "ec2" else 1
+    history = 1
+    if representation == "ec2":  # the history is not part of the architecture: the same weights read any
+        history = rep_cfg["history"] = ec2_history or module.config.history
     pc = FewShotBCConfig(representation=representation, representation_config=rep_cfg, prompt_kind=instruction,
                          history=history, device="cpu")  # fmt: skip
     pc.default_features((3, image_size, image_size), state_dim, action_dim)
@@ -308,7 +317,7 @@ def bc_run(cfg: EC2FewShotConfig, task: str, representation: str, instruction: s
     torch.manual_seed(seed)
     d = demos[:n]
     policy = make_policy(representation, module, instruction, d[0]["state"].shape[1], d[0]["action"].shape[1],
-                         cfg.image_size)  # fmt: skip
+                         cfg.image_size, cfg.ec2_history)  # fmt: skip
     if instruction == "language":
         policy.set_instruction(sentence=sentence)
     else:
@@ -332,6 +341,42 @@ def bc_run(cfg: EC2FewShotConfig, task: str, representation: str, instruction: s
     return {"task": task, "representation": representation, "instruction": instruction, "demos": n, "seed": seed,
             "evals": evals, "best": max(e["success"] for e in evals), "final": evals[-1]["success"],
             "wall_s": round(time.perf_counter() - t0, 1)}  # fmt: skip
+
+
+def ridge_r2(x_fit: torch.Tensor, y_fit: torch.Tensor, x_test: torch.Tensor, y_test: torch.Tensor,
+             ridge: float = 1.0) -> float:  # fmt: skip
+    """R² on the test rows of a ridge regression fit on the fit rows (features standardised by the fit rows)."""
+    mean, std = x_fit.mean(0), x_fit.std(0).clamp_min(1e-6)
+    a, b = (x_fit - mean) / std, (x_test - mean) / std
+    a, b = torch.cat([a, torch.ones(len(a), 1)], 1).double(), torch.cat([b, torch.ones(len(b), 1)], 1).double()
+    w = torch.linalg.solve(a.T @ a + ridge * torch.eye(a.shape[1], dtype=a.dtype), a.T @ y_fit.double())
+    sse, sst = ((b @ w - y_test) ** 2).sum(), ((y_test - y_test.mean()) ** 2).sum()
+    return float(1 - sse / sst)
+
+
+@torch.no_grad()
+def progress_probe(cfg: EC2FewShotConfig, modules: dict, demos: dict[str, list[dict]], sentences: dict,
+                   held_out: int = 5) -> dict:  # fmt: skip
+    """{representation: {task: R²}}: how well the visual input of the BC head (language instruction)
+    tells where a frame lies in its demo (0 first, 1 last), by a ridge regression fit on a task's BC demos
+    but the last `held_out` (at most half) and scored on those. A representation that cannot tell the frames within a
+    video apart scores about 0; the fixed ridge (1.0 on standardised features) is a diagnostic's, not tuned."""
+    out = {}
+    for rep, module in modules.items():
+        out[rep] = {}
+        for task, eps in demos.items():
+            policy = make_policy(rep, module, "language", eps[0]["state"].shape[1], eps[0]["action"].shape[1],
+                                 cfg.image_size, cfg.ec2_history).eval()  # fmt: skip
+            policy.set_instruction(sentence=sentences[task])
+            parts = [represent_demos(policy, [ep])[0] for ep in eps]
+            places = [torch.linspace(0, 1, len(x), dtype=torch.float64) for x in parts]
+            k = min(held_out, len(parts) // 2)  # a tiny set (tests) holds out half
+            if k < 1:
+                continue
+            fit, test = slice(0, len(parts) - k), slice(len(parts) - k, None)
+            out[rep][task] = ridge_r2(torch.cat(parts[fit]), torch.cat(places[fit]), torch.cat(parts[test]),
+                                      torch.cat(places[test]))  # fmt: skip
+    return out
 
 
 def run_path(cfg: EC2FewShotConfig, task: str, representation: str, instruction: str, n: int, seed: int) -> Path:
@@ -382,7 +427,8 @@ def check_models(cfg: EC2FewShotConfig, modules: dict) -> None:
         path.write_text(json.dumps(saved | now, indent=1))
 
 
-def run(cfg: EC2FewShotConfig) -> dict:
+def run(cfg: EC2FewShotConfig, argv: list[str] | None = None) -> dict:
+    """`argv`: the command line that made `cfg`, recorded in the table (default: the scale's config file)."""
     from ucmr_policy.encoders import make_encoder
     from ucmr_policy.encoders.sentence import load_sentence_encoder
 
@@ -413,6 +459,7 @@ def run(cfg: EC2FewShotConfig) -> dict:
             for n in sorted(cfg.demo_counts) for s in range(cfg.seeds)]  # fmt: skip
     todo = [j for j in jobs if not run_path(cfg, *j).exists()]
     demos = {t: load_episodes(cfg.root / "bc" / t) for t in cfg.tasks}
+    task_sentences = {t: encoder.encode(demos[t][0]["task"])[0] for t in cfg.tasks}
     prompt_videos = {t: images_from_hwc(load_episodes(cfg.root / "pretrain" / t)[0]["frames"]) for t in cfg.tasks}
     sources = {}
     try:
@@ -422,11 +469,10 @@ def run(cfg: EC2FewShotConfig) -> dict:
                 continue
             if n > len(demos[task]):
                 raise ValueError(f"{n} demos asked of {task}, whose dataset has {len(demos[task])}")
-            sentence = encoder.encode(demos[task][0]["task"])[0]
             if task not in sources:
                 sources[task] = task_source(cfg, task)
-            result = bc_run(cfg, task, rep, instr, n, seed, modules[rep], demos[task], prompt_videos[task], sentence,
-                            sources[task])  # fmt: skip
+            result = bc_run(cfg, task, rep, instr, n, seed, modules[rep], demos[task], prompt_videos[task],
+                            task_sentences[task], sources[task])  # fmt: skip
             path = run_path(cfg, *job)
             path.parent.mkdir(parents=True, exist_ok=True)
             path.with_suffix(".tmp").write_text(json.dumps(result, indent=1))
@@ -435,7 +481,9 @@ def run(cfg: EC2FewShotConfig) -> dict:
         for source in sources.values():
             source.close()
     runs = [json.loads(run_path(cfg, *j).read_text()) for j in jobs]
-    return write_table(cfg, runs, time.perf_counter() - t0, game)
+    probe = progress_probe(cfg, modules, demos, task_sentences)
+    command = "ucmr-ec2 " + shlex.join(argv) if argv else None
+    return write_table(cfg, runs, time.perf_counter() - t0, game, probe, command)
 
 
 # -- 4. the table --------------------------------------------------------------------------------
@@ -461,9 +509,10 @@ def markdown(results: dict) -> str:
     pretraining = ", ".join(f"{r} {round(pretrain_s[r])} s" if r in pretrain_s else f"{r} not recorded"
                             for r in pretrained)  # fmt: skip
     lines = [f"# EC² few-shot BC ({scale} scale)", "",
-             f"From `ucmr-ec2 --config_path recipes/configs/ec2_fewshot_{scale}.yaml` "
-             f"(`results/ec2_{scale}.json`). Time: the BC runs took {round(runs_s)} s together (each "
-             f"run's own time is in the JSON), pre-training {pretraining or 'none'}, this call {round(wall_s)} s. "
+             f"From `{results['command']}` "
+             f"(`{results['config']['results_dir']}/ec2_{scale}.json`). Time: the BC runs took {round(runs_s)} s "
+             f"together (each run's own time is in the JSON), pre-training {pretraining or 'none'}, this call "
+             f"{round(wall_s)} s. "
              "Best evaluation over checkpoints (R3M's measure), mean ± std over seeds, success %; the final "
              "policy's in brackets. Appendix Table 1 is Franka Kitchen (not available here), for orientation.", "",
              "| task | demos | instruction | " + " | ".join(reps) + " | appendix EC² / R3M (Kitchen) |",
@@ -508,29 +557,70 @@ def comparison(results: dict) -> list[str]:
                      f"{above_instr(best, rep, cells)} (task, demos) pairs; the best (or tied best) of "
                      f"the table in {top[rep]} of {len(cells)} cells.")  # fmt: skip
     lines.append("- The appendix has the video instruction above language for both EC² and R3M at 10 and 25 demos.")
+    probe = results.get("progress_probe") or {}
+    if probe:
+        tasks = sorted({t for per_task in probe.values() for t in per_task})
+        lines += ["", "Progress probe: R² of a ridge regression from the visual input of each BC head (language "
+                  "instruction) to where a frame lies in its demo, fit on a task's BC demos but the last 5 and "
+                  "scored on those (0: the features cannot tell the frames of a demo apart).", "",
+                  "| representation | " + " | ".join(tasks) + " |", "|---|" + "--:|" * len(tasks)]  # fmt: skip
+        lines += [f"| {rep} | " + " | ".join(f"{probe[rep].get(t, float('nan')):.2f}" for t in tasks) + " |"
+                  for rep in REPRESENTATIONS if rep in probe]  # fmt: skip
+    ablations = [a for a in results.get("ablations") or [] if any(k in summary for k in a["summary"])]
+    for ab in ablations:
+        changed = ", ".join(f"{k}={v}" for k, v in ab["changed"].items()) or "no setting"
+        lines += ["", f"Ablation `{ab['command']}` ({changed} changed):", "",
+                  "| cell | this table | ablation |", "|---|--:|--:|"]  # fmt: skip
+        for key in sorted(k for k in ab["summary"] if k in summary):
+            here, there = summary[key]["best"], ab["summary"][key]["best"]
+            lines.append(
+                f"| {key.replace('|', ' ')} | {here[0]:.1f} ± {here[1]:.1f} | {there[0]:.1f} ± {there[1]:.1f} |"
+            )
     game, wins = results.get("ec2_game"), count_above(best, cells, "ec2", "r3m")
     if game and wins[0] < wins[1] / 2:
-        carry = ("one message per task: the game was solved as far as the task and no further"
-                 if game["distinct_messages"] == game["groups"] else "")  # fmt: skip
-        lines += ["", "Why we think EC² ranks lower here. Its representation is what pre-training taught it, and "
-                  f"at this scale that is {game['game_steps']} referential-game and {game['completion_steps']} "
-                  f"completion steps on {game['videos']} videos of {game['groups']} tasks (the appendix: "
-                  "ResNet-50 and a 25.8 M-parameter transformer on its full pre-training set). The referential "
-                  f"game over all {game['videos']} pre-training videos at once (argmax messages, eval mode) shows "
-                  f"what the messages carry: {game['distinct_messages']} distinct messages"
-                  f"{'; ' + carry if carry else ''}; the listener picks the right video "
-                  f"{100 * game['video_accuracy']:.0f} % of the time (chance {100 / game['videos']:.0f} %; a "
-                  f"listener that knows only the task would score {100 * game['group_only_accuracy']:.0f} %) and "
-                  f"a video of the right task {100 * game['group_accuracy']:.0f} %. A message that names the task "
-                  "adds nothing to a BC policy that serves one task (its instruction is a constant), and a frame "
-                  f"encoder that only had to tell {game['groups']} tasks apart "
-                  "was never asked to tell the frames within a video apart, which is what acting needs. "
-                  "R3M's time-contrastive objective asks exactly that, and BC-Z's trunk is trained on the demos' "
-                  "actions themselves. We did not tune EC² further: its CPU-scale settings are fixed in "
-                  f"`{results['config']['ec2_config']}`."]  # fmt: skip
+        lines += ["", "Why we think EC² ranks lower here. " + " ".join(ec2_reasons(results, game, probe, ablations))]
     lines += ["", f"Spread: {results['config']['eval_episodes']} evaluation rollouts per seed, "
               f"{results['config']['seeds']} seeds; a difference within one std is not an ordering."]  # fmt: skip
     return lines
+
+
+def ec2_reasons(results: dict, game: dict, probe: dict, ablations: list[dict]) -> list[str]:
+    """The measured reasons for EC²'s rank: what its messages carry, what its features carry, and what
+    changing its settings did; each sentence is conditional on what the measurement says."""
+    out = [f"Its representation is what pre-training taught it, and at this scale that is {game['game_steps']} "
+           f"referential-game and {game['completion_steps']} completion steps on {game['videos']} videos of "
+           f"{game['groups']} tasks (the appendix: ResNet-50 and a 25.8 M-parameter transformer on its full "
+           f"pre-training set). The referential game over all {game['videos']} pre-training videos at once "
+           f"(argmax messages, eval mode) gives {game['distinct_messages']} distinct messages; the listener picks "
+           f"the right video {100 * game['video_accuracy']:.0f} % of the time (chance {100 / game['videos']:.0f} %; "
+           f"a listener that knows only the task would score {100 * game['group_only_accuracy']:.0f} %) and a "
+           f"video of the right task {100 * game['group_accuracy']:.0f} %."]  # fmt: skip
+    if game["distinct_messages"] == game["groups"] and game["group_accuracy"] == 1:
+        out.append("The game was solved as far as the task and no further: one message per task, which adds "
+                   "nothing to a BC policy that serves one task (its instruction is a constant there).")  # fmt: skip
+    if "ec2" in probe and "r3m" in probe:
+        ec2, r3m = (float(np.mean(list(probe[r].values()))) for r in ("ec2", "r3m"))
+        if ec2 >= r3m - 0.05:
+            out.append(f"The features themselves are not short of within-demo information: the progress probe "
+                       f"gives EC² {ec2:.2f} and R3M {r3m:.2f} (mean R² over tasks).")  # fmt: skip
+        else:
+            out.append(f"Its features carry less of where a frame lies in its demo: the progress probe gives EC² "
+                       f"{ec2:.2f} and R3M {r3m:.2f} (mean R² over tasks).")  # fmt: skip
+    summary = results["summary"]
+    for ab in ablations:
+        keys = [k for k in ab["summary"] if k in summary and k.endswith("|ec2")]
+        if not keys or not ab["changed"]:
+            continue
+        here = float(np.mean([summary[k]["best"][0] for k in keys]))
+        there = float(np.mean([ab["summary"][k]["best"][0] for k in keys]))
+        spread = float(np.mean([max(summary[k]["best"][1], ab["summary"][k]["best"][1]) for k in keys]))
+        changed = ", ".join(f"`{k}={v}`" for k, v in ab["changed"].items())
+        verdict = ("so that setting accounts for part of the gap" if there > here + spread else
+                   "within the spread, so that setting is not the reason")  # fmt: skip
+        out.append(f"With {changed} EC² scores {there:.1f} % where this table has {here:.1f} % (mean over the "
+                   f"{len(keys)} cells both ran), {verdict}.")  # fmt: skip
+    out.append(f"We did not tune EC² further: its CPU-scale settings are fixed in `{results['config']['ec2_config']}`.")
+    return out
 
 
 def count_above(best: dict, cells: list[tuple], a: str, b: str) -> tuple[int, int]:
@@ -546,17 +636,34 @@ def above_instr(best: dict, rep: str, cells: list[tuple]) -> str:
     return f"{sum(v > lang for v, lang in found)} of {len(found)}"
 
 
-def write_table(cfg: EC2FewShotConfig, runs: list[dict], wall_s: float, ec2_game: dict | None = None) -> dict:
-    """`ec2_game`: what `ec2_game` says of the EC² model behind the runs (None without EC²)."""
+def ablation(cfg: EC2FewShotConfig, path: str) -> dict:
+    """A variant's results (another `ucmr-ec2` call, e.g. `--ec2_history=1` on a few cells): the settings it
+    changed and its summary, to stand beside the same cells of this table."""
+    if not Path(path).exists():
+        raise FileNotFoundError(f"ablation results {path} not found: run its ucmr-ec2 command first")
+    other = json.loads(Path(path).read_text())
+    ignore = {"tasks", "demo_counts", "instructions", "representations", "work", "runs_dir", "results_dir",
+              "ablations", "progress"}  # fmt: skip
+    mine = dataclasses.asdict(cfg)
+    changed = {k: v for k, v in other["config"].items() if k not in ignore and mine.get(k) != v}
+    return {"path": path, "command": other["command"], "changed": changed, "summary": other["summary"]}
+
+
+def write_table(cfg: EC2FewShotConfig, runs: list[dict], wall_s: float, ec2_game: dict | None = None,
+                progress: dict | None = None, command: str | None = None) -> dict:  # fmt: skip
+    """`ec2_game`: what `ec2_game` says of the EC² model behind the runs (None without EC²); `progress`:
+    `progress_probe` of the representations."""
     summary = summarize(runs)
     times = cfg.root / PRETRAIN_TIMES
     pretrain_s = json.loads(times.read_text()) if times.exists() else {}
     out = {
-        "command": f"ucmr-ec2 --config_path recipes/configs/ec2_fewshot_{cfg.scale}.yaml",
+        "command": command or f"ucmr-ec2 --config_path recipes/configs/ec2_fewshot_{cfg.scale}.yaml",
         "config": dataclasses.asdict(cfg),
         "wall_s_this_call": wall_s,
         "pretrain_wall_s": pretrain_s,
         "ec2_game": ec2_game,
+        "progress_probe": progress,
+        "ablations": [ablation(cfg, path) for path in cfg.ablations],
         "summary": summary,
         "runs": runs,
         "appendix_table": {f"{n}|{i}": v for (n, i), v in APPENDIX_TABLE.items()},
@@ -569,9 +676,12 @@ def write_table(cfg: EC2FewShotConfig, runs: list[dict], wall_s: float, ec2_game
 
 
 def main(argv: list[str] | None = None) -> int:
+    import sys
+
     from data_tools.cli import run_cli
 
-    return run_cli(EC2FewShotConfig, run, argv)
+    args = list(sys.argv[1:] if argv is None else argv)
+    return run_cli(EC2FewShotConfig, lambda cfg: run(cfg, args), args)
 
 
 if __name__ == "__main__":

@@ -143,13 +143,51 @@ def test_the_table_counts_where_its_ordering_differs_from_the_appendix_and_expla
                     summary[f"drawer|{n}|{instr}|{rep}"] = {"best": [score + bonus, 1.0], "final": [0, 0], "seeds": 5}
         game = {"videos": 30, "groups": 3, "video_accuracy": 0.1, "group_accuracy": 1.0, "group_only_accuracy": 0.1,
                 "distinct_messages": 3, "game_steps": 300, "completion_steps": 300}  # fmt: skip
-        config = {"scale": "cpu", "eval_episodes": 10, "seeds": 5, "ec2_config": "c.yaml"}
-        return {"summary": summary, "config": config, "ec2_game": game, "pretrain_wall_s": {},
+        config = {"scale": "cpu", "eval_episodes": 10, "seeds": 5, "ec2_config": "c.yaml", "results_dir": "results"}
+        return {"summary": summary, "config": config, "command": "ucmr-ec2", "ec2_game": game, "pretrain_wall_s": {},
                 "wall_s_this_call": 1.0, "runs": []}  # fmt: skip
 
     lower = ec2_fewshot.markdown(results(ec2=40.0))
     assert "EC² above R3M: in 0 of 4 cells (0 of 4 at the appendix's demo counts)" in lower
     assert "- ec2: video instruction above language in 2 of 2 (task, demos) pairs" in lower
-    assert "Why we think EC² ranks lower here" in lower and "3 distinct messages; one message per task" in lower
+    assert "Why we think EC² ranks lower here" in lower and "gives 3 distinct messages" in lower
+    assert "one message per task" in lower
+    # the measurements behind the reasons: each sentence follows what its measurement says
+    with_probe = results(ec2=40.0) | {"progress_probe": {"ec2": {"drawer": 0.9}, "r3m": {"drawer": 0.92}}}
+    cell = {"best": [70.0, 5.0], "final": [0, 0], "seeds": 5}
+    ablated = {"command": "ucmr-ec2 --ec2_history=1", "changed": {"ec2_history": 1},
+               "summary": {"drawer|10|language|ec2": cell}}  # fmt: skip
+    text = ec2_fewshot.markdown(with_probe | {"ablations": [ablated]})
+    assert "not short of within-demo information: the progress probe gives EC² 0.90 and R3M 0.92" in text
+    assert "| drawer 10 language ec2 | 40.0 ± 1.0 | 70.0 ± 5.0 |" in text
+    assert "With `ec2_history=1` EC² scores 70.0 % where this table has 40.0 %" in text
+    assert "accounts for part of the gap" in text
+    ablated["summary"]["drawer|10|language|ec2"] = {"best": [42.0, 5.0], "final": [0, 0], "seeds": 5}
+    assert "so that setting is not the reason" in ec2_fewshot.markdown(with_probe | {"ablations": [ablated]})
+    short = results(ec2=40.0) | {"progress_probe": {"ec2": {"drawer": 0.5}, "r3m": {"drawer": 0.92}}}
+    assert "Its features carry less of where a frame lies" in ec2_fewshot.markdown(short)
     higher = ec2_fewshot.markdown(results(ec2=60.0))
     assert "EC² above R3M: in 4 of 4 cells" in higher and "Why we think" not in higher
+
+
+def test_ec2_history_sets_how_many_past_frames_the_ec2_head_reads():
+    import torch
+
+    from ucmr_policy.encoders.ec2 import EC2Config, EC2Model
+
+    torch.manual_seed(0)
+    model = EC2Model(EC2Config(backbone="resnet_small", image_size=16, frame_dim=16, video_frames=4, max_tokens=2,
+                               vocab_size=8, layers=1, heads=2, width=16, kept_frames=2, history=4)).eval()  # fmt: skip
+    frames = np.random.default_rng(0).integers(0, 255, (6, 16, 16, 3), dtype=np.uint8)
+    changed = frames.copy()
+    changed[2] = 255 - changed[2]  # a past frame of frame 3
+
+    def frame3(history: int, video: np.ndarray) -> torch.Tensor:
+        policy = ec2_fewshot.make_policy("ec2", model, "language", 4, 4, 16, ec2_history=history).eval()
+        policy.set_instruction(sentence=torch.ones(384))
+        demo = {"frames": video, "state": np.zeros((6, 4), np.float32), "action": np.zeros((6, 4), np.float32)}
+        return ec2_fewshot.represent_demos(policy, [demo])[0][3]
+
+    assert not torch.allclose(frame3(0, frames), frame3(0, changed))  # the model's own 4 frames see frame 2
+    assert torch.equal(frame3(1, frames), frame3(1, changed))  # the current frame only
+    assert ec2_fewshot.make_policy("ec2", model, "language", 4, 4, 16, ec2_history=1).config.history == 1
