@@ -386,7 +386,7 @@ def run_path(cfg: EC2FewShotConfig, task: str, representation: str, instruction:
 # The grid may grow between calls (more tasks, seeds, demo counts, representations, instructions);
 # everything else decides what a finished run means, so a work directory keeps one protocol.
 GRID_FIELDS = ("tasks", "demo_counts", "instructions", "representations", "seeds", "progress", "results_dir",
-               "runs_dir")  # fmt: skip
+               "runs_dir", "ablations")  # fmt: skip
 
 
 def protocol(cfg: EC2FewShotConfig) -> dict:
@@ -403,7 +403,8 @@ def check_protocol(cfg: EC2FewShotConfig) -> None:
         saved = json.loads(path.read_text())
         # a setting added since the directory was made held its default there
         defaults = {k: v for k, v in dataclasses.asdict(EC2FewShotConfig()).items() if k not in saved}
-        differ = sorted(k for k in {*saved, *current} if saved.get(k, defaults.get(k)) != current.get(k))
+        differ = sorted(k for k in {*saved, *current} - set(GRID_FIELDS)  # a grid field saved by older code
+                        if saved.get(k, defaults.get(k)) != current.get(k))  # fmt: skip
         if differ:
             raise ValueError(f"{cfg.work} holds runs made with other settings ({', '.join(differ)}): "
                              "use another work directory or the same settings")  # fmt: skip
@@ -566,7 +567,10 @@ def comparison(results: dict) -> list[str]:
                   "| representation | " + " | ".join(tasks) + " |", "|---|" + "--:|" * len(tasks)]  # fmt: skip
         lines += [f"| {rep} | " + " | ".join(f"{probe[rep].get(t, float('nan')):.2f}" for t in tasks) + " |"
                   for rep in REPRESENTATIONS if rep in probe]  # fmt: skip
-    ablations = [a for a in results.get("ablations") or [] if any(k in summary for k in a["summary"])]
+    for missing in [a for a in results.get("ablations") or [] if a.get("missing")]:
+        lines += ["", f"Ablation `{missing['path']}`: not run yet (its command is beside it in the config)."]
+    ablations = [a for a in results.get("ablations") or []
+                 if not a.get("missing") and any(k in summary for k in a["summary"])]  # fmt: skip
     for ab in ablations:
         changed = ", ".join(f"{k}={v}" for k, v in ab["changed"].items()) or "no setting"
         lines += ["", f"Ablation `{ab['command']}` ({changed} changed):", "",
@@ -606,21 +610,37 @@ def ec2_reasons(results: dict, game: dict, probe: dict, ablations: list[dict]) -
         else:
             out.append(f"Its features carry less of where a frame lies in its demo: the progress probe gives EC² "
                        f"{ec2:.2f} and R3M {r3m:.2f} (mean R² over tasks).")  # fmt: skip
-    summary = results["summary"]
     for ab in ablations:
-        keys = [k for k in ab["summary"] if k in summary and k.endswith("|ec2")]
-        if not keys or not ab["changed"]:
+        effect = ablation_effect(results["summary"], ab)
+        if effect is None:
             continue
-        here = float(np.mean([summary[k]["best"][0] for k in keys]))
-        there = float(np.mean([ab["summary"][k]["best"][0] for k in keys]))
-        spread = float(np.mean([max(summary[k]["best"][1], ab["summary"][k]["best"][1]) for k in keys]))
         changed = ", ".join(f"`{k}={v}`" for k, v in ab["changed"].items())
-        verdict = ("so that setting accounts for part of the gap" if there > here + spread else
-                   "within the spread, so that setting is not the reason")  # fmt: skip
-        out.append(f"With {changed} EC² scores {there:.1f} % where this table has {here:.1f} % (mean over the "
-                   f"{len(keys)} cells both ran), {verdict}.")  # fmt: skip
+        diff = effect["there"] - effect["here"]
+        verdict = ("more than twice its standard error: that setting accounts for part of the gap"
+                   if abs(diff) > 2 * effect["se"]
+                   else "within twice its standard error: that setting is not the reason")  # fmt: skip
+        out.append(f"With {changed} EC² scores {effect['there']:.1f} % where this table has {effect['here']:.1f} % "
+                   f"(mean over the {effect['cells']} cells both ran; the difference, {diff:+.1f} points, is "
+                   f"{verdict}). So changed, EC² is above R3M in {effect['above_r3m']} of {effect['vs_r3m']} of "
+                   "those cells.")  # fmt: skip
     out.append(f"We did not tune EC² further: its CPU-scale settings are fixed in `{results['config']['ec2_config']}`.")
     return out
+
+
+def ablation_effect(summary: dict, ab: dict) -> dict | None:
+    """EC²'s mean best success over the cells an ablation shares with the table, here and there, the standard
+    error of their difference (seeds independent between the two calls), and how often the ablated EC² is
+    above this table's R3M; None when they share no EC² cell or the ablation changed nothing."""
+    keys = [k for k in ab["summary"] if k in summary and k.endswith("|ec2")]
+    if not keys or not ab["changed"]:
+        return None
+    mine, theirs = [summary[k] for k in keys], [ab["summary"][k] for k in keys]
+    var = sum(m["best"][1] ** 2 / m["seeds"] + t["best"][1] ** 2 / t["seeds"] for m, t in zip(mine, theirs))
+    r3m = {k: summary[k.removesuffix("ec2") + "r3m"] for k in keys if k.removesuffix("ec2") + "r3m" in summary}
+    return {"cells": len(keys), "here": float(np.mean([m["best"][0] for m in mine])),
+            "there": float(np.mean([t["best"][0] for t in theirs])), "se": float(np.sqrt(var)) / len(keys),
+            "above_r3m": sum(ab["summary"][k]["best"][0] > r["best"][0] for k, r in r3m.items()),
+            "vs_r3m": len(r3m)}  # fmt: skip
 
 
 def count_above(best: dict, cells: list[tuple], a: str, b: str) -> tuple[int, int]:
@@ -636,14 +656,17 @@ def above_instr(best: dict, rep: str, cells: list[tuple]) -> str:
     return f"{sum(v > lang for v, lang in found)} of {len(found)}"
 
 
+def table_path(cfg: EC2FewShotConfig) -> Path:
+    return Path(cfg.results_dir) / f"ec2_{cfg.scale}.json"
+
+
 def ablation(cfg: EC2FewShotConfig, path: str) -> dict:
     """A variant's results (another `ucmr-ec2` call, e.g. `--ec2_history=1` on a few cells): the settings it
     changed and its summary, to stand beside the same cells of this table."""
-    if not Path(path).exists():
-        raise FileNotFoundError(f"ablation results {path} not found: run its ucmr-ec2 command first")
+    if not Path(path).exists():  # not run yet: the table says so
+        return {"path": path, "missing": True}
     other = json.loads(Path(path).read_text())
-    ignore = {"tasks", "demo_counts", "instructions", "representations", "work", "runs_dir", "results_dir",
-              "ablations", "progress"}  # fmt: skip
+    ignore = {*GRID_FIELDS, "work"}  # which cells it ran, and where: its summary says
     mine = dataclasses.asdict(cfg)
     changed = {k: v for k, v in other["config"].items() if k not in ignore and mine.get(k) != v}
     return {"path": path, "command": other["command"], "changed": changed, "summary": other["summary"]}
@@ -663,12 +686,12 @@ def write_table(cfg: EC2FewShotConfig, runs: list[dict], wall_s: float, ec2_game
         "pretrain_wall_s": pretrain_s,
         "ec2_game": ec2_game,
         "progress_probe": progress,
-        "ablations": [ablation(cfg, path) for path in cfg.ablations],
+        "ablations": [ablation(cfg, a) for a in cfg.ablations if Path(a).resolve() != table_path(cfg).resolve()],
         "summary": summary,
         "runs": runs,
         "appendix_table": {f"{n}|{i}": v for (n, i), v in APPENDIX_TABLE.items()},
     }
-    path = Path(cfg.results_dir) / f"ec2_{cfg.scale}.json"
+    path = table_path(cfg)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(out, indent=1) + "\n")
     path.with_suffix(".md").write_text(markdown(json.loads(path.read_text())))

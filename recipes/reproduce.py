@@ -545,11 +545,14 @@ def ec2_config(cfg: ReproduceConfig):
 def ec2_up_to_date(cfg: ReproduceConfig) -> bool:
     """`results/ec2_<scale>.json` exists and was written with the current config (its whole grid: the
     recipe writes the table only when every run of the grid is done)."""
-    path = Path(cfg.results_dir) / f"ec2_{cfg.scale}.json"
+    from recipes.ec2_fewshot import table_path
+
+    ec2 = ec2_config(cfg)
+    path = table_path(ec2)
     if not path.exists():
         return False
     saved = json.loads(path.read_text())["config"]
-    now = json.loads(json.dumps(dataclasses.asdict(ec2_config(cfg))))
+    now = json.loads(json.dumps(dataclasses.asdict(ec2)))
     ignore = ("progress", "results_dir")
     return {k: v for k, v in saved.items() if k not in ignore} == {k: v for k, v in now.items() if k not in ignore}
 

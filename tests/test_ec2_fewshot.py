@@ -50,6 +50,17 @@ def test_the_recipe_runs_every_stage_writes_the_table_and_skips_finished_runs(tm
         json.dumps(out["summary"])
     )
 
+    # an ablation: one cell with EC²'s head on the current frame; its own table is not its own ablation
+    ablated = tmp_path / "ablation" / "ec2_cpu.json"
+    ec2_fewshot.run(dataclasses.replace(cfg, ec2_history=1, representations=["ec2"], demo_counts=[1],
+                                        instructions=["language"], runs_dir=str(tmp_path / "ablation" / "runs"),
+                                        results_dir=str(ablated.parent), ablations=[str(ablated)]))  # fmt: skip
+    assert json.loads(ablated.read_text())["ablations"] == []
+    with_ablation = ec2_fewshot.run(dataclasses.replace(cfg, ablations=[str(ablated), str(tmp_path / "no.json")]))
+    assert with_ablation["ablations"][0]["changed"] == {"ec2_history": 1}
+    table = (tmp_path / "results" / "ec2_cpu.md").read_text()
+    assert "| reach-v3 1 language ec2 |" in table and "no.json`: not run yet" in table
+
     def no_more_training(*args, **kwargs):
         raise AssertionError("a finished run was run again")
 
@@ -160,10 +171,13 @@ def test_the_table_counts_where_its_ordering_differs_from_the_appendix_and_expla
     text = ec2_fewshot.markdown(with_probe | {"ablations": [ablated]})
     assert "not short of within-demo information: the progress probe gives EC² 0.90 and R3M 0.92" in text
     assert "| drawer 10 language ec2 | 40.0 ± 1.0 | 70.0 ± 5.0 |" in text
-    assert "With `ec2_history=1` EC² scores 70.0 % where this table has 40.0 %" in text
-    assert "accounts for part of the gap" in text
+    assert "With `ec2_history=1` EC² scores 70.0 % where this table has 40.0 % (mean over the 1 cells" in text
+    assert "+30.0 points, is more than twice its standard error: that setting accounts for part of the gap" in text
+    assert "So changed, EC² is above R3M in 1 of 1 of those cells" in text
     ablated["summary"]["drawer|10|language|ec2"] = {"best": [42.0, 5.0], "final": [0, 0], "seeds": 5}
-    assert "so that setting is not the reason" in ec2_fewshot.markdown(with_probe | {"ablations": [ablated]})
+    assert "standard error: that setting is not the reason" in ec2_fewshot.markdown(with_probe | {"ablations": [ablated]})
+    missing = ec2_fewshot.markdown(results(ec2=40.0) | {"ablations": [{"path": "a/ec2_cpu.json", "missing": True}]})
+    assert "Ablation `a/ec2_cpu.json`: not run yet" in missing
     short = results(ec2=40.0) | {"progress_probe": {"ec2": {"drawer": 0.5}, "r3m": {"drawer": 0.92}}}
     assert "Its features carry less of where a frame lies" in ec2_fewshot.markdown(short)
     higher = ec2_fewshot.markdown(results(ec2=60.0))

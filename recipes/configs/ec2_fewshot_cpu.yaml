@@ -26,3 +26,7 @@ eval_every: 2000           # CPU scale: one evaluation, at the end (best = final
 eval_episodes: 10
 work: outputs/ec2_fewshot/cpu
 runs_dir: results/ec2_cpu_runs      # finished BC runs, committed as they accumulate
+# variants of the grid (their own ucmr-ec2 calls; the command is in each JSON), shown beside the table:
+# EC²'s head on the current frame only: --ec2_history=1 --representations='[ec2]'
+# --runs_dir=results/ec2_cpu_ablation_history1/runs --results_dir=results/ec2_cpu_ablation_history1
+ablations: [results/ec2_cpu_ablation_history1/ec2_cpu.json]
