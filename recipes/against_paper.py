@@ -203,7 +203,30 @@ def table2_reasons(runs, comparisons: list[Comparison], results_dir: str, scale:
         else:
             text += " the scene probe that would be the nearest measurement is not committed."
         out.append(text)
+    out += simple_cnn_note(runs)
     return out
+
+
+def simple_cnn_note(runs) -> list[str]:
+    """The end-to-end CNN is not in the paper's table, so it has no ordering to differ from; when every one
+    of its runs fails, say what the runs did (the test outcome, and whether it is the same for all seeds)."""
+    cnn = [r for v in ("self_bc", "no_self_bc") for r in runs.get("simple_cnn", {}).get(v, [])]
+    if not cnn or _values(cnn, BEST).max() > 0:
+        return []
+    poured = np.array([r["test"]["in_target_ml"] for r in cnn])
+    spilled = np.array([r["test"]["spilled_ml"] for r in cnn])
+    text = (
+        f"*Simple CNN.* None of its {len(cnn)} runs ever succeeds; on the test seeds they put "
+        f"{poured.mean():.0f} ml in the cup and spill {spilled.mean():.0f} ml on average"
+    )
+    if poured.std() < 0.1 and spilled.std() < 0.1:
+        text += ", the same to a tenth of a millilitre for every training seed"
+    if spilled.mean() > poured.mean() / 10:
+        text += ": they pour on past the point the demos stop"
+    return [
+        text + ". Trained from scratch by the PPO and Self-BC losses alone, the CNN has not learned the task at "
+        "this scale; UCMR's frozen features give the actor a reading of the scene from the start."
+    ]
 
 
 def table2_section(runs, results_dir: str, scale: str, table3: dict) -> list[str]:

@@ -57,3 +57,16 @@ def test_the_new_cup_comparison_fails_only_when_the_new_cups_fall_more_than_the_
     near = [c for c in against_paper.table2_comparisons(ucmr(self_bc=cups(0.55))) if c.name == "cups"][0]
     far = [c for c in against_paper.table2_comparisons(ucmr(self_bc=cups(0.1))) if c.name == "cups"][0]
     assert near.holds and not far.holds and "**does not hold**" in far.line()
+
+
+def test_the_simple_cnn_note_appears_only_when_every_cnn_run_fails_and_says_whether_they_act_alike():
+    def cnn(best: float, poured: list[float]) -> dict:
+        out = runs(*[best] * len(poured))
+        for r, ml in zip(out, poured):
+            r["test"] |= {"in_target_ml": ml, "spilled_ml": 100.0}
+        return {"simple_cnn": {"self_bc": out}}
+
+    alike = against_paper.simple_cnn_note(cnn(0.0, [199.2, 199.2]))
+    assert "199 ml in the cup" in alike[0] and "the same to a tenth of a millilitre for every training seed" in alike[0]
+    assert "the same to a tenth" not in against_paper.simple_cnn_note(cnn(0.0, [199.2, 150.0]))[0]
+    assert against_paper.simple_cnn_note(cnn(0.1, [199.2, 199.2])) == []  # a run that succeeds: nothing to say
