@@ -575,7 +575,10 @@ def comparison(results: dict) -> list[str]:
         changed = ", ".join(f"{k}={v}" for k, v in ab["changed"].items()) or "no setting"
         lines += ["", f"Ablation `{ab['command']}` ({changed} changed):", "",
                   "| cell | this table | ablation |", "|---|--:|--:|"]  # fmt: skip
-        for key in sorted(k for k in ab["summary"] if k in summary):
+        in_order = sorted(
+            (k for k in ab["summary"] if k in summary), key=lambda k: (k.split("|")[0], int(k.split("|")[1]), k)
+        )
+        for key in in_order:
             here, there = summary[key]["best"], ab["summary"][key]["best"]
             lines.append(
                 f"| {key.replace('|', ' ')} | {here[0]:.1f} ± {here[1]:.1f} | {there[0]:.1f} ± {there[1]:.1f} |"
