@@ -175,7 +175,8 @@ def test_the_table_counts_where_its_ordering_differs_from_the_appendix_and_expla
     assert "+30.0 points, is more than twice its standard error: that setting accounts for part of the gap" in text
     assert "So changed, EC² is above R3M in 1 of 1 of those cells" in text
     ablated["summary"]["drawer|10|language|ec2"] = {"best": [42.0, 5.0], "final": [0, 0], "seeds": 5}
-    assert "standard error: that setting is not the reason" in ec2_fewshot.markdown(with_probe | {"ablations": [ablated]})
+    unchanged = ec2_fewshot.markdown(with_probe | {"ablations": [ablated]})
+    assert "standard error: that setting is not the reason" in unchanged
     missing = ec2_fewshot.markdown(results(ec2=40.0) | {"ablations": [{"path": "a/ec2_cpu.json", "missing": True}]})
     assert "Ablation `a/ec2_cpu.json`: not run yet" in missing
     short = results(ec2=40.0) | {"progress_probe": {"ec2": {"drawer": 0.5}, "r3m": {"drawer": 0.92}}}
