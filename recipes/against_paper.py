@@ -241,7 +241,9 @@ def table2_section(runs, results_dir: str, scale: str, table3: dict) -> list[str
     return lines
 
 
-def table3_section(ours: list[dict] | None, single: dict) -> list[str]:
+def table3_section(
+    ours: list[dict] | None, single: dict, results_dir: str = "results", scale: str = "cpu"
+) -> list[str]:
     p = PAPER_BEST
     comparisons = [
         _compare("image", "multimodal", "image only", ours, single.get("image_reward_self_bc"), p["self_bc"],
@@ -255,7 +257,22 @@ def table3_section(ours: list[dict] | None, single: dict) -> list[str]:
     lines = ["", "## Against the paper's ordering", "", SPREAD_NOTE, "", *[c.line() for c in comparisons]]
     audio = single.get("audio_reward_self_bc")
     if audio and _values(audio, BEST).mean() < p["audio_reward_self_bc"] / 2:
-        lines += ["", "The audio-only reward falls far below the paper's single-modal figure. We have not measured "
-                  "why; the measurement that would tell is the audio term's own separation of successful from "
-                  "failed episodes (`recipes.reward_landscape` scores combined rewards only)."]  # fmt: skip
+        path = Path(results_dir) / f"reward_landscape_{scale}_water.json"
+        variants = (_read(path) or {}).get("variants")
+        if variants and all(v in variants for v in ("multimodal", "image", "audio")):
+            a, i, m = (variants[v] for v in ("audio", "image", "multimodal"))
+            verdict = ("the audio term alone tells successful pours from failed ones much less well than the "
+                       "image term, which is what RL climbs" if (a["auc"] or 0) < (i["auc"] or 0) - 0.1
+                       else "the audio term ranks episodes about as well as the image term, so that is not "
+                       "the reason; we have not found it")  # fmt: skip
+            lines += ["", f"The audio-only reward falls far below the paper's single-modal figure. On the reward "
+                      f"landscape's validation episodes (`{path}`) the audio term alone ranks a successful episode "
+                      f"above a failed one with AUC {a['auc']} (image alone {i['auc']}, the configured multimodal "
+                      f"reward {m['auc']}) and pays {a['successes_among_top_10']} successes among its 10 best-paid "
+                      f"episodes (image {i['successes_among_top_10']}, multimodal "
+                      f"{m['successes_among_top_10']}): {verdict}."]  # fmt: skip
+        else:
+            lines += ["", "The audio-only reward falls far below the paper's single-modal figure. We have not "
+                      "measured why; the measurement that would tell is the audio term's own separation of "
+                      "successful from failed episodes (`recipes.reward_landscape`'s `variants`)."]  # fmt: skip
     return lines

@@ -482,7 +482,7 @@ def table3_markdown(results_dir: str, scale: str) -> str:
         best = _cell(runs, lambda r: r["best_val_success"])
         final = _cell(runs, lambda r: r["test"]["success_rate"])
         lines.append(f"| {label} | {best} | {final} | {paper} |")
-    lines += against_paper.table3_section(ours.get("self_bc"), single)
+    lines += against_paper.table3_section(ours.get("self_bc"), single, results_dir, scale)
     lines += ["", "From:", "", *[f"- {s}" for s in (ours_src, single_src) if s]]
     return "\n".join(lines) + "\n"
 

@@ -200,6 +200,22 @@ def score_rewards(tcfg, bank, episodes: list[dict]) -> list[dict]:
     return sorted(rows, key=lambda r: (-r["successes_among_top_10"], -(r["auc"] or 0.0)))
 
 
+def score_variants(tcfg, bank, episodes: list[dict]) -> dict:
+    """The configured reward and its single-modal variants (Table III's rewards) against the simulator's
+    verdict on the same episodes: {variant: AUC, mean reward of successes and failures, successes among
+    the 10 best-paid}. What a reward that cannot rank successes first gives RL to climb."""
+    from ucmr_policy.rewards.multimodal import REWARD_VARIANTS, MultimodalReward
+
+    success = np.array([e["success"] for e in episodes])
+    out = {}
+    for variant in REWARD_VARIANTS:
+        totals = episode_rewards(MultimodalReward(bank, dataclasses.replace(tcfg.reward, variant=variant)), episodes)
+        out[variant] = {"auc": auc(totals, success), "mean_reward_success": _mean(totals[success]),
+                        "mean_reward_failure": _mean(totals[~success]),
+                        "successes_among_top_10": int(success[np.argsort(-totals)[:10]].sum())}  # fmt: skip
+    return out
+
+
 def last_image_similarity(tcfg, bank, episodes: list[dict]) -> np.ndarray:
     """Each episode's last-step image similarity to the demos under the configured reward's image term."""
     from ucmr_policy.rewards.multimodal import MultimodalReward
@@ -276,6 +292,7 @@ def run(cfg: RewardLandscapeConfig, argv: list[str] | None = None) -> dict:
         "rewards": table,
         "trained_policies": trained,
         "own_success_signal": own_success_signal(tcfg, bank, everything),
+        "variants": score_variants(tcfg, bank, everything),
         "episodes": [
             {k: e[k] for k in ("sequence", "seed", "success", "in_target_ml", "spilled_ml")} for e in everything
         ],
@@ -312,6 +329,13 @@ def markdown(summary: dict) -> str:
             *[f"| {r['run']} | {r['successes']} | {r['mean_in_target_ml']} | {r['mean_reward']} | "
               f"{r['most_common_sequence']} ({r['most_common_count']}x) | {r['best_success_reward']} | "
               f"{r['best_failure_reward']} |" for r in summary["trained_policies"]],
+        ]  # fmt: skip
+    if summary.get("variants"):
+        lines += [
+            "", "The policy config's reward and its single-modal variants (Table III), same episodes:", "",
+            "| variant | AUC | mean reward success | failure | successes in top 10 |", "|---|--:|--:|--:|--:|",
+            *[f"| {v} | {r['auc']} | {r['mean_reward_success']} | {r['mean_reward_failure']} | "
+              f"{r['successes_among_top_10']} |" for v, r in summary["variants"].items()],
         ]  # fmt: skip
     if summary.get("own_success_signal"):
         o = summary["own_success_signal"]

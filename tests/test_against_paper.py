@@ -70,3 +70,22 @@ def test_the_simple_cnn_note_appears_only_when_every_cnn_run_fails_and_says_whet
     assert "199 ml in the cup" in alike[0] and "the same to a tenth of a millilitre for every training seed" in alike[0]
     assert "the same to a tenth" not in against_paper.simple_cnn_note(cnn(0.0, [199.2, 150.0]))[0]
     assert against_paper.simple_cnn_note(cnn(0.1, [199.2, 199.2])) == []  # a run that succeeds: nothing to say
+
+
+def test_the_audio_only_shortfall_is_explained_from_the_landscape_variants_when_they_are_measured(tmp_path):
+    ours, single = runs(0.8, 0.6), {"image_reward_self_bc": runs(0.7, 0.6), "audio_reward_self_bc": runs(0.0, 0.05)}
+    unmeasured = "\n".join(against_paper.table3_section(ours, single, str(tmp_path), "cpu"))
+    assert "We have not measured why" in unmeasured
+
+    def variant(auc: float, top: int) -> dict:
+        return {"auc": auc, "successes_among_top_10": top, "mean_reward_success": 1.0, "mean_reward_failure": 0.5}
+
+    landscape = tmp_path / "reward_landscape_cpu_water.json"
+    landscape.write_text(json.dumps({"variants": {"multimodal": variant(0.9, 10), "image": variant(0.85, 9),
+                                                  "audio": variant(0.55, 1)}}))  # fmt: skip
+    measured = "\n".join(against_paper.table3_section(ours, single, str(tmp_path), "cpu"))
+    assert "AUC 0.55 (image alone 0.85, the configured multimodal reward 0.9)" in measured
+    assert "much less well than the image term" in measured and "not measured" not in measured
+    landscape.write_text(json.dumps({"variants": {"multimodal": variant(0.9, 10), "image": variant(0.85, 9),
+                                                  "audio": variant(0.83, 8)}}))  # fmt: skip
+    assert "we have not found it" in "\n".join(against_paper.table3_section(ours, single, str(tmp_path), "cpu"))
