@@ -156,3 +156,22 @@ def test_alignment_window_takes_the_best_demo_frame_near_the_step(episodes):
     windowed = MultimodalReward(episodes["bank"], MultimodalRewardConfig(variant="image", window=1.0))
     assert float(windowed(late, audio, steps)[0].sum()) > float(plain(late, audio, steps)[0].sum()) + 1e-3
     assert float(windowed(image, audio, steps)[0].sum()) == pytest.approx(float(plain(image, audio, steps)[0].sum()))
+
+
+def test_the_landscape_scores_the_configured_reward_and_each_single_modal_variant(episodes):
+    """Four recorded episodes: the demo and a robot pour succeed, a spill and doing nothing fail; the
+    multimodal and audio-only rewards rank them so (the test above), so their AUC is 1."""
+    from types import SimpleNamespace
+
+    from recipes.reward_landscape import score_variants
+    from ucmr_policy.rewards.multimodal import REWARD_VARIANTS
+
+    names = {"demo": True, "pour": True, "spill": False, "nothing": False}
+    width = min(episodes[n][1].shape[1] for n in names)  # the env gives every episode the same windows per step
+    played = [{"features": episodes[n][0], "formants": episodes[n][1][:, -width:], "success": ok}
+              for n, ok in names.items()]  # fmt: skip
+    scores = score_variants(SimpleNamespace(reward=MultimodalRewardConfig()), episodes["bank"], played)
+    assert set(scores) == set(REWARD_VARIANTS)
+    assert scores["multimodal"]["auc"] == scores["audio"]["auc"] == 1.0
+    assert all(s["successes_among_top_10"] == 2 for s in scores.values())  # 4 episodes: all in the top 10
+    assert len({s["mean_reward_success"] for s in scores.values()}) == 3  # each variant is its own reward
