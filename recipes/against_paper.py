@@ -261,10 +261,16 @@ def table3_section(
         variants = (_read(path) or {}).get("variants")
         if variants and all(v in variants for v in ("multimodal", "image", "audio")):
             a, i, m = (variants[v] for v in ("audio", "image", "multimodal"))
-            verdict = ("the audio term alone tells successful pours from failed ones much less well than the "
-                       "image term, which is what RL climbs" if (a["auc"] or 0) < (i["auc"] or 0) - 0.1
-                       else "the audio term ranks episodes about as well as the image term, so that is not "
-                       "the reason; we have not found it")  # fmt: skip
+            weaker_rank = (a["auc"] or 0) < (i["auc"] or 0) - 0.1
+            weaker_top = a["successes_among_top_10"] <= i["successes_among_top_10"] - 3
+            if weaker_rank or weaker_top:
+                verdict = (f"RL climbs to the top of its reward, and there audio alone pays "
+                           f"{10 - a['successes_among_top_10']} failed episodes among its 10 best-paid, so it is "
+                           "a weaker guide than the image term; whether that accounts for all of the shortfall we "
+                           "have not measured")  # fmt: skip
+            else:
+                verdict = ("the audio term ranks episodes about as well as the image term, so that is not the "
+                           "reason; we have not found it")  # fmt: skip
             lines += ["", f"The audio-only reward falls far below the paper's single-modal figure. On the reward "
                       f"landscape's validation episodes (`{path}`) the audio term alone ranks a successful episode "
                       f"above a failed one with AUC {a['auc']} (image alone {i['auc']}, the configured multimodal "

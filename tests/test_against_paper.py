@@ -85,7 +85,8 @@ def test_the_audio_only_shortfall_is_explained_from_the_landscape_variants_when_
                                                   "audio": variant(0.55, 1)}}))  # fmt: skip
     measured = "\n".join(against_paper.table3_section(ours, single, str(tmp_path), "cpu"))
     assert "AUC 0.55 (image alone 0.85, the configured multimodal reward 0.9)" in measured
-    assert "much less well than the image term" in measured and "not measured" not in measured
+    assert "audio alone pays 9 failed episodes among its 10 best-paid" in measured
+    assert "We have not measured why" not in measured
     landscape.write_text(json.dumps({"variants": {"multimodal": variant(0.9, 10), "image": variant(0.85, 9),
                                                   "audio": variant(0.83, 8)}}))  # fmt: skip
     assert "we have not found it" in "\n".join(against_paper.table3_section(ours, single, str(tmp_path), "cpu"))
