@@ -362,7 +362,9 @@ def dataset_labeler(root: str) -> dict:
 
 
 def run_part(cfg: ReproduceConfig, part: Part, inputs: Inputs) -> dict:
+    built_before = dict(inputs.timings)
     rc = results_config(cfg, part, inputs.encoder(part.encoder, part.task), inputs.dataset(part.task))
+    inputs_built = {k: v for k, v in inputs.timings.items() if k not in built_before}
     argv = [f"--{k}={v}" for k, v in (("scale", cfg.scale), ("only", f"[{part.name}]"))]
     start = time.perf_counter()
     results = policy_results.collect(rc)
@@ -372,6 +374,7 @@ def run_part(cfg: ReproduceConfig, part: Part, inputs: Inputs) -> dict:
         "dataset_root": rc.dataset_root,
         "dataset_labeler": dataset_labeler(rc.dataset_root),
         "wall_s_this_call": round(time.perf_counter() - start, 1),
+        "inputs_built_s": inputs_built,  # the dataset / encoder this part built first, not in wall_s_this_call
     }
     return policy_results.write(rc, results, argv, command="ucmr-reproduce " + shlex.join(argv), extra=extra)
 

@@ -166,3 +166,35 @@ def test_a_table_names_the_labeler_of_the_dataset_a_part_trained_on(tmp_path, mo
         line = reproduce._source(Path("x.json"), {**data, "dataset_labeler": reproduce.dataset_labeler(str(root))},
                                  part, "cpu")  # fmt: skip
         assert (says in line) if says else ("labelled by" not in line)
+
+
+def test_a_part_records_the_inputs_it_built_and_not_those_an_earlier_part_built(tmp_path, monkeypatch):
+    monkeypatch.chdir(REPO)
+    cfg = reproduce.ReproduceConfig(scale="cpu", results_dir=str(tmp_path), work_dir=str(tmp_path / "work"))
+    inputs = reproduce.Inputs(cfg)
+    built = []
+
+    def dataset(task):
+        if task not in built:
+            built.append(task)
+            inputs.timings[f"collect_{task}_s"] = 1.0
+        return str(tmp_path / task)
+
+    def encoder(name, task):
+        if (name, task) not in built:
+            built.append((name, task))
+            inputs.timings[f"encoder_{name}_{task}_s"] = 2.0
+        return str(tmp_path / "encoder")
+
+    monkeypatch.setattr(inputs, "dataset", dataset)
+    monkeypatch.setattr(inputs, "encoder", encoder)
+    monkeypatch.setattr(reproduce, "dataset_labeler", lambda root: {"version": 1})
+    monkeypatch.setattr(policy_results, "collect", lambda rc: {"runs": []})
+    written = {}
+    monkeypatch.setattr(policy_results, "write", lambda rc, results, argv, command, extra: written.update(extra))
+    reproduce.run_part(cfg, reproduce.PARTS["table2_gaifo"], inputs)
+    assert written["inputs_built_s"] == {"encoder_ucmr_water_s": 2.0, "collect_water_s": 1.0}
+    reproduce.run_part(cfg, reproduce.PARTS["table2_acgd"], inputs)  # the same dataset and encoder, built before
+    assert written["inputs_built_s"] == {}
+    reproduce.run_part(cfg, reproduce.PARTS["table2_generic_gaifo"], inputs)
+    assert written["inputs_built_s"] == {"encoder_generic_water_s": 2.0}
