@@ -1,4 +1,4 @@
-"""Where our Tables II and III order the methods differently from the paper, and why we think they do.
+"""Where our Tables II-IV and Fig. 9 order the methods differently from the paper, and why we think they do.
 
 Protocol. Each comparison is one the paper's table makes (a above b in its best-success column); ours
 is read from the same runs the table shows: it *holds* when a's mean is above b's, and is called
@@ -281,4 +281,18 @@ def table3_section(
             lines += ["", "The audio-only reward falls far below the paper's single-modal figure. We have not "
                       "measured why; the measurement that would tell is the audio term's own separation of "
                       "successful from failed episodes (`recipes.reward_landscape`'s `variants`)."]  # fmt: skip
+    return lines
+
+
+def pairs_section(pairs: list[tuple[str, str, list[dict] | None, list[dict] | None, float, float]]) -> list[str]:
+    """The ordering section of a table whose comparisons are plain pairs (Table IV, Fig. 9): (a, b, a's runs,
+    b's runs, paper a, paper b). No measurement explains a reversal on these tasks yet, and the section says so."""
+    comparisons = [c for c in (_compare(a, a, b, ra, rb, pa, pb) for a, b, ra, rb, pa, pb in pairs) if c]
+    if not comparisons:
+        return []
+    lines = ["", "## Against the paper's ordering", "", SPREAD_NOTE, "", *[c.line() for c in comparisons]]
+    failed = [c for c in comparisons if not c.holds]
+    if failed:
+        lines += ["", f"Why {'these differ' if len(failed) > 1 else 'this differs'}: not measured on this task. "
+                  "Table II's reasons were measured on water; whether they carry over here is untested."]  # fmt: skip
     return lines

@@ -490,7 +490,17 @@ def table3_markdown(results_dir: str, scale: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _rows_table(title: str, header: str, rows: list[tuple[str, list[dict] | None, float]], sources) -> str:
+def _wall_time(name: str, data: dict) -> str:
+    runs_s = sum(r.get("train_s", 0.0) for v in data["runs"].values() for r in v)
+    built = data.get("inputs_built_s") or {}
+    line = f"- {name}: {runs_s / 60:.0f} min of runs, {data['wall_s_this_call'] / 60:.0f} min wall"
+    if built:
+        line += "; before them, " + ", ".join(f"{k.removesuffix('_s')} {v / 60:.0f} min" for k, v in built.items())
+    return line
+
+
+def _rows_table(title: str, header: str, rows: list[tuple[str, list[dict] | None, float]], sources,
+                ordering: list[str], parts: dict[str, dict]) -> str:  # fmt: skip
     lines = [
         f"# {title}",
         "",
@@ -504,21 +514,35 @@ def _rows_table(title: str, header: str, rows: list[tuple[str, list[dict] | None
         best = _cell(runs, lambda r: r["best_val_success"])
         final = _cell(runs, lambda r: r["test"]["success_rate"])
         lines.append(f"| {label} | {best} | {final} | {paper} |")
+    lines += ordering
+    if parts:
+        lines += ["", "Wall time per part (runs: summed over them, 2 side by side on 2 cores):", ""]
+        lines += [_wall_time(name, data) for name, data in parts.items()]
     lines += ["", "From:", "", *[f"- {s}" for s in sources if s]]
     return "\n".join(lines) + "\n"
 
 
+def _part_data(results_dir: str, scale: str, name: str) -> dict | None:
+    path = PARTS[name].out(results_dir, scale).with_suffix(".json")
+    return json.loads(path.read_text()) if path.exists() else None
+
+
 def fig9_markdown(results_dir: str, scale: str) -> str:
     """Quantitative pouring (success: within +-5 ml of the target) from the three fig9 parts."""
-    rows, sources = [], []
+    rows, sources, pairs, parts = [], [], [], {}
     for f, (multi, image) in sorted(PAPER_QUANTITATIVE.items()):
-        runs, src = _part_runs(results_dir, scale, f"fig9_quantitative_{round(100 * f)}")
-        rows += [(f"{round(100 * f)} %, multimodal", runs.get("self_bc"), multi),
-                 (f"{round(100 * f)} %, image only", runs.get("image_reward_self_bc"), image)]  # fmt: skip
+        name, target = f"fig9_quantitative_{round(100 * f)}", f"{round(100 * f)} %"
+        runs, src = _part_runs(results_dir, scale, name)
+        rows += [(f"{target}, multimodal", runs.get("self_bc"), multi),
+                 (f"{target}, image only", runs.get("image_reward_self_bc"), image)]  # fmt: skip
+        pairs.append((f"{target}, multimodal", f"{target}, image only", runs.get("self_bc"),
+                      runs.get("image_reward_self_bc"), multi, image))  # fmt: skip
         sources.append(src)
+        if (data := _part_data(results_dir, scale, name)) is not None:
+            parts[name] = data
     return _rows_table(
         f"Fig. 9 at {scale} scale: quantitative pouring to 10 / 50 / 100 % of the 200 ml cup, with Self-BC",
-        "target, reward", rows, sources,
+        "target, reward", rows, sources, against_paper.pairs_section(pairs), parts,
     )  # fmt: skip
 
 
@@ -527,7 +551,11 @@ def table4_markdown(results_dir: str, scale: str) -> str:
     paper = dict(PAPER_SAND)
     rows = [("ours with Self-BC", runs.get("self_bc"), paper["self_bc"]),
             ("ACGD without Self-BC", runs.get("acgd_no_self_bc"), paper["acgd_no_self_bc"])]  # fmt: skip
-    return _rows_table(f"Table IV at {scale} scale: pouring sand, UCMR encoder", "method", rows, [src])
+    (a, runs_a, paper_a), (b, runs_b, paper_b) = rows
+    ordering = against_paper.pairs_section([(a, b, runs_a, runs_b, paper_a, paper_b)])
+    data = _part_data(results_dir, scale, "table4_sand")
+    return _rows_table(f"Table IV at {scale} scale: pouring sand, UCMR encoder", "method", rows, [src], ordering,
+                       {"table4_sand": data} if data else {})  # fmt: skip
 
 
 TABLES = {"table2": table2_markdown, "table3": table3_markdown, "fig9": fig9_markdown, "table4": table4_markdown}

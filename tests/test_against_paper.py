@@ -90,3 +90,16 @@ def test_the_audio_only_shortfall_is_explained_from_the_landscape_variants_when_
     landscape.write_text(json.dumps({"variants": {"multimodal": variant(0.9, 10), "image": variant(0.85, 9),
                                                   "audio": variant(0.83, 8)}}))  # fmt: skip
     assert "we have not found it" in "\n".join(against_paper.table3_section(ours, single, str(tmp_path), "cpu"))
+
+
+def test_a_pairs_table_says_which_orderings_hold_and_that_a_reversal_is_not_explained_yet():
+    held = against_paper.pairs_section([("ours", "ACGD", runs(0.8, 0.7), runs(0.3, 0.4), 81.19, 45.54)])
+    assert held[-1].startswith("- ours above ACGD") and held[-1].endswith("holds")
+    assert not any("not measured" in line for line in held)
+    mixed = against_paper.pairs_section([
+        ("10 %, multimodal", "10 %, image only", runs(0.8), runs(0.2), 86.13, 55.45),
+        ("50 %, multimodal", "50 %, image only", runs(0.1), runs(0.6), 84.16, 50.5),
+    ])  # fmt: skip
+    assert ["holds" in line for line in mixed if line.startswith("- ")] == [True, False]
+    assert "Why this differs: not measured on this task." in mixed[-1]
+    assert against_paper.pairs_section([("a", "b", runs(0.5), None, 1, 0)]) == []  # a part not run: no section

@@ -198,3 +198,22 @@ def test_a_part_records_the_inputs_it_built_and_not_those_an_earlier_part_built(
     assert written["inputs_built_s"] == {}
     reproduce.run_part(cfg, reproduce.PARTS["table2_generic_gaifo"], inputs)
     assert written["inputs_built_s"] == {"encoder_generic_water_s": 2.0}
+
+
+def test_table4_shows_the_ordering_and_the_wall_time_from_the_part_json(tmp_path):
+    def runs(best):
+        return [{"best_val_success": b, "test": {"success_rate": b}, "train_s": 600.0} for b in best]
+
+    part = reproduce.PARTS["table4_sand"]
+    path = part.out(str(tmp_path), "cpu").with_suffix(".json")
+    data = {"command": "ucmr-reproduce --scale=cpu '--only=[table4_sand]'", "wall_s_this_call": 1800.0,
+            "inputs_built_s": {"collect_sand_s": 120.0, "encoder_ucmr_sand_s": 900.0},
+            "runs": {"self_bc": runs([0.2, 0.4]), "acgd_no_self_bc": runs([0.6, 0.8])}}  # fmt: skip
+    path.write_text(json.dumps(data))
+    table = reproduce.table4_markdown(str(tmp_path), "cpu")
+    assert "| ours with Self-BC | 30.0 ± 10.0 | 30.0 ± 10.0 | 81.19 |" in table
+    assert "- ours with Self-BC above ACGD without Self-BC: paper 81.19 vs 45.54; here 30.0 ± 10.0 vs 70.0" in table
+    assert "**reversed**" in table and "not measured on this task" in table
+    assert (
+        "- table4_sand: 40 min of runs, 30 min wall; before them, collect_sand 2 min, encoder_ucmr_sand 15 min" in table
+    )
