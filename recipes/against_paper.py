@@ -192,8 +192,9 @@ def table2_reasons(runs, comparisons: list[Comparison], results_dir: str, scale:
         out.append(text)
     if "cups" in failed:
         probe = _read(Path(results_dir) / f"scene_probe_{scale}_water.json")
-        text = ("*New cups.* The UCMR encoder at this scale was trained on episodes with the white cup only. We have "
-                "not measured the cups alone;")  # fmt: skip
+        text = "*New cups.* " + cup_outcomes(u.get("self_bc", []))
+        text += ("The UCMR encoder at this scale was trained on episodes with the white cup only, and the cups differ "
+                 "in shape as well as look: which of the two the policy fails on we have not separated;")  # fmt: skip
         if probe:
             d, v = (probe["scenes"][k]["encoders"]["UCMR"]["probe_heldout_acc_unmixed"]
                     for k in ("default", "varied (--scene train)"))  # fmt: skip
@@ -205,6 +206,26 @@ def table2_reasons(runs, comparisons: list[Comparison], results_dir: str, scale:
         out.append(text)
     out += simple_cnn_note(runs)
     return out
+
+
+def cup_outcomes(runs: list[dict]) -> str:
+    """What the final policies did in each cup (test seeds, mean over runs), with each cup's size: where the
+    water went is what tells a missed pour (little in the cup) from an overfilled or spilt one."""
+    from ucmr_policy.constants import DEFAULT_CUP
+    from ucmr_policy.envs.specs import CUPS
+
+    outcomes = {DEFAULT_CUP: [r["test"] for r in runs]}
+    for name in sorted({c for r in runs for c in r.get("test_other_cups", {})}):
+        outcomes[name] = [r["test_other_cups"][name] for r in runs if name in r.get("test_other_cups", {})]
+    parts = []
+    for name, tests in outcomes.items():
+        cup = CUPS.get(name)
+        size = f", r {100 * cup.radius_m:.1f} × h {100 * cup.height_m:.1f} cm" if cup else ""
+        mean = {k: np.mean([t[k] for t in tests]) for k in ("success_rate", "in_target_ml", "spilled_ml")}
+        label = f"{name} (training)" if name == DEFAULT_CUP else name
+        parts.append(f"{label}{size}: {100 * mean['success_rate']:.0f} % success, {mean['in_target_ml']:.0f} ml in "
+                     f"the cup, {mean['spilled_ml']:.0f} ml spilled")  # fmt: skip
+    return "Ours with Self-BC, final policies on the test seeds, mean over the runs: " + "; ".join(parts) + ". "
 
 
 def simple_cnn_note(runs) -> list[str]:

@@ -103,3 +103,14 @@ def test_a_pairs_table_says_which_orderings_hold_and_that_a_reversal_is_not_expl
     assert ["holds" in line for line in mixed if line.startswith("- ")] == [True, False]
     assert "Why this differs: not measured on this task." in mixed[-1]
     assert against_paper.pairs_section([("a", "b", runs(0.5), None, 1, 0)]) == []  # a part not run: no section
+
+
+def test_the_new_cup_reason_says_where_the_water_went_in_each_cup():
+    def outcome(rate, in_ml, spilled):
+        return {"success_rate": rate, "in_target_ml": in_ml, "spilled_ml": spilled}
+
+    two = [{"test": outcome(0.6, 170.0, 2.0), "test_other_cups": {"blue_tall": outcome(0.0, 20.0, 30.0)}},
+           {"test": outcome(0.4, 150.0, 4.0), "test_other_cups": {"blue_tall": outcome(0.1, 40.0, 10.0)}}]  # fmt: skip
+    text = against_paper.cup_outcomes(two)
+    assert "white_200ml (training), r 3.5 × h 5.2 cm: 50 % success, 160 ml in the cup, 3 ml spilled" in text
+    assert "blue_tall, r 3.0 × h 7.5 cm: 5 % success, 30 ml in the cup, 20 ml spilled" in text
