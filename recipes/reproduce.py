@@ -361,6 +361,20 @@ def dataset_labeler(root: str) -> dict:
     return saved.get("report", {}).get("config") or {"version": saved.get("version")}
 
 
+def weights_fingerprint(encoder_dir: str) -> str | None:
+    """A hash of the encoder's saved tensors (key order fixed): equal across sessions iff the encoder is the
+    same, which tells whether parts run on rebuilt inputs trained on the same encoder."""
+    from safetensors.torch import load_file
+
+    from ucmr_policy.encoders.checkpoint import tensor_fingerprint
+
+    path = Path(encoder_dir) / "model.safetensors"
+    if not path.exists():
+        return None
+    state = load_file(path)
+    return tensor_fingerprint(*(state[k] for k in sorted(state)))
+
+
 def run_part(cfg: ReproduceConfig, part: Part, inputs: Inputs) -> dict:
     built_before = dict(inputs.timings)
     rc = results_config(cfg, part, inputs.encoder(part.encoder, part.task), inputs.dataset(part.task))
@@ -371,6 +385,7 @@ def run_part(cfg: ReproduceConfig, part: Part, inputs: Inputs) -> dict:
     extra = {
         "fingerprint": fingerprint(cfg, part),
         "encoder_path": rc.encoder_path,
+        "encoder_fingerprint": weights_fingerprint(rc.encoder_path),
         "dataset_root": rc.dataset_root,
         "dataset_labeler": dataset_labeler(rc.dataset_root),
         "wall_s_this_call": round(time.perf_counter() - start, 1),

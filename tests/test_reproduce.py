@@ -217,3 +217,19 @@ def test_table4_shows_the_ordering_and_the_wall_time_from_the_part_json(tmp_path
     assert (
         "- table4_sand: 40 min of runs, 30 min wall; before them, collect_sand 2 min, encoder_ucmr_sand 15 min" in table
     )
+
+
+def test_the_encoder_fingerprint_follows_the_saved_tensors_not_their_order(tmp_path):
+    import torch
+    from safetensors.torch import save_file
+
+    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    for d in (a, b, c):
+        d.mkdir()
+    w, bias = torch.arange(6.0).reshape(2, 3), torch.ones(2)
+    save_file({"w": w, "b": bias}, a / "model.safetensors")
+    save_file({"b": bias, "w": w}, b / "model.safetensors")
+    save_file({"w": w, "b": bias + 1e-6}, c / "model.safetensors")
+    assert reproduce.weights_fingerprint(str(a)) == reproduce.weights_fingerprint(str(b))
+    assert reproduce.weights_fingerprint(str(a)) != reproduce.weights_fingerprint(str(c))
+    assert reproduce.weights_fingerprint(str(tmp_path / "none")) is None
