@@ -60,6 +60,26 @@ _SESSION_DIRS = ("data", "videos", "meta/episodes")
 _STAGING_DIR = "images"  # LeRobot's per-frame PNG staging; only ever holds an unsaved episode
 
 
+@contextlib.contextmanager
+def scheduling_kept():
+    """Restore the calling thread's (and the main thread's) CPU scheduling policy after the block.
+
+    Run as root, the SVT-AV1 encoder behind LeRobot's default video codec switches the thread that opens
+    it to real-time SCHED_FIFO 99, and every thread or process started from that thread afterwards
+    inherits it: a collector or `ucmr-reproduce` that wrote a dataset then starts policy runs whose
+    spinning threads starve the threads they wait for on 2 cores (measured: a run stuck for 15 min at its
+    third iteration). Nothing here wants real-time scheduling, so every LeRobot write session runs in this.
+    """
+    threads = {0, os.getpid()} if hasattr(os, "sched_getscheduler") else set()
+    saved = {t: (os.sched_getscheduler(t), os.sched_getparam(t)) for t in threads}
+    try:
+        yield
+    finally:
+        for t, (policy, param) in saved.items():
+            if (os.sched_getscheduler(t), os.sched_getparam(t)) != (policy, param):
+                os.sched_setscheduler(t, policy, param)
+
+
 def append_episode(ds, arrays: EpisodeArrays, record) -> None:
     """Write one episode's frames into an open LeRobot dataset and number its record."""
     record.episode_index = ds.meta.total_episodes
@@ -260,6 +280,7 @@ class EpisodeStore:
         with self._locked():
             return self._flush_locked(order)
 
+    @scheduling_kept()
     def _flush_locked(self, order: list[str] | None) -> int:
         paths = sorted(self.journal.glob("*.npz"))
         if not paths:
@@ -332,6 +353,7 @@ def _check_compatible(have: dict, want: dict) -> None:
         )
 
 
+@scheduling_kept()
 def write_dataset(
     root: str | Path,
     repo_id: str,

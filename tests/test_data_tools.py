@@ -6,6 +6,7 @@ No test touches the network (conftest sets HF_HUB_OFFLINE=1; the push test mocks
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
@@ -624,3 +625,42 @@ def test_the_html_page_plays_and_shows_the_label_bands(water, tmp_path):
         rgb = np.array([int(colour[i : i + 2], 16) for i in (1, 3, 5)])
         seen = int(np.sum(np.all(pixels == rgb, axis=1)))
         assert (seen > 250) == (code in present), (LABEL_NAMES[code], seen)  # a band segment beyond the legend key
+
+
+def _svt_av1_encode_in_a_thread(path: Path, guarded: bool) -> int:
+    """Encode a few frames with SVT-AV1 in a new thread; the scheduling policy that thread ends with."""
+    import threading
+
+    import av
+
+    from data_tools.store import scheduling_kept
+
+    result = {}
+
+    def work():
+        with scheduling_kept() if guarded else contextlib.nullcontext():
+            with av.open(str(path), mode="w") as container:
+                stream = container.add_stream("libsvtav1", rate=FPS)
+                stream.width = stream.height = 64
+                stream.pix_fmt = "yuv420p"
+                for i in range(4):
+                    frame = av.VideoFrame.from_ndarray(np.full((64, 64, 3), 40 * i, np.uint8), format="rgb24")
+                    for packet in stream.encode(frame):
+                        container.mux(packet)
+                for packet in stream.encode(None):
+                    container.mux(packet)
+        result["policy"] = os.sched_getscheduler(0)
+
+    thread = threading.Thread(target=work)
+    thread.start()
+    thread.join()
+    return result["policy"]
+
+
+def test_writing_a_video_dataset_leaves_the_cpu_scheduling_as_it_was(water, tmp_path):
+    """SVT-AV1, LeRobot's default codec, switches the thread that opens it to real-time SCHED_FIFO where
+    it may (root), and what that thread starts inherits it; the store's write sessions undo it."""
+    if _svt_av1_encode_in_a_thread(tmp_path / "bare.mp4", guarded=False) == os.SCHED_OTHER:
+        pytest.skip("SVT-AV1 cannot switch to real-time scheduling here (not root)")
+    assert _svt_av1_encode_in_a_thread(tmp_path / "kept.mp4", guarded=True) == os.SCHED_OTHER
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER  # after `water`, collected in this process
