@@ -417,14 +417,14 @@ def table2_markdown(results_dir: str, scale: str) -> str:
     """Table II from the part JSONs (pure: reads only them): best validation success, the paper's measure,
     and the final policy's test success beside it."""
     runs: dict[str, dict[str, list[dict]]] = {row: {} for row in ROW_LABELS}
-    sources, seconds = [], {}
+    sources, parts = [], {}
     for part in PARTS.values():
         path = part.out(results_dir, scale).with_suffix(".json")
         if part.name.startswith("table2") and path.exists():
             data = json.loads(path.read_text())
             runs[part.row].update(data["runs"])
             sources.append(_source(path, data, part, scale))
-            seconds[part.name] = sum(r.get("train_s", 0.0) for v in data["runs"].values() for r in v)
+            parts[part.name] = data
     header = "| encoder | measure | " + " | ".join(TABLE2_COLUMNS) + " |"
     lines = [
         f"# Table II at {scale} scale: pouring water, best and final success % (mean ± std over seeds)",
@@ -463,8 +463,7 @@ def table2_markdown(results_dir: str, scale: str) -> str:
         + " |"
     )
     lines += against_paper.table2_section(runs, results_dir, scale, _part_runs(results_dir, scale, "table3")[0])
-    lines += ["", "Training wall time per part (sum over its runs, 2 runs side by side on 2 cores):", ""]
-    lines += [f"- {name}: {s / 60:.0f} min of runs" for name, s in seconds.items()]
+    lines += ["", WALL_TIME_HEADER, "", *[_wall_time(name, data) for name, data in parts.items()]]
     lines += ["", "From:", "", *[f"- {s}" for s in sources]]
     return "\n".join(lines) + "\n"
 
@@ -505,12 +504,19 @@ def table3_markdown(results_dir: str, scale: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+WALL_TIME_HEADER = ("Wall time per part (its runs summed, 2 side by side on 2 cores; a median run far below the mean "
+                    "marks runs slowed by other work on the machine):")  # fmt: skip
+
+
 def _wall_time(name: str, data: dict) -> str:
-    runs_s = sum(r.get("train_s", 0.0) for v in data["runs"].values() for r in v)
-    built = data.get("inputs_built_s") or {}
-    line = f"- {name}: {runs_s / 60:.0f} min of runs, {data['wall_s_this_call'] / 60:.0f} min wall"
-    if built:
-        line += "; before them, " + ", ".join(f"{k.removesuffix('_s')} {v / 60:.0f} min" for k, v in built.items())
+    run_s = [r.get("train_s", 0.0) for v in data["runs"].values() for r in v]
+    line = f"- {name}: {sum(run_s) / 60:.0f} min of runs"
+    if run_s:
+        line += f" (median run {np.median(run_s) / 60:.0f} min)"
+    if "wall_s_this_call" in data:
+        line += f"; the call that wrote it {data['wall_s_this_call'] / 60:.0f} min"
+    if built := data.get("inputs_built_s"):
+        line += ", after building " + ", ".join(f"{k.removesuffix('_s')} ({v / 60:.0f} min)" for k, v in built.items())
     return line
 
 
@@ -531,8 +537,7 @@ def _rows_table(title: str, header: str, rows: list[tuple[str, list[dict] | None
         lines.append(f"| {label} | {best} | {final} | {paper} |")
     lines += ordering
     if parts:
-        lines += ["", "Wall time per part (runs: summed over them, 2 side by side on 2 cores):", ""]
-        lines += [_wall_time(name, data) for name, data in parts.items()]
+        lines += ["", WALL_TIME_HEADER, "", *[_wall_time(name, data) for name, data in parts.items()]]
     lines += ["", "From:", "", *[f"- {s}" for s in sources if s]]
     return "\n".join(lines) + "\n"
 

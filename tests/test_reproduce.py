@@ -215,8 +215,9 @@ def test_table4_shows_the_ordering_and_the_wall_time_from_the_part_json(tmp_path
     assert "- ours with Self-BC above ACGD without Self-BC: paper 81.19 vs 45.54; here 30.0 ± 10.0 vs 70.0" in table
     assert "**reversed**" in table and "not measured on this task" in table
     assert (
-        "- table4_sand: 40 min of runs, 30 min wall; before them, collect_sand 2 min, encoder_ucmr_sand 15 min" in table
-    )
+        "- table4_sand: 40 min of runs (median run 10 min); the call that wrote it 30 min, after building "
+        "collect_sand (2 min), encoder_ucmr_sand (15 min)"
+    ) in table
 
 
 def test_the_encoder_fingerprint_follows_the_saved_tensors_not_their_order(tmp_path):
