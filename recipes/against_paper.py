@@ -305,15 +305,41 @@ def table3_section(
     return lines
 
 
-def pairs_section(pairs: list[tuple[str, str, list[dict] | None, list[dict] | None, float, float]]) -> list[str]:
+def unsolvable_reason(task: str, results_dir: str, scale: str) -> list[str]:
+    """When the discrete actions cannot solve `task` at all (`recipes.solvability`), no method can: say so."""
+    report = _read(Path(results_dir) / f"solvability_{scale}.json")
+    if not report or task not in report["tasks"]:
+        return []
+    found = [s["success"] is not None for s in report["tasks"][task]["searches"]]
+    if any(found):
+        return []
+    clean = max(s["most_in_cup_within_spill_tolerance"]["in_target_ml"] for s in report["tasks"][task]["searches"])
+    others = {name: sum(s["success"] is not None for s in t["searches"]) for name, t in report["tasks"].items()
+              if name != task}  # fmt: skip
+    solved = "; ".join(f"for {name} it finds one from {n} of {len(found)}" for name, n in others.items())
+    return [f"*The task.* A beam search over the env's discrete macro actions (width {report['width']}, with the "
+            f"simulator's truth; `results/solvability_{scale}.json`) finds no successful {task} pour from any of the "
+            f"{len(found)} episode starts it tried, and at most {clean:.0f} ml in the cup while no more than the spill "
+            f"tolerance was on the table{'; ' + solved if solved else ''}. No method can succeed at {task} in this "
+            "env's discrete mode as it stands, so this row compares nothing: the discrete-mode start (placed so "
+            "that water's first drops land in the cup) needs a setting for this material first."]  # fmt: skip
+
+
+def pairs_section(
+    pairs: list[tuple[str, str, list[dict] | None, list[dict] | None, float, float]], reasons: list[str] | None = None
+) -> list[str]:
     """The ordering section of a table whose comparisons are plain pairs (Table IV, Fig. 9): (a, b, a's runs,
-    b's runs, paper a, paper b). No measurement explains a reversal on these tasks yet, and the section says so."""
+    b's runs, paper a, paper b). A comparison that does not hold gets `reasons` (measured) or, without any,
+    a line saying it is not explained yet."""
     comparisons = [c for c in (_compare(a, a, b, ra, rb, pa, pb) for a, b, ra, rb, pa, pb in pairs) if c]
     if not comparisons:
         return []
     lines = ["", "## Against the paper's ordering", "", SPREAD_NOTE, "", *[c.line() for c in comparisons]]
     failed = [c for c in comparisons if not c.holds]
-    if failed:
+    if failed and reasons:
+        lines += ["", "Why we think it differs (our reading of the measurements named):", ""]
+        lines += [r for reason in reasons for r in (reason, "")][:-1]
+    elif failed:
         lines += ["", f"Why {'these differ' if len(failed) > 1 else 'this differs'}: not measured on this task. "
                   "Table II's reasons were measured on water; whether they carry over here is untested."]  # fmt: skip
     return lines

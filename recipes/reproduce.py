@@ -572,7 +572,8 @@ def table4_markdown(results_dir: str, scale: str) -> str:
     rows = [("ours with Self-BC", runs.get("self_bc"), paper["self_bc"]),
             ("ACGD without Self-BC", runs.get("acgd_no_self_bc"), paper["acgd_no_self_bc"])]  # fmt: skip
     (a, runs_a, paper_a), (b, runs_b, paper_b) = rows
-    ordering = against_paper.pairs_section([(a, b, runs_a, runs_b, paper_a, paper_b)])
+    reasons = against_paper.unsolvable_reason("sand", results_dir, scale)
+    ordering = against_paper.pairs_section([(a, b, runs_a, runs_b, paper_a, paper_b)], reasons)
     data = _part_data(results_dir, scale, "table4_sand")
     return _rows_table(f"Table IV at {scale} scale: pouring sand, UCMR encoder", "method", rows, [src], ordering,
                        {"table4_sand": data} if data else {})  # fmt: skip

@@ -1,0 +1,146 @@
+"""Can the discrete action set solve each task at all? A beam search over macro actions, with the truth.
+
+    python -m recipes.solvability                      # -> results/solvability_cpu.{json,md}
+
+Why: a policy table where every method scores 0 % says nothing about the methods if no sequence of the
+env's 10 macro actions succeeds from the episode's start. This searches for one with the simulator's
+snapshot / restore and its truth (volumes, `is_success`): an analysis of the env, not a policy, reward or
+labeler, so reading the truth is allowed here and nowhere in training.
+
+Protocol. From `reset(seed)` of the discrete-mode env (default cup, the CPU image size, pixels off), a
+beam of `width` action sequences is grown one macro step at a time: each sequence is extended by every
+action, candidates that reach the same (pose, volumes) state are merged, and the best `width` by
+`score` go on (score: ml in the cup, or minus the distance to the target for the quantitative task,
+minus `spill_penalty` x ml spilled). The report gives, per task and reset seed, the best successful
+sequence found, and the most ml ever in the cup while no more than the spill tolerance was on the
+table. A beam search finds what exists only within its width: "none found" is evidence, not proof.
+"""
+
+from __future__ import annotations
+
+from data_tools.cli import run_cli
+
+# isort: split
+
+import json
+import shlex
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+
+@dataclass
+class SolvabilityConfig:
+    tasks: list[str] = field(default_factory=lambda: ["water", "quantitative", "sand"])
+    seeds: list[int] = field(default_factory=lambda: [0, 1])
+    width: int = 48
+    spill_penalty: float = 4.0
+    image_size: int = 64  # the CPU scale's; pixels are off, it only sizes the scene
+    out: str = "results/solvability_cpu"
+
+    def __post_init__(self) -> None:
+        from ucmr_policy.constants import TASK_NAMES
+
+        problems = []
+        if unknown := [t for t in self.tasks if t not in TASK_NAMES]:
+            problems.append(f"unknown task(s) {unknown}; tasks: {list(TASK_NAMES)}")
+        if self.width < 1 or not self.seeds or not self.tasks:
+            problems.append("width must be >= 1 and tasks, seeds non-empty")
+        if self.spill_penalty < 0:
+            problems.append(f"spill_penalty must be >= 0, got {self.spill_penalty}")
+        if problems:
+            raise ValueError("; ".join(problems))
+
+
+def score(env, in_cup: float, spilled: float, penalty: float) -> float:
+    fill = -abs(in_cup - env.target_ml) if env.task.quantitative else in_cup
+    return fill - penalty * spilled
+
+
+def beam_search(env, seed: int, width: int, spill_penalty: float) -> dict:
+    """The best successful macro-action sequence found from `env.reset(seed=seed)` (see the protocol)."""
+    import numpy as np
+
+    env.reset(seed=seed)
+    beams = [((), env.snapshot())]
+    success, clean = None, {"in_target_ml": 0.0, "actions": []}
+    tolerance = env.task.spill_tolerance_ml
+    while beams:  # a sequence that ends (truncation after the last macro step) is not extended
+        candidates: dict[tuple, tuple] = {}
+        for actions, snapshot in beams:
+            for action in range(env.action_space.n):
+                env.restore(snapshot)
+                _, _, terminated, truncated, info = env.step(action)
+                in_cup, spilled = info["in_target_ml"], info["spilled_ml"]
+                value = score(env, in_cup, spilled, spill_penalty)
+                seq = [*actions, action]
+                if info["is_success"] and (success is None or value > success["score"]):
+                    success = {"actions": seq, "in_target_ml": in_cup, "spilled_ml": spilled, "score": value}
+                if spilled <= tolerance and in_cup > clean["in_target_ml"]:
+                    clean = {"in_target_ml": in_cup, "actions": seq}
+                if terminated or truncated:
+                    continue
+                key = (*np.round(env.tool_pos, 4), round(float(env.tool_tilt), 4), round(in_cup, 2), round(spilled, 2))
+                if key not in candidates or candidates[key][2] < value:
+                    candidates[key] = (tuple(seq), env.snapshot(), value)
+        ranked = sorted(candidates.values(), key=lambda c: -c[2])[:width]
+        beams = [(actions, snapshot) for actions, snapshot, _ in ranked]
+    return {"seed": seed, "success": success, "most_in_cup_within_spill_tolerance": clean}
+
+
+def run(cfg: SolvabilityConfig, argv: list[str]) -> dict:
+    from ucmr_policy.constants import MACRO_ACTIONS
+    from ucmr_policy.envs.pouring_env import PouringEnv
+
+    tasks = {}
+    for task in cfg.tasks:
+        env = PouringEnv(task=task, render_mode=None, observe_pixels=False, image_size=cfg.image_size)
+        start = time.perf_counter()
+        searches = [beam_search(env, s, cfg.width, cfg.spill_penalty) for s in cfg.seeds]
+        tasks[task] = {"target_ml": env.target_ml, "spill_tolerance_ml": env.task.spill_tolerance_ml,
+                       "searches": searches, "wall_s": round(time.perf_counter() - start, 1)}  # fmt: skip
+        env.close()
+    command = " ".join(["python -m recipes.solvability", *map(shlex.quote, argv)])
+    report = {"command": command, "actions": list(MACRO_ACTIONS), "width": cfg.width,
+              "spill_penalty": cfg.spill_penalty, "tasks": tasks}  # fmt: skip
+    out = Path(cfg.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.with_suffix(".json").write_text(json.dumps(report, indent=1))
+    out.with_suffix(".md").write_text(markdown(report))
+    print(out.with_suffix(".md").read_text())
+    return report
+
+
+def markdown(report: dict) -> str:
+    names = report["actions"]
+    lines = [
+        "# Can the discrete actions solve each task? (beam search with the simulator's truth)",
+        "",
+        f"Beam width {report['width']}, spill penalty {report['spill_penalty']} per ml; per reset seed: the best "
+        "successful sequence of 10 macro actions found, and the most ml in the cup with no more than the spill "
+        "tolerance on the table. An analysis of the env (it reads the truth); no policy or reward does.",
+        "",
+        "| task | target ml | seed | success found | its ml in cup / spilled | actions "
+        "| most in cup, spill within tolerance |",
+        "|---|--:|--:|---|---|---|--:|",
+    ]  # fmt: skip
+    for name, task in report["tasks"].items():
+        for s in task["searches"]:
+            hit = s["success"]
+            volumes = f"{hit['in_target_ml']:.1f} / {hit['spilled_ml']:.1f}" if hit else "-"
+            actions = " ".join(names[a] for a in hit["actions"]) if hit else "-"
+            clean = s["most_in_cup_within_spill_tolerance"]["in_target_ml"]
+            lines.append(f"| {name} | {task['target_ml']:.0f} | {s['seed']} | {'yes' if hit else 'no'} | {volumes} | "
+                         f"{actions} | {clean:.1f} |")  # fmt: skip
+    lines += ["", f"From: `{report['command']}`"]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    return run_cli(SolvabilityConfig, lambda cfg: run(cfg, argv), argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
