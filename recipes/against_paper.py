@@ -250,16 +250,23 @@ def simple_cnn_note(runs) -> list[str]:
     ]
 
 
+def _heading(comparisons: list[Comparison]) -> list[str]:
+    return ["", "## Against the paper's ordering", "", SPREAD_NOTE, "", *[c.line() for c in comparisons]]
+
+
+def _why(reasons: list[str]) -> list[str]:
+    """The reasons, one paragraph each (nothing when there are none)."""
+    if not reasons:
+        return []
+    paragraphs = [line for reason in reasons for line in (reason, "")][:-1]
+    return ["", "Why we think it differs (our reading of the measurements named):", "", *paragraphs]
+
+
 def table2_section(runs, results_dir: str, scale: str, table3: dict) -> list[str]:
     comparisons = table2_comparisons(runs)
     if not comparisons:
         return []
-    lines = ["", "## Against the paper's ordering", "", SPREAD_NOTE, "", *[c.line() for c in comparisons]]
-    reasons = table2_reasons(runs, comparisons, results_dir, scale, table3)
-    if reasons:
-        lines += ["", "Why we think it differs (our reading of the measurements named):", ""]
-        lines += [r for reason in reasons for r in (reason, "")][:-1]
-    return lines
+    return _heading(comparisons) + _why(table2_reasons(runs, comparisons, results_dir, scale, table3))
 
 
 def table3_section(
@@ -275,7 +282,7 @@ def table3_section(
     comparisons = [c for c in comparisons if c is not None]
     if not comparisons:
         return []
-    lines = ["", "## Against the paper's ordering", "", SPREAD_NOTE, "", *[c.line() for c in comparisons]]
+    lines = _heading(comparisons)
     audio = single.get("audio_reward_self_bc")
     if audio and _values(audio, BEST).mean() < p["audio_reward_self_bc"] / 2:
         path = Path(results_dir) / f"reward_landscape_{scale}_water.json"
@@ -310,18 +317,17 @@ def unsolvable_reason(task: str, results_dir: str, scale: str) -> list[str]:
     report = _read(Path(results_dir) / f"solvability_{scale}.json")
     if not report or task not in report["tasks"]:
         return []
-    found = [s["success"] is not None for s in report["tasks"][task]["searches"]]
-    if any(found):
+    searches = report["tasks"][task]["searches"]
+    if any(s["success"] is not None for s in searches):
         return []
-    clean = max(s["most_in_cup_within_spill_tolerance"]["in_target_ml"] for s in report["tasks"][task]["searches"])
-    others = {name: sum(s["success"] is not None for s in t["searches"]) for name, t in report["tasks"].items()
-              if name != task}  # fmt: skip
-    solved = "; ".join(f"for {name} it finds one from {n} of {len(found)}" for name, n in others.items())
+    clean = max(s["most_in_cup_within_spill_tolerance"]["in_target_ml"] for s in searches)
+    solved = "; ".join(f"for {name} it finds one from {sum(s['success'] is not None for s in t['searches'])} of "
+                       f"{len(t['searches'])}" for name, t in report["tasks"].items() if name != task)  # fmt: skip
     return [f"*The task.* A beam search over the env's discrete macro actions (width {report['width']}, with the "
             f"simulator's truth; `results/solvability_{scale}.json`) finds no successful {task} pour from any of the "
-            f"{len(found)} episode starts it tried, and at most {clean:.0f} ml in the cup while no more than the spill "
-            f"tolerance was on the table{'; ' + solved if solved else ''}. No method can succeed at {task} in this "
-            "env's discrete mode as it stands, so this row compares nothing: the discrete-mode start (placed so "
+            f"{len(searches)} episode starts it tried, and at most {clean:.0f} ml in the cup while no more than the "
+            f"spill tolerance was on the table{'; ' + solved if solved else ''}. No method can succeed at {task} in "
+            "this env's discrete mode as it stands, so this row compares nothing: the discrete-mode start (placed so "
             "that water's first drops land in the cup) needs a setting for this material first."]  # fmt: skip
 
 
@@ -334,11 +340,10 @@ def pairs_section(
     comparisons = [c for c in (_compare(a, a, b, ra, rb, pa, pb) for a, b, ra, rb, pa, pb in pairs) if c]
     if not comparisons:
         return []
-    lines = ["", "## Against the paper's ordering", "", SPREAD_NOTE, "", *[c.line() for c in comparisons]]
+    lines = _heading(comparisons)
     failed = [c for c in comparisons if not c.holds]
     if failed and reasons:
-        lines += ["", "Why we think it differs (our reading of the measurements named):", ""]
-        lines += [r for reason in reasons for r in (reason, "")][:-1]
+        lines += _why(reasons)
     elif failed:
         lines += ["", f"Why {'these differ' if len(failed) > 1 else 'this differs'}: not measured on this task. "
                   "Table II's reasons were measured on water; whether they carry over here is untested."]  # fmt: skip

@@ -462,24 +462,25 @@ def table2_markdown(results_dir: str, scale: str) -> str:
         + " | ".join(str(policy_results.PAPER_GENERALIZATION.get(c, "-")) for c in TABLE2_COLUMNS)
         + " |"
     )
-    lines += against_paper.table2_section(runs, results_dir, scale, _part_runs(results_dir, scale, "table3")[0])
+    lines += against_paper.table2_section(runs, results_dir, scale, _part(results_dir, scale, "table3")[0])
     lines += ["", WALL_TIME_HEADER, "", *[_wall_time(name, data) for name, data in parts.items()]]
     lines += ["", "From:", "", *[f"- {s}" for s in sources]]
     return "\n".join(lines) + "\n"
 
 
-def _part_runs(results_dir: str, scale: str, name: str) -> tuple[dict, str | None]:
+def _part(results_dir: str, scale: str, name: str) -> tuple[dict, str | None, dict | None]:
+    """A part's runs, its "From:" line and its whole JSON; ({}, None, None) when it has not run."""
     path = PARTS[name].out(results_dir, scale).with_suffix(".json")
     if not path.exists():
-        return {}, None
+        return {}, None, None
     data = json.loads(path.read_text())
-    return data["runs"], _source(path, data, PARTS[name], scale)
+    return data["runs"], _source(path, data, PARTS[name], scale), data
 
 
 def table3_markdown(results_dir: str, scale: str) -> str:
     """Table III from the part JSONs: the multimodal reward (Table II's ours with Self-BC) vs one modality."""
-    ours, ours_src = _part_runs(results_dir, scale, "table2_ours")
-    single, single_src = _part_runs(results_dir, scale, "table3")
+    ours, ours_src, _ = _part(results_dir, scale, "table2_ours")
+    single, single_src, _ = _part(results_dir, scale, "table3")
     rows = [
         ("multimodal (Eq. 4)", ours.get("self_bc"), policy_results.PAPER_BEST["self_bc"]),
         ("image only", single.get("image_reward_self_bc"), policy_results.PAPER_SINGLE_MODAL),
@@ -542,39 +543,36 @@ def _rows_table(title: str, header: str, rows: list[tuple[str, list[dict] | None
     return "\n".join(lines) + "\n"
 
 
-def _part_data(results_dir: str, scale: str, name: str) -> dict | None:
-    path = PARTS[name].out(results_dir, scale).with_suffix(".json")
-    return json.loads(path.read_text()) if path.exists() else None
+def _row_pairs(rows: list[tuple[str, list[dict] | None, float]]) -> list[tuple]:
+    """Consecutive rows (a, b) as the comparisons `against_paper.pairs_section` reads: the paper has a above b."""
+    return [(a, b, runs_a, runs_b, paper_a, paper_b)
+            for (a, runs_a, paper_a), (b, runs_b, paper_b) in zip(rows[::2], rows[1::2])]  # fmt: skip
 
 
 def fig9_markdown(results_dir: str, scale: str) -> str:
     """Quantitative pouring (success: within +-5 ml of the target) from the three fig9 parts."""
-    rows, sources, pairs, parts = [], [], [], {}
+    rows, sources, parts = [], [], {}
     for f, (multi, image) in sorted(PAPER_QUANTITATIVE.items()):
         name, target = f"fig9_quantitative_{round(100 * f)}", f"{round(100 * f)} %"
-        runs, src = _part_runs(results_dir, scale, name)
+        runs, src, data = _part(results_dir, scale, name)
         rows += [(f"{target}, multimodal", runs.get("self_bc"), multi),
                  (f"{target}, image only", runs.get("image_reward_self_bc"), image)]  # fmt: skip
-        pairs.append((f"{target}, multimodal", f"{target}, image only", runs.get("self_bc"),
-                      runs.get("image_reward_self_bc"), multi, image))  # fmt: skip
         sources.append(src)
-        if (data := _part_data(results_dir, scale, name)) is not None:
+        if data is not None:
             parts[name] = data
     return _rows_table(
         f"Fig. 9 at {scale} scale: quantitative pouring to 10 / 50 / 100 % of the 200 ml cup, with Self-BC",
-        "target, reward", rows, sources, against_paper.pairs_section(pairs), parts,
+        "target, reward", rows, sources, against_paper.pairs_section(_row_pairs(rows)), parts,
     )  # fmt: skip
 
 
 def table4_markdown(results_dir: str, scale: str) -> str:
-    runs, src = _part_runs(results_dir, scale, "table4_sand")
+    runs, src, data = _part(results_dir, scale, "table4_sand")
     paper = dict(PAPER_SAND)
     rows = [("ours with Self-BC", runs.get("self_bc"), paper["self_bc"]),
             ("ACGD without Self-BC", runs.get("acgd_no_self_bc"), paper["acgd_no_self_bc"])]  # fmt: skip
-    (a, runs_a, paper_a), (b, runs_b, paper_b) = rows
     reasons = against_paper.unsolvable_reason("sand", results_dir, scale)
-    ordering = against_paper.pairs_section([(a, b, runs_a, runs_b, paper_a, paper_b)], reasons)
-    data = _part_data(results_dir, scale, "table4_sand")
+    ordering = against_paper.pairs_section(_row_pairs(rows), reasons)
     return _rows_table(f"Table IV at {scale} scale: pouring sand, UCMR encoder", "method", rows, [src], ordering,
                        {"table4_sand": data} if data else {})  # fmt: skip
 
