@@ -261,13 +261,16 @@ def test_labeler_refuses_single_class_and_wrong_sample_rate(water, tmp_path):
 
 
 # ---------------------------------------------------------------------------------------------- converter
-def _encode(path: Path, frames: np.ndarray, audio: np.ndarray | None, *, fps: int = 30, audio_rate: int = 44_100):
+def _encode(
+    path: Path, frames: np.ndarray, audio: np.ndarray | None, *, fps: int = 30, audio_rate: int = 44_100,
+    codec: str = "libx264",
+):  # fmt: skip
     """A phone-like recording: H.264 video at 30 fps (+ AAC mono at 44.1 kHz), encoded with PyAV."""
     import av
     from scipy.signal import resample_poly
 
     with av.open(str(path), "w") as c:
-        v = c.add_stream("libx264", rate=fps)
+        v = c.add_stream(codec, rate=fps)
         v.width = v.height = frames.shape[1]
         v.pix_fmt = "yuv420p"
         a = None
@@ -631,24 +634,14 @@ def _svt_av1_encode_in_a_thread(path: Path, guarded: bool) -> int:
     """Encode a few frames with SVT-AV1 in a new thread; the scheduling policy that thread ends with."""
     import threading
 
-    import av
-
     from data_tools.store import scheduling_kept
 
     result = {}
+    frames = np.stack([np.full((64, 64, 3), 40 * i, np.uint8) for i in range(4)])
 
     def work():
         with scheduling_kept() if guarded else contextlib.nullcontext():
-            with av.open(str(path), mode="w") as container:
-                stream = container.add_stream("libsvtav1", rate=FPS)
-                stream.width = stream.height = 64
-                stream.pix_fmt = "yuv420p"
-                for i in range(4):
-                    frame = av.VideoFrame.from_ndarray(np.full((64, 64, 3), 40 * i, np.uint8), format="rgb24")
-                    for packet in stream.encode(frame):
-                        container.mux(packet)
-                for packet in stream.encode(None):
-                    container.mux(packet)
+            _encode(path, frames, None, fps=FPS, codec="libsvtav1")
         result["policy"] = os.sched_getscheduler(0)
 
     thread = threading.Thread(target=work)
