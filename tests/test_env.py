@@ -87,6 +87,19 @@ def test_macro_episodes_start_tilted_and_still_while_continuous_and_waving_ones_
     assert info["tilt_deg"] == pytest.approx(0.0, abs=0.5)
 
 
+@pytest.mark.parametrize("task", ["water", "sand"])
+def test_a_macro_episode_starts_the_same_two_tilt_steps_before_the_flow_for_water_and_sand(task):
+    """The start tilt is measured from the material's surface (sand: plus its 33 deg angle of repose),
+    so from either start the first +tilt pours nothing and the second starts the flow. Started at
+    water's 40 deg, sand needed five tilts, and no ten-step sequence poured it without spilling."""
+    env = PouringEnv(task=task, observe_pixels=False)
+    _, info = env.reset(seed=0)
+    expected = env.config.macro_start_tilt_deg + env.material.repose_angle_deg
+    assert info["tilt_deg"] == pytest.approx(expected, abs=0.5)
+    flows = [env.step(MACRO_ACTIONS.index("+tilt"))[4]["flow_ml_s"] for _ in range(2)]
+    assert flows[0] == 0.0 and flows[1] > 10.0
+
+
 def test_a_macro_episode_reports_success_only_on_its_last_step():
     """lerobot-eval counts an episode whose any step says is_success: three tilts fill the cup by
     step 4 and pause, but only the tenth step may say so."""

@@ -56,7 +56,7 @@ from ucmr_policy.envs.scene import (
     build_scene_xml,
     performer_handles,
 )
-from ucmr_policy.envs.specs import MATERIALS, CupSpec, SourceSpec, resolve_cup, resolve_task
+from ucmr_policy.envs.specs import MATERIALS, CupSpec, MaterialSpec, SourceSpec, resolve_cup, resolve_task
 from ucmr_policy.envs.variation import SceneHandles, SceneSample, SceneVariation, resolve_scene
 from ucmr_policy.physics import air_column_m, fill_height_m
 
@@ -140,9 +140,17 @@ class PouringConfig:
     # Discrete-mode pour episodes start with the container tilted this far, ready to pour (water starts
     # to flow near 60 deg): from upright, six of the ten 1 s steps went on tilting before anything
     # could be seen or heard, and the reward, image and sound alike, cannot tell 10 deg from 50 deg.
+    # Measured from the material's surface (`start_tilt_deg`): sand (repose 33 deg) starts at 73 deg,
+    # as far from its own flow onset as water is from its; from 40 deg no sequence of the ten steps
+    # poured sand without spilling (recipes.solvability).
     macro_start_tilt_deg: float = 40.0
     physics_substeps: int = 25  # 25 x 2 ms = one 50 ms tick
     ik_iterations: int = 8
+
+    def start_tilt_deg(self, material: MaterialSpec) -> float:
+        """The container's tilt at a discrete-mode pour reset: `macro_start_tilt_deg` past the tilt at
+        which the material's surface lies along the container's cross-section (flow.effective_tilt)."""
+        return self.macro_start_tilt_deg + material.repose_angle_deg
 
 
 class PouringEnv(gym.Env):
@@ -324,7 +332,7 @@ class PouringEnv(gym.Env):
         if state is None:
             self.tool_pos = np.clip(self._start_position(options.get("start_pos")), ws.low, ws.high)
             macro = self.action_mode != "continuous" and self.mode == "pour"
-            self.tool_tilt = math.radians(self.config.macro_start_tilt_deg) if macro else 0.0
+            self.tool_tilt = math.radians(self.config.start_tilt_deg(self.material)) if macro else 0.0
         else:
             self.tool_pos = np.clip(np.asarray(state.tool_pos, float), ws.low, ws.high)
             self.tool_tilt = min(max(float(state.tool_tilt_rad), ws.tilt_low), ws.tilt_high)

@@ -37,6 +37,8 @@ import torch
 from tqdm.auto import tqdm
 
 from ucmr_policy.constants import DEFAULT_CUP, DEFAULT_SAMPLE_RATE, EPISODE_MACRO_STEPS, TASK_NAMES
+from ucmr_policy.envs.pouring_env import PouringConfig
+from ucmr_policy.envs.specs import MATERIALS, resolve_task
 from ucmr_policy.envs.start_states import set_start_states
 from ucmr_policy.rewards.gaifo import GAIfOConfig, GAIfOReward
 from ucmr_policy.rewards.multimodal import MultimodalReward, MultimodalRewardConfig, step_formants
@@ -61,7 +63,14 @@ CONFIG_FILE = "train_config.json"
 RESUME_FREE_FIELDS = ("progress", "tensorboard", "stop_after_iterations", "output_dir")
 # Fields added after runs were saved, with the value that means what those runs did: a run saved
 # without the field resumes under that value (and is refused under another).
-ADDED_FIELDS = {("ppo", "anneal_lr"): False, ("method",): "ucmr", ("policy_encoder",): "frozen"}
+# The discrete start tilt is recorded as the env resolves it for the task (computing_fields); before it
+# was measured from the material's surface every material started at 40 deg.
+ADDED_FIELDS = {
+    ("ppo", "anneal_lr"): False,
+    ("method",): "ucmr",
+    ("policy_encoder",): "frozen",
+    ("env", "start_tilt_deg"): 40.0,
+}
 POLICY_ENCODERS = ("frozen", "simple_cnn")
 # A method's own section, recorded (and compared on resume) only for runs of that method.
 METHOD_SECTIONS = {"gaifo": "gaifo", "acgd": "curriculum"}
@@ -184,6 +193,7 @@ class PolicyTrainConfig:
 
     def computing_fields(self) -> dict:
         d = dataclasses.asdict(self)
+        d["env"]["start_tilt_deg"] = PouringConfig().start_tilt_deg(MATERIALS[resolve_task(self.env.task).material])
         for name in RESUME_FREE_FIELDS:
             d.pop(name)
         for method, section in METHOD_SECTIONS.items():
