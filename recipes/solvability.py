@@ -99,6 +99,7 @@ def run(cfg: SolvabilityConfig, argv: list[str]) -> dict:
         start = time.perf_counter()
         searches = [beam_search(env, s, cfg.width, cfg.spill_penalty) for s in cfg.seeds]
         tasks[task] = {"target_ml": env.target_ml, "spill_tolerance_ml": env.task.spill_tolerance_ml,
+                       "start_tilt_deg": env.config.start_tilt_deg(env.material),
                        "searches": searches, "wall_s": round(time.perf_counter() - start, 1)}  # fmt: skip
         env.close()
     command = " ".join(["python -m recipes.solvability", *map(shlex.quote, argv)])
@@ -119,11 +120,12 @@ def markdown(report: dict) -> str:
         "",
         f"Beam width {report['width']}, spill penalty {report['spill_penalty']} per ml; per reset seed: the best "
         "successful sequence of 10 macro actions found, and the most ml in the cup with no more than the spill "
-        "tolerance on the table. An analysis of the env (it reads the truth); no policy or reward does.",
+        "tolerance on the table; start tilt: the container's at reset (40° past the material's angle of repose). "
+        "An analysis of the env (it reads the truth); no policy or reward does.",
         "",
-        "| task | target ml | seed | success found | its ml in cup / spilled | actions "
+        "| task | start tilt | target ml | seed | success found | its ml in cup / spilled | actions "
         "| most in cup, spill within tolerance |",
-        "|---|--:|--:|---|---|---|--:|",
+        "|---|--:|--:|--:|---|---|---|--:|",
     ]  # fmt: skip
     for name, task in report["tasks"].items():
         for s in task["searches"]:
@@ -131,7 +133,8 @@ def markdown(report: dict) -> str:
             volumes = f"{hit['in_target_ml']:.1f} / {hit['spilled_ml']:.1f}" if hit else "-"
             actions = " ".join(names[a] for a in hit["actions"]) if hit else "-"
             clean = s["most_in_cup_within_spill_tolerance"]["in_target_ml"]
-            lines.append(f"| {name} | {task['target_ml']:.0f} | {s['seed']} | {'yes' if hit else 'no'} | {volumes} | "
+            tilt = f"{task['start_tilt_deg']:.0f}°"
+            lines.append(f"| {name} | {tilt} | {task['target_ml']:.0f} | {s['seed']} | {'yes' if hit else 'no'} | {volumes} | "
                          f"{actions} | {clean:.1f} |")  # fmt: skip
     lines += ["", f"From: `{report['command']}`"]
     return "\n".join(lines) + "\n"

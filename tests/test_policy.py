@@ -39,6 +39,7 @@ from ucmr_policy.rl.train import (
     PolicyEnvConfig,
     PolicyTrainConfig,
     ValidationConfig,
+    with_added_fields,
 )
 
 SAMPLE_RATE = 16_000
@@ -335,6 +336,20 @@ def test_a_run_saved_before_a_field_existed_resumes_only_under_its_old_behaviour
     assert train_policy.train(tiny_config(encoder_dir, demos, out, episodes=4, ppo=constant))["iteration"] == 1
     with pytest.raises(ValueError, match="another config"):
         train_policy.train(tiny_config(encoder_dir, demos, out, episodes=4))  # anneal_lr=True: not what it ran
+
+
+@pytest.mark.parametrize("task, still_current", [("water", True), ("quantitative", True), ("sand", False)])
+def test_a_run_saved_before_the_start_tilt_was_recorded_is_current_only_where_its_start_did_not_move(
+    task, still_current
+):
+    """Before the discrete start tilt was measured from the material's surface every task started at
+    40 deg: a water run saved then still matches its config, a sand run (now 73 deg) does not."""
+    fraction = 0.5 if task == "quantitative" else None
+    now = PolicyTrainConfig(env=PolicyEnvConfig(task=task, target_fraction=fraction)).computing_fields()
+    now = json.loads(json.dumps(now, default=str))
+    saved = json.loads(json.dumps(now))
+    del saved["env"]["start_tilt_deg"]  # as written before the field was recorded
+    assert (with_added_fields(saved) == now) is still_current
 
 
 def test_bad_inputs_fail_before_training_and_touch_nothing(encoder_dir, demos, tmp_path, one_torch_thread):
