@@ -134,8 +134,8 @@ def markdown(report: dict) -> str:
             actions = " ".join(names[a] for a in hit["actions"]) if hit else "-"
             clean = s["most_in_cup_within_spill_tolerance"]["in_target_ml"]
             tilt = f"{task['start_tilt_deg']:.0f}°"
-            lines.append(f"| {name} | {tilt} | {task['target_ml']:.0f} | {s['seed']} | {'yes' if hit else 'no'} | {volumes} | "
-                         f"{actions} | {clean:.1f} |")  # fmt: skip
+            lines.append(f"| {name} | {tilt} | {task['target_ml']:.0f} | {s['seed']} | {'yes' if hit else 'no'} | "
+                         f"{volumes} | {actions} | {clean:.1f} |")  # fmt: skip
     lines += ["", f"From: `{report['command']}`"]
     return "\n".join(lines) + "\n"
 
