@@ -46,6 +46,7 @@ class RewardLandscapeConfig:
     encoder_path: str | None = None
     dataset_root: str | None = None
     train_config: str = "recipes/configs/policy_cpu.yaml"
+    train_overrides: list[str] = dataclasses.field(default_factory=list)  # e.g. '[--env.task=sand]', as a part's
     random_episodes: int = 240  # tilt-biased random sequences
     uniform_episodes: int = 120  # uniformly random sequences: what an untrained policy does
     seeds_per_sequence: int = 6
@@ -258,6 +259,7 @@ def run(cfg: RewardLandscapeConfig, argv: list[str] | None = None) -> dict:
             f"--config_path={cfg.train_config}",
             f"--encoder_path={cfg.encoder_path}",
             f"--dataset.root={cfg.dataset_root}",
+            *cfg.train_overrides,
         ],
     )
     policy = build_policy(cfg.encoder_path)

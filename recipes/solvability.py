@@ -99,7 +99,7 @@ def run(cfg: SolvabilityConfig, argv: list[str]) -> dict:
         start = time.perf_counter()
         searches = [beam_search(env, s, cfg.width, cfg.spill_penalty) for s in cfg.seeds]
         tasks[task] = {"target_ml": env.target_ml, "spill_tolerance_ml": env.task.spill_tolerance_ml,
-                       "start_tilt_deg": env.config.start_tilt_deg(env.material),
+                       "start_tilt_deg": env.config.macro_start(env.material)[1],
                        "searches": searches, "wall_s": round(time.perf_counter() - start, 1)}  # fmt: skip
         env.close()
     command = " ".join(["python -m recipes.solvability", *map(shlex.quote, argv)])

@@ -136,21 +136,29 @@ class PouringConfig:
     # From the cup rim centre: close enough that the stream of a tilt from the start lands in the cup
     # from its first drops (at -0.15 m the onset fell short and spilled 2-14 ml, near the 5 ml limit).
     start_offset: tuple[float, float, float] = (-0.12, 0.0, 0.10)
+    # A discrete-mode pour of a granular material starts here instead (`macro_start`): its stream
+    # leaves the lip slowly and falls nearly straight down from a container tilted 33 deg further, so from
+    # water's offset every stream of the tilt / hold grammar landed short of the cup; chosen on validation
+    # seeds by that grammar's successes (`python -m recipes.start_sweep`, results/start_sweep_cpu.md).
+    # Continuous-mode episodes (the human demos) start upright at `start_offset` for every material.
+    granular_macro_start_offset: tuple[float, float, float] = (-0.045, 0.0, 0.10)
     start_jitter_m: float = 0.01
     # Discrete-mode pour episodes start with the container tilted this far, ready to pour (water starts
     # to flow near 60 deg): from upright, six of the ten 1 s steps went on tilting before anything
     # could be seen or heard, and the reward, image and sound alike, cannot tell 10 deg from 50 deg.
-    # Measured from the material's surface (`start_tilt_deg`): sand (repose 33 deg) starts at 73 deg,
+    # Measured from the material's surface (`macro_start`): sand (repose 33 deg) starts at 73 deg,
     # as far from its own flow onset as water is from its; from 40 deg no sequence of the ten steps
     # poured sand without spilling (recipes.solvability).
     macro_start_tilt_deg: float = 40.0
     physics_substeps: int = 25  # 25 x 2 ms = one 50 ms tick
     ik_iterations: int = 8
 
-    def start_tilt_deg(self, material: MaterialSpec) -> float:
-        """The container's tilt at a discrete-mode pour reset: `macro_start_tilt_deg` past the tilt at
-        which the material's surface lies along the container's cross-section (flow.effective_tilt)."""
-        return self.macro_start_tilt_deg + material.repose_angle_deg
+    def macro_start(self, material: MaterialSpec) -> tuple[tuple[float, float, float], float]:
+        """Where a discrete-mode pour reset puts the container (offset from the cup's rim centre, before
+        the jitter) and its tilt in degrees: `macro_start_tilt_deg` past the tilt at which the material's
+        surface lies along the container's cross-section (flow.effective_tilt)."""
+        offset = self.granular_macro_start_offset if material.granular else self.start_offset
+        return offset, self.macro_start_tilt_deg + material.repose_angle_deg
 
 
 class PouringEnv(gym.Env):
@@ -330,9 +338,10 @@ class PouringEnv(gym.Env):
         if state is not None and self.mode != "pour":
             raise ValueError(f"start_state needs a pour episode, not mode={self.mode!r}")
         if state is None:
-            self.tool_pos = np.clip(self._start_position(options.get("start_pos")), ws.low, ws.high)
             macro = self.action_mode != "continuous" and self.mode == "pour"
-            self.tool_tilt = math.radians(self.config.start_tilt_deg(self.material)) if macro else 0.0
+            offset, tilt_deg = self.config.macro_start(self.material) if macro else (self.config.start_offset, 0.0)
+            self.tool_pos = np.clip(self._start_position(options.get("start_pos"), offset), ws.low, ws.high)
+            self.tool_tilt = math.radians(tilt_deg)
         else:
             self.tool_pos = np.clip(np.asarray(state.tool_pos, float), ws.low, ws.high)
             self.tool_tilt = min(max(float(state.tool_tilt_rad), ws.tilt_low), ws.tilt_high)
@@ -400,8 +409,8 @@ class PouringEnv(gym.Env):
         self._apply_visibility()
         return self._observation()
 
-    def _start_position(self, start_pos) -> np.ndarray:
-        """The commanded container position at reset: given, or jittered around the configured offset."""
+    def _start_position(self, start_pos, offset: tuple[float, float, float]) -> np.ndarray:
+        """The commanded container position at reset: given, or jittered around `offset` from the rim."""
         if start_pos is not None:
             start = np.asarray(start_pos, dtype=float)
             if start.shape != (3,) or not np.all(np.isfinite(start)):
@@ -409,7 +418,7 @@ class PouringEnv(gym.Env):
             return start
         rim = self.cup_center + [0.0, 0.0, self.cup.height_m]
         jitter = self.np_random.uniform(-1, 1, 3) * self.config.start_jitter_m
-        return rim + np.asarray(self.config.start_offset) + jitter
+        return rim + np.asarray(offset) + jitter
 
     def _place_performers(self) -> None:
         """Park every performer at rest, then put the active one's container at the start pose."""

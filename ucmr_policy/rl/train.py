@@ -63,13 +63,14 @@ CONFIG_FILE = "train_config.json"
 RESUME_FREE_FIELDS = ("progress", "tensorboard", "stop_after_iterations", "output_dir")
 # Fields added after runs were saved, with the value that means what those runs did: a run saved
 # without the field resumes under that value (and is refused under another).
-# The discrete start tilt is recorded as the env resolves it for the task (computing_fields); before it
-# was measured from the material's surface every material started at 40 deg.
+# The reset pose is recorded as the env resolves it for the task (computing_fields); before it depended
+# on the material every material started at water's 40 deg, 12 cm before and 10 cm above the rim.
 ADDED_FIELDS = {
     ("ppo", "anneal_lr"): False,
     ("method",): "ucmr",
     ("policy_encoder",): "frozen",
     ("env", "start_tilt_deg"): 40.0,
+    ("env", "start_offset_m"): [-0.12, 0.0, 0.10],
 }
 POLICY_ENCODERS = ("frozen", "simple_cnn")
 # A method's own section, recorded (and compared on resume) only for runs of that method.
@@ -193,7 +194,8 @@ class PolicyTrainConfig:
 
     def computing_fields(self) -> dict:
         d = dataclasses.asdict(self)
-        d["env"]["start_tilt_deg"] = PouringConfig().start_tilt_deg(MATERIALS[resolve_task(self.env.task).material])
+        offset, tilt_deg = PouringConfig().macro_start(MATERIALS[resolve_task(self.env.task).material])
+        d["env"]["start_offset_m"], d["env"]["start_tilt_deg"] = list(offset), tilt_deg
         for name in RESUME_FREE_FIELDS:
             d.pop(name)
         for method, section in METHOD_SECTIONS.items():
