@@ -13,7 +13,9 @@ action, candidates that reach the same (pose, volumes) state are merged, and the
 `score` go on (score: ml in the cup, or minus the distance to the target for the quantitative task,
 minus `spill_penalty` x ml spilled). The report gives, per task and reset seed, the best successful
 sequence found, and the most ml ever in the cup while no more than the spill tolerance was on the
-table. A beam search finds what exists only within its width: "none found" is evidence, not proof.
+table. A beam keeps the best-filled states and can prune a slow, clean pour, so where it finds no
+success the 66 open-loop sequences of `recipes.reward_landscape`'s grammar (k tilts, h holds, untilts)
+are played too. Either finds what exists only within its reach: "none found" is evidence, not proof.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from pathlib import Path
 @dataclass
 class SolvabilityConfig:
     tasks: list[str] = field(default_factory=lambda: ["water", "quantitative", "sand"])
-    seeds: list[int] = field(default_factory=lambda: [0, 1])
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3])
     width: int = 48
     spill_penalty: float = 4.0
     image_size: int = 64  # the CPU scale's; pixels are off, it only sizes the scene
@@ -89,6 +91,34 @@ def beam_search(env, seed: int, width: int, spill_penalty: float) -> dict:
     return {"seed": seed, "success": success, "most_in_cup_within_spill_tolerance": clean}
 
 
+def grammar_wins(env, seed: int, spill_penalty: float) -> list[dict]:
+    """Every sequence of `recipes.reward_landscape`'s grammar (k tilts, h holds, untilts) that succeeds
+    from `env.reset(seed=seed)`: the open-loop pours a beam that keeps the best-filled states can prune."""
+    from recipes.reward_landscape import grammar
+
+    wins = []
+    for sequence in grammar():
+        env.reset(seed=seed)
+        for action in sequence:
+            _, _, terminated, truncated, info = env.step(action)
+            if terminated or truncated:
+                break
+        if info["is_success"]:
+            value = score(env, info["in_target_ml"], info["spilled_ml"], spill_penalty)
+            wins.append({"actions": sequence, "in_target_ml": info["in_target_ml"], "spilled_ml": info["spilled_ml"],
+                         "score": value})  # fmt: skip
+    return wins
+
+
+def search(env, seed: int, width: int, spill_penalty: float) -> dict:
+    """The beam search, and the grammar where the beam found no success."""
+    found = beam_search(env, seed, width, spill_penalty)
+    found["found_by"] = "beam" if found["success"] else None
+    if found["success"] is None and (wins := grammar_wins(env, seed, spill_penalty)):
+        found["success"], found["found_by"] = max(wins, key=lambda w: w["score"]), "grammar"
+    return found
+
+
 def run(cfg: SolvabilityConfig, argv: list[str]) -> dict:
     from ucmr_policy.constants import MACRO_ACTIONS
     from ucmr_policy.envs.pouring_env import PouringEnv
@@ -97,7 +127,7 @@ def run(cfg: SolvabilityConfig, argv: list[str]) -> dict:
     for task in cfg.tasks:
         env = PouringEnv(task=task, render_mode=None, observe_pixels=False, image_size=cfg.image_size)
         start = time.perf_counter()
-        searches = [beam_search(env, s, cfg.width, cfg.spill_penalty) for s in cfg.seeds]
+        searches = [search(env, s, cfg.width, cfg.spill_penalty) for s in cfg.seeds]
         tasks[task] = {"target_ml": env.target_ml, "spill_tolerance_ml": env.task.spill_tolerance_ml,
                        "start_tilt_deg": env.config.macro_start(env.material)[1],
                        "searches": searches, "wall_s": round(time.perf_counter() - start, 1)}  # fmt: skip
@@ -124,7 +154,7 @@ def markdown(report: dict) -> str:
         "An analysis of the env (it reads the truth); no policy or reward does.",
         "",
         "| task | start tilt | target ml | seed | success found | its ml in cup / spilled | actions "
-        "| most in cup, spill within tolerance |",
+        "| most in cup, spill within tolerance (beam) |",
         "|---|--:|--:|--:|---|---|---|--:|",
     ]  # fmt: skip
     for name, task in report["tasks"].items():
@@ -133,8 +163,8 @@ def markdown(report: dict) -> str:
             volumes = f"{hit['in_target_ml']:.1f} / {hit['spilled_ml']:.1f}" if hit else "-"
             actions = " ".join(names[a] for a in hit["actions"]) if hit else "-"
             clean = s["most_in_cup_within_spill_tolerance"]["in_target_ml"]
-            tilt = f"{task['start_tilt_deg']:.0f}°"
-            lines.append(f"| {name} | {tilt} | {task['target_ml']:.0f} | {s['seed']} | {'yes' if hit else 'no'} | "
+            tilt, found = f"{task['start_tilt_deg']:.0f}°", f"yes ({s['found_by']})" if hit else "no"
+            lines.append(f"| {name} | {tilt} | {task['target_ml']:.0f} | {s['seed']} | {found} | "
                          f"{volumes} | {actions} | {clean:.1f} |")  # fmt: skip
     lines += ["", f"From: `{report['command']}`"]
     return "\n".join(lines) + "\n"
