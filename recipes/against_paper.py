@@ -313,22 +313,30 @@ def table3_section(
 
 
 def unsolvable_reason(task: str, results_dir: str, scale: str) -> list[str]:
-    """When the discrete actions cannot solve `task` at all (`recipes.solvability`), no method can: say so."""
+    """When the discrete actions cannot solve `task` from every start tried (`recipes.solvability`), no method
+    can succeed more often than from the starts that can be solved: say so."""
     report = _read(Path(results_dir) / f"solvability_{scale}.json")
     if not report or task not in report["tasks"]:
         return []
     searches = report["tasks"][task]["searches"]
-    if any(s["success"] is not None for s in searches):
+    found = sum(s["success"] is not None for s in searches)
+    if found == len(searches):
         return []
-    clean = max(s["most_in_cup_within_spill_tolerance"]["in_target_ml"] for s in searches)
-    solved = "; ".join(f"for {name} it finds one from {sum(s['success'] is not None for s in t['searches'])} of "
+    solved = "; ".join(f"for {name} they find one from {sum(s['success'] is not None for s in t['searches'])} of "
                        f"{len(t['searches'])}" for name, t in report["tasks"].items() if name != task)  # fmt: skip
-    return [f"*The task.* A beam search over the env's discrete macro actions (width {report['width']}, with the "
-            f"simulator's truth; `results/solvability_{scale}.json`) finds no successful {task} pour from any of the "
-            f"{len(searches)} episode starts it tried, and at most {clean:.0f} ml in the cup while no more than the "
+    searched = (f"*The task.* A beam search over the env's discrete macro actions (width {report['width']}) and "
+                "the open-loop tilt / hold sequences, with the simulator's truth "
+                f"(`results/solvability_{scale}.json`), ")  # fmt: skip
+    if found:
+        return [searched + f"find a successful {task} pour from only {found} of the {len(searches)} episode starts "
+                f"they tried{'; ' + solved if solved else ''}. From the others none was found (the starts differ only "
+                "in their jitter of up to 1 cm), so a method that succeeds from every start may not exist here."]  # fmt: skip
+    clean = max(s["most_in_cup_within_spill_tolerance"]["in_target_ml"] for s in searches)
+    return [searched + f"find no successful {task} pour from any of the "
+            f"{len(searches)} episode starts they tried, and at most {clean:.0f} ml in the cup while no more than the "
             f"spill tolerance was on the table{'; ' + solved if solved else ''}. No method can succeed at {task} in "
-            "this env's discrete mode as it stands, so this row compares nothing: the discrete-mode start (placed so "
-            "that water's first drops land in the cup) needs a setting for this material first."]  # fmt: skip
+            "this env's discrete mode as it stands, so this row compares nothing: the material needs another "
+            "discrete-mode start (`PouringConfig.macro_start`, see `recipes.start_sweep`)."]  # fmt: skip
 
 
 def pairs_section(

@@ -63,7 +63,7 @@ def test_the_committed_report_is_its_json_rendered():
     assert solvability.markdown(json.loads(path.read_text())) == path.with_suffix(".md").read_text()
 
 
-def test_a_task_no_sequence_solves_gets_the_reason_and_a_solvable_one_none(tmp_path):
+def test_a_task_not_solvable_from_every_start_gets_the_reason_and_a_solvable_one_none(tmp_path):
     def search(success):
         return {
             "success": {"actions": [0]} if success else None,
@@ -74,9 +74,13 @@ def test_a_task_no_sequence_solves_gets_the_reason_and_a_solvable_one_none(tmp_p
                                     "sand": {"searches": [search(False), search(False)]}}}  # fmt: skip
     (tmp_path / "solvability_cpu.json").write_text(json.dumps(report))
     reason = against_paper.unsolvable_reason("sand", str(tmp_path), "cpu")
-    assert len(reason) == 1 and "finds no successful sand pour from any of the 2 episode starts" in reason[0]
-    assert "for water it finds one from 2 of 2" in reason[0]
+    assert len(reason) == 1 and "find no successful sand pour from any of the 2 episode starts they tried" in reason[0]
+    assert "for water they find one from 2 of 2" in reason[0]
     assert against_paper.unsolvable_reason("water", str(tmp_path), "cpu") == []
+    report["tasks"]["sand"]["searches"][1] = search(True)
+    (tmp_path / "solvability_cpu.json").write_text(json.dumps(report))
+    reason = against_paper.unsolvable_reason("sand", str(tmp_path), "cpu")
+    assert len(reason) == 1 and "from only 1 of the 2 episode starts they tried" in reason[0]
     assert against_paper.unsolvable_reason("sand", str(tmp_path / "none"), "cpu") == []
     section = against_paper.pairs_section([("ours", "ACGD", [{"best_val_success": 0.0}], [{"best_val_success": 0.0}],
                                             81.19, 45.54)], reason)  # fmt: skip
