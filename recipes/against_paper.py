@@ -330,7 +330,7 @@ def unsolvable_reason(task: str, results_dir: str, scale: str) -> list[str]:
     if found:
         return [searched + f"find a successful {task} pour from only {found} of the {len(searches)} episode starts "
                 f"they tried{'; ' + solved if solved else ''}. From the others none was found (the starts differ only "
-                "in their jitter of up to 1 cm), so a method that succeeds from every start may not exist here."]  # fmt: skip
+                "in their jitter of up to 1 cm), so no method may succeed from every start."]  # fmt: skip
     clean = max(s["most_in_cup_within_spill_tolerance"]["in_target_ml"] for s in searches)
     return [searched + f"find no successful {task} pour from any of the "
             f"{len(searches)} episode starts they tried, and at most {clean:.0f} ml in the cup while no more than the "
