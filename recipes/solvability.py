@@ -135,11 +135,16 @@ def run(cfg: SolvabilityConfig, argv: list[str]) -> dict:
     command = " ".join(["python -m recipes.solvability", *map(shlex.quote, argv)])
     report = {"command": command, "actions": list(MACRO_ACTIONS), "width": cfg.width,
               "spill_penalty": cfg.spill_penalty, "tasks": tasks}  # fmt: skip
-    out = Path(cfg.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.with_suffix(".json").write_text(json.dumps(report, indent=1))
-    out.with_suffix(".md").write_text(markdown(report))
-    print(out.with_suffix(".md").read_text())
+    return write_report(report, cfg.out, markdown)
+
+
+def write_report(report: dict, out: str, render) -> dict:
+    """`<out>.json` and `<out>.md` (`render(report)`, printed): an analysis's files."""
+    path = Path(out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.with_suffix(".json").write_text(json.dumps(report, indent=1))
+    path.with_suffix(".md").write_text(render(report))
+    print(path.with_suffix(".md").read_text())
     return report
 
 

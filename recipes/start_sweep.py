@@ -24,14 +24,10 @@ from data_tools.cli import run_cli
 # isort: split
 
 import dataclasses
-import json
 import shlex
 import sys
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
-
-VALIDATION_SEED_START = 500_000  # the policy's validation seeds (ucmr_policy.rl.train)
 
 
 @dataclass
@@ -80,6 +76,8 @@ def best_offset(sweep: list[dict], reference: list[float]) -> list[float]:
 
 
 def run(cfg: StartSweepConfig, argv: list[str]) -> dict:
+    from recipes.reward_landscape import VALIDATION_SEED_START
+    from recipes.solvability import write_report
     from ucmr_policy.envs.pouring_env import PouringEnv
 
     seeds = [VALIDATION_SEED_START + i for i in range(cfg.seeds)]
@@ -103,12 +101,7 @@ def run(cfg: StartSweepConfig, argv: list[str]) -> dict:
         "sweep": sweep,
         "wall_s": round(time.perf_counter() - start, 1),
     }
-    out = Path(cfg.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.with_suffix(".json").write_text(json.dumps(report, indent=1))
-    out.with_suffix(".md").write_text(markdown(report))
-    print(out.with_suffix(".md").read_text())
-    return report
+    return write_report(report, cfg.out, markdown)
 
 
 def markdown(report: dict) -> str:
