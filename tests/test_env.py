@@ -7,7 +7,7 @@ from gymnasium.utils.env_checker import check_env
 
 from ucmr_policy.constants import MACRO_ACTIONS, POUR_IN
 from ucmr_policy.envs.demonstrator import RandomExplorer, ScriptedPourer
-from ucmr_policy.envs.pouring_env import PouringEnv
+from ucmr_policy.envs.pouring_env import PouringConfig, PouringEnv
 from ucmr_policy.envs.specs import CupSpec, SourceSpec
 
 
@@ -98,6 +98,20 @@ def test_a_macro_episode_starts_the_same_two_tilt_steps_before_the_flow_for_wate
     assert info["tilt_deg"] == pytest.approx(expected, abs=0.5)
     flows = [env.step(MACRO_ACTIONS.index("+tilt"))[4]["flow_ml_s"] for _ in range(2)]
     assert flows[0] == 0.0 and flows[1] > 10.0
+
+
+def test_a_discrete_sand_pour_starts_nearer_the_cup_while_its_continuous_demos_start_where_waters_do():
+    """The granular discrete start moves the container towards the cup (its slow stream falls nearly
+    straight down); continuous episodes (the human demos) keep water's offset, so the datasets do not move."""
+    jitter = PouringConfig().start_jitter_m + 1e-6
+    for task, mode, expected in [("water", "discrete", PouringConfig().start_offset),
+                                 ("sand", "discrete", PouringConfig().granular_macro_start_offset),
+                                 ("sand", "continuous", PouringConfig().start_offset)]:  # fmt: skip
+        env = PouringEnv(task=task, action_mode=mode, observe_pixels=False)
+        env.reset(seed=3)
+        rim = env.cup_center + [0.0, 0.0, env.cup.height_m]
+        assert np.all(np.abs(env.tool_pos - rim - np.asarray(expected)) <= jitter), (task, mode)
+    assert PouringConfig().granular_macro_start_offset[0] > PouringConfig().start_offset[0]
 
 
 def test_a_macro_episode_reports_success_only_on_its_last_step():
