@@ -339,6 +339,26 @@ def unsolvable_reason(task: str, results_dir: str, scale: str) -> list[str]:
             "discrete-mode start (`PouringConfig.macro_start`, see `recipes.start_sweep`)."]  # fmt: skip
 
 
+def search_reason(task: str, results_dir: str, scale: str) -> list[str]:
+    """Whether trained policies that fail sit on a maximum of the reward or below a better-paid success
+    (`recipes.reward_landscape --policies`, on `task`): the reward's fault or the search's."""
+    path = Path(results_dir) / f"reward_landscape_{scale}_{task}.json"
+    landscape = _read(path) or {}
+    trained, multimodal = landscape.get("trained_policies"), (landscape.get("variants") or {}).get("multimodal")
+    if not trained or not multimodal or any(r["best_success_reward"] is None for r in trained):
+        return []
+    best = trained[0]["best_success_reward"]
+    below = all(r["mean_reward"] < best for r in trained)
+    runs = ", ".join(f"`{r['run']}` {r['successes']} ({r['mean_reward']:.2f})" for r in trained)
+    verdict = ("they stop below a better-paid pour they did not find: the search falls short, not the reward"
+               if below else "some earn as much as the best-paid success: the reward pays what they do")  # fmt: skip
+    return [f"*The search.* On the reward landscape's validation episodes of {task} (`{path}`) the configured reward "
+            f"ranks a successful pour above a failed one with AUC {multimodal['auc']} and pays "
+            f"{multimodal['successes_among_top_10']} successes among its 10 best-paid episodes. Trained greedy "
+            f"policies, successes and mean reward per episode under that reward: {runs}; the best-paid success "
+            f"earns {best:.2f}: {verdict}."]  # fmt: skip
+
+
 def pairs_section(
     pairs: list[tuple[str, str, list[dict] | None, list[dict] | None, float, float]], reasons: list[str] | None = None
 ) -> list[str]:

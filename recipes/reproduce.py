@@ -571,7 +571,8 @@ def table4_markdown(results_dir: str, scale: str) -> str:
     paper = dict(PAPER_SAND)
     rows = [("ours with Self-BC", runs.get("self_bc"), paper["self_bc"]),
             ("ACGD without Self-BC", runs.get("acgd_no_self_bc"), paper["acgd_no_self_bc"])]  # fmt: skip
-    reasons = against_paper.unsolvable_reason("sand", results_dir, scale)
+    reasons = [*against_paper.unsolvable_reason("sand", results_dir, scale),
+               *against_paper.search_reason("sand", results_dir, scale)]  # fmt: skip
     ordering = against_paper.pairs_section(_row_pairs(rows), reasons)
     return _rows_table(f"Table IV at {scale} scale: pouring sand, UCMR encoder", "method", rows, [src], ordering,
                        {"table4_sand": data} if data else {})  # fmt: skip

@@ -286,6 +286,7 @@ def run(cfg: RewardLandscapeConfig, argv: list[str] | None = None) -> dict:
     table = score_rewards(tcfg, bank, everything)
     summary = {
         "command": "python -m recipes.reward_landscape " + shlex.join(argv if argv is not None else sys.argv[1:]),
+        "task": tcfg.env.task,
         "random_success": f"{sum(e['success'] for e in random_eps)}/{len(random_eps)}",
         "fixed_success_by_sequence": {
             str(s): f"{sum(e['success'] for e in fixed_eps if e['sequence'] == s)}/{cfg.seeds_per_sequence}"
@@ -308,7 +309,8 @@ def run(cfg: RewardLandscapeConfig, argv: list[str] | None = None) -> dict:
 
 def markdown(summary: dict) -> str:
     lines = [
-        "# Reward landscape of the macro-action task (PourWater-v0, default cup, validation seeds)", "",
+        f"# Reward landscape of the macro-action task ({summary.get('task', 'water')}, default cup, validation seeds)",
+        "",
         f"`{summary['command']}`", "",
         f"Random sequences (tilt-biased, then uniform): {summary['random_success']} successful.", "",
         "| fixed sequence (0..5 = " + " ".join(MACRO_ACTIONS) + ") | successes |", "|---|--:|",

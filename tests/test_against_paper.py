@@ -114,3 +114,19 @@ def test_the_new_cup_reason_says_where_the_water_went_in_each_cup():
     text = against_paper.cup_outcomes(two)
     assert "white_200ml (training), r 3.5 × h 5.2 cm: 50 % success, 160 ml in the cup, 3 ml spilled" in text
     assert "blue_tall, r 3.0 × h 7.5 cm: 5 % success, 30 ml in the cup, 20 ml spilled" in text
+
+
+def test_the_search_reason_tells_a_policy_below_a_better_paid_success_from_one_on_the_reward_maximum(tmp_path):
+    def landscape(mean_rewards):
+        rows = [{"run": f"r{i}", "successes": "0/16", "mean_reward": m, "best_success_reward": 5.0}
+                for i, m in enumerate(mean_rewards)]  # fmt: skip
+        variants = {"multimodal": {"auc": 0.95, "successes_among_top_10": 9}}
+        (tmp_path / "reward_landscape_cpu_sand.json").write_text(json.dumps({"trained_policies": rows,
+                                                                              "variants": variants}))  # fmt: skip
+        return against_paper.search_reason("sand", str(tmp_path), "cpu")
+
+    below = landscape([3.0, 4.0])
+    assert len(below) == 1 and "AUC 0.95" in below[0] and "`r1` 0/16 (4.00)" in below[0]
+    assert "did not find: the search falls short" in below[0]
+    assert "the reward pays what they do" in landscape([3.0, 5.5])[0]
+    assert against_paper.search_reason("sand", str(tmp_path / "none"), "cpu") == []
