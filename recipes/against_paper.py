@@ -328,9 +328,12 @@ def unsolvable_reason(task: str, results_dir: str, scale: str) -> list[str]:
                 "the open-loop tilt / hold sequences, with the simulator's truth "
                 f"(`results/solvability_{scale}.json`), ")  # fmt: skip
     if found:
+        from ucmr_policy.envs.pouring_env import PouringConfig
+
+        jitter_cm = 100 * PouringConfig().start_jitter_m
         return [searched + f"find a successful {task} pour from only {found} of the {len(searches)} episode starts "
                 f"they tried{'; ' + solved if solved else ''}. From the others none was found (the starts differ only "
-                "in their jitter of up to 1 cm), so no method may succeed from every start."]  # fmt: skip
+                f"in their jitter of up to {jitter_cm:g} cm), so no method may succeed from every start."]  # fmt: skip
     clean = max(s["most_in_cup_within_spill_tolerance"]["in_target_ml"] for s in searches)
     return [searched + f"find no successful {task} pour from any of the "
             f"{len(searches)} episode starts they tried, and at most {clean:.0f} ml in the cup while no more than the "
