@@ -342,10 +342,13 @@ def unsolvable_reason(task: str, results_dir: str, scale: str) -> list[str]:
             "discrete-mode start (`PouringConfig.macro_start`, see `recipes.start_sweep`)."]  # fmt: skip
 
 
-def search_reason(task: str, results_dir: str, scale: str) -> list[str]:
+def search_reason(task: str, results_dir: str, scale: str, variant: str | None = None) -> list[str]:
     """Whether trained policies that fail sit on a maximum of the reward or below a better-paid success
-    (`recipes.reward_landscape --policies`, on `task`): the reward's fault or the search's."""
-    path = Path(results_dir) / f"reward_landscape_{scale}_{task}.json"
+    (`recipes.reward_landscape --policies`, on `task`; `variant` names a setting of it such as a
+    quantitative target, `reward_landscape_<scale>_<task>_<variant>.json`): the reward's fault or the
+    search's."""
+    name = f"{task}_{variant}" if variant else task
+    path = Path(results_dir) / f"reward_landscape_{scale}_{name}.json"
     landscape = _read(path) or {}
     trained, multimodal = landscape.get("trained_policies"), (landscape.get("variants") or {}).get("multimodal")
     if not trained or not multimodal or any(r["best_success_reward"] is None for r in trained):
@@ -355,7 +358,7 @@ def search_reason(task: str, results_dir: str, scale: str) -> list[str]:
     runs = ", ".join(f"`{r['run']}` {r['successes']} ({r['mean_reward']:.2f})" for r in trained)
     verdict = ("they stop below a better-paid pour they did not find: the search falls short, not the reward"
                if below else "some earn as much as the best-paid success: the reward pays what they do")  # fmt: skip
-    return [f"*The search.* On the reward landscape's validation episodes of {task} (`{path}`) the configured reward "
+    return [f"*The search.* On the reward landscape's validation episodes of {name} (`{path}`) the configured reward "
             f"ranks a successful pour above a failed one with AUC {multimodal['auc']} and pays "
             f"{multimodal['successes_among_top_10']} successes among its 10 best-paid episodes. Trained greedy "
             f"policies, successes and mean reward per episode under that reward: {runs}; the best-paid success "

@@ -551,7 +551,7 @@ def _row_pairs(rows: list[tuple[str, list[dict] | None, float]]) -> list[tuple]:
 
 def fig9_markdown(results_dir: str, scale: str) -> str:
     """Quantitative pouring (success: within +-5 ml of the target) from the three fig9 parts."""
-    rows, sources, parts = [], [], {}
+    rows, sources, parts, reasons, unmeasured = [], [], {}, [], []
     for f, (multi, image) in sorted(PAPER_QUANTITATIVE.items()):
         name, target = f"fig9_quantitative_{round(100 * f)}", f"{round(100 * f)} %"
         runs, src, data = _part(results_dir, scale, name)
@@ -560,9 +560,17 @@ def fig9_markdown(results_dir: str, scale: str) -> str:
         sources.append(src)
         if data is not None:
             parts[name] = data
+            found = against_paper.search_reason("quantitative", results_dir, scale, str(round(100 * f)))
+            reasons += found
+            unmeasured += [] if found else [target]
+    if reasons:
+        reasons = [*against_paper.unsolvable_reason("quantitative", results_dir, scale), *reasons]
+        if unmeasured:
+            reasons.append(f"*{' and '.join(unmeasured)}:* the search has not been measured at "
+                           f"{'these targets' if len(unmeasured) > 1 else 'this target'}.")  # fmt: skip
     return _rows_table(
         f"Fig. 9 at {scale} scale: quantitative pouring to 10 / 50 / 100 % of the 200 ml cup, with Self-BC",
-        "target, reward", rows, sources, against_paper.pairs_section(_row_pairs(rows)), parts,
+        "target, reward", rows, sources, against_paper.pairs_section(_row_pairs(rows), reasons), parts,
     )  # fmt: skip
 
 

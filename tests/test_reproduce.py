@@ -220,6 +220,32 @@ def test_table4_shows_the_ordering_and_the_wall_time_from_the_part_json(tmp_path
     ) in table
 
 
+def test_fig9_explains_a_failed_ordering_from_each_target_s_reward_landscape_and_names_the_targets_without_one(
+    tmp_path,
+):
+    def part(name, best):
+        runs = [{"best_val_success": b, "test": {"success_rate": b}, "train_s": 600.0} for b in best]
+        path = reproduce.PARTS[name].out(str(tmp_path), "cpu").with_suffix(".json")
+        path.write_text(json.dumps({"command": f"ucmr-reproduce --only=[{name}]", "wall_s_this_call": 600.0,
+                                    "runs": {"self_bc": runs, "image_reward_self_bc": runs}}))  # fmt: skip
+
+    part("fig9_quantitative_50", [0.0, 0.0])
+    table = reproduce.fig9_markdown(str(tmp_path), "cpu")
+    assert "**tied**" in table and "not measured on this task" in table
+
+    landscape = {"trained_policies": [{"run": "q50", "successes": "0/16", "mean_reward": 3.0,
+                                       "best_success_reward": 5.0}],
+                 "variants": {"multimodal": {"auc": 0.9, "successes_among_top_10": 7}}}  # fmt: skip
+    (tmp_path / "reward_landscape_cpu_quantitative_50.json").write_text(json.dumps(landscape))
+    table = reproduce.fig9_markdown(str(tmp_path), "cpu")
+    assert "of quantitative_50 (`" in table and "`q50` 0/16 (3.00)" in table and "the search falls short" in table
+    assert "not measured on this task" not in table and "has not been measured" not in table
+
+    part("fig9_quantitative_10", [0.2, 0.4])
+    table = reproduce.fig9_markdown(str(tmp_path), "cpu")
+    assert "*10 %:* the search has not been measured at this target." in table
+
+
 def test_the_encoder_fingerprint_follows_the_saved_tensors_not_their_order(tmp_path):
     import torch
     from safetensors.torch import save_file
