@@ -53,6 +53,10 @@ class RewardLandscapeConfig:
     seed: int = 0
     policies: list[str] = dataclasses.field(default_factory=list)  # trained run dirs (or policy folders)
     policy_episodes: int = 16  # validation seeds each trained policy is played on
+    # A `recipes.solvability` report: its beam-found successes for this task are played again (on the
+    # report's own start seeds) and join the scored episodes, for tasks whose successes are too narrow
+    # for the grammar and random sequences to hit (the quantitative task's +-5 ml).
+    solvability: str | None = None
     out: str = "results/reward_landscape_cpu_water"
 
     def __post_init__(self) -> None:
@@ -131,6 +135,20 @@ def greedy_actor(envs, policy_dir: str):
     if (path / "checkpoint" / "policy").is_dir():
         path = path / "checkpoint" / "policy"
     return greedy_actions(UCMRPolicy.from_pretrained(str(path)).eval(), envs)
+
+
+def searched_successes(report_path: str, task: str, target_ml: float) -> tuple[list[list[int]], list[int]]:
+    """The successful action sequences `recipes.solvability` found for `task` and the start seeds it found
+    them from. Its report must be for the same target volume."""
+    report = json.loads(Path(report_path).read_text())
+    entry = report["tasks"].get(task)
+    if entry is None:
+        raise ValueError(f"--solvability {report_path} has no task {task!r} (it has {sorted(report['tasks'])})")
+    if abs(entry["target_ml"] - target_ml) > 1e-6:
+        raise ValueError(f"--solvability {report_path} searched {task} for {entry['target_ml']} ml; this env's "
+                         f"target is {target_ml} ml")  # fmt: skip
+    found = [s for s in entry["searches"] if s["success"] is not None]
+    return [s["success"]["actions"] for s in found], [s["seed"] for s in found]
 
 
 def policy_rows(tcfg, bank, policy, envs, cfg: RewardLandscapeConfig, everything: list[dict]) -> list[dict]:
@@ -275,10 +293,15 @@ def run(cfg: RewardLandscapeConfig, argv: list[str] | None = None) -> dict:
     ]
     rand += [rng.integers(len(MACRO_ACTIONS), size=EPISODE_MACRO_STEPS).tolist() for _ in range(cfg.uniform_episodes)]
     rand_seeds = [VALIDATION_SEED_START + i for i in range(len(rand))]
+    target_ml = float(envs.get_attr("target_ml")[0])
     try:
+        searched, searched_seeds = [], []
+        if cfg.solvability:  # read first: a wrong report fails before any episode is played
+            searched, searched_seeds = searched_successes(cfg.solvability, tcfg.env.task, target_ml)
         fixed_eps = play(envs, policy, tcfg.env.sample_rate, fixed_seeds, sequences=fixed)
         random_eps = play(envs, policy, tcfg.env.sample_rate, rand_seeds, sequences=rand)
-        everything = fixed_eps + random_eps
+        searched_eps = play(envs, policy, tcfg.env.sample_rate, searched_seeds, sequences=searched) if searched else []
+        everything = fixed_eps + random_eps + searched_eps
         bank = build_demo_bank(tcfg, policy.features)  # the demos' features through this encoder, once
         trained = policy_rows(tcfg, bank, policy, envs, cfg, everything) if cfg.policies else []
     finally:
@@ -287,7 +310,11 @@ def run(cfg: RewardLandscapeConfig, argv: list[str] | None = None) -> dict:
     summary = {
         "command": "python -m recipes.reward_landscape " + shlex.join(argv if argv is not None else sys.argv[1:]),
         "task": tcfg.env.task,
+        "target_ml": target_ml,
         "random_success": f"{sum(e['success'] for e in random_eps)}/{len(random_eps)}",
+        "searched": [
+            {k: e[k] for k in ("sequence", "seed", "success", "in_target_ml", "spilled_ml")} for e in searched_eps
+        ],  # fmt: skip
         "fixed_success_by_sequence": {
             str(s): f"{sum(e['success'] for e in fixed_eps if e['sequence'] == s)}/{cfg.seeds_per_sequence}"
             for s in grammar()
@@ -309,12 +336,14 @@ def run(cfg: RewardLandscapeConfig, argv: list[str] | None = None) -> dict:
 
 def markdown(summary: dict) -> str:
     lines = [
-        f"# Reward landscape of the macro-action task ({summary.get('task', 'water')}, default cup, validation seeds)",
+        f"# Reward landscape of the macro-action task ({summary.get('task', 'water')}{_target(summary)}, default cup, "
+        "validation seeds)",
         "",
         f"`{summary['command']}`", "",
         f"Random sequences (tilt-biased, then uniform): {summary['random_success']} successful.", "",
         "| fixed sequence (0..5 = " + " ".join(MACRO_ACTIONS) + ") | successes |", "|---|--:|",
         *[f"| {s} | {v} |" for s, v in summary["fixed_success_by_sequence"].items()], "",
+        *_searched_lines(summary.get("searched")),
         "Reward settings, most successes among the 10 best-rewarded episodes first, then AUC (the chance",
         "that a successful episode out-scores a failed one):", "",
         "| alignment | window | center_image | combine | gamma_audio | AUC | mean reward success | failure "
@@ -352,6 +381,21 @@ def markdown(summary: dict) -> str:
             f"| {o['true_negative_rate']} | {o['auc']} | {o['mean_success']} | {o['mean_failure']} |",
         ]  # fmt: skip
     return "\n".join(lines) + "\n"
+
+
+def _target(summary: dict) -> str:
+    """The target volume, for the quantitative task (whose target is what the episode is scored on)."""
+    return f" to {summary['target_ml']:g} ml" if summary.get("task") == "quantitative" else ""
+
+
+def _searched_lines(searched: list[dict] | None) -> list[str]:
+    if not searched:
+        return []
+    return ["Beam-search successes (`--solvability`), played again from their own start seeds and scored with "
+            "the episodes above:", "", "| sequence | seed | success | in target ml | spilled ml |",
+            "|---|--:|---|--:|--:|",
+            *[f"| {e['sequence']} | {e['seed']} | {e['success']} | {e['in_target_ml']:.1f} | {e['spilled_ml']:.1f} |"
+              for e in searched], ""]  # fmt: skip
 
 
 def _mean(values) -> float | None:

@@ -234,11 +234,13 @@ def test_fig9_explains_a_failed_ordering_from_each_target_s_reward_landscape_and
     assert "**tied**" in table and "not measured on this task" in table
 
     landscape = {"trained_policies": [{"run": "q50", "successes": "0/16", "mean_reward": 3.0,
-                                       "best_success_reward": 5.0}],
+                                       "best_success_reward": 5.0}], "task": "quantitative", "target_ml": 100.0,
+                 "searched": [{"success": True}, {"success": True}, {"success": False}],
                  "variants": {"multimodal": {"auc": 0.9, "successes_among_top_10": 7}}}  # fmt: skip
     (tmp_path / "reward_landscape_cpu_quantitative_50.json").write_text(json.dumps(landscape))
     table = reproduce.fig9_markdown(str(tmp_path), "cpu")
-    assert "of quantitative_50 (`" in table and "`q50` 0/16 (3.00)" in table and "the search falls short" in table
+    assert "of quantitative to 100 ml (with the beam search's 2 successes, from its own starts) (`" in table
+    assert "`q50` 0/16 (3.00)" in table and "the search falls short" in table
     assert "not measured on this task" not in table and "has not been measured" not in table
 
     part("fig9_quantitative_10", [0.2, 0.4])

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -175,3 +177,17 @@ def test_the_landscape_scores_the_configured_reward_and_each_single_modal_varian
     assert scores["multimodal"]["auc"] == scores["audio"]["auc"] == 1.0
     assert all(s["successes_among_top_10"] == 2 for s in scores.values())  # 4 episodes: all in the top 10
     assert len({s["mean_reward_success"] for s in scores.values()}) == 3  # each variant is its own reward
+
+
+def test_the_landscape_takes_the_beam_s_successes_for_its_own_task_and_target_and_refuses_another_target(tmp_path):
+    from recipes.reward_landscape import searched_successes
+
+    found = {"seed": 2, "success": {"actions": [4, 4, 3, 2, 4, 5, 0, 0, 0, 0]}}
+    report = {"tasks": {"quantitative": {"target_ml": 100.0, "searches": [{"seed": 0, "success": None}, found]}}}
+    path = tmp_path / "solvability_cpu.json"
+    path.write_text(json.dumps(report))
+    assert searched_successes(str(path), "quantitative", 100.0) == ([found["success"]["actions"]], [2])
+    with pytest.raises(ValueError, match="searched quantitative for 100.0 ml; this env's target is 20.0 ml"):
+        searched_successes(str(path), "quantitative", 20.0)
+    with pytest.raises(ValueError, match="has no task 'sand'"):
+        searched_successes(str(path), "sand", 100.0)
