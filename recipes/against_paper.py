@@ -358,10 +358,12 @@ def search_reason(task: str, results_dir: str, scale: str, variant: str | None =
     runs = ", ".join(f"`{r['run']}` {r['successes']} ({r['mean_reward']:.2f})" for r in trained)
     verdict = ("they stop below a better-paid pour they did not find: the search falls short, not the reward"
                if below else "some earn as much as the best-paid success: the reward pays what they do")  # fmt: skip
-    target = f" to {landscape['target_ml']:g} ml" if landscape.get("target_ml") and task == "quantitative" else ""
-    searched = sum(e["success"] for e in landscape.get("searched") or [])
-    searched = f" (with the beam search's {searched} successes, from its own starts)" if searched else ""
-    return [f"*The search.* On the reward landscape's validation episodes of {task}{target}{searched} (`{path}`) "
+    from recipes.reward_landscape import target_label
+
+    n_searched = sum(e["success"] for e in landscape.get("searched") or [])
+    searched = f" (with the beam search's {n_searched} successes, from its own starts)" if n_searched else ""
+    return [f"*The search.* On the reward landscape's validation episodes of {task}{target_label(landscape)}{searched} "
+            f"(`{path}`) "
             f"the configured reward ranks a successful pour above a failed one with AUC {multimodal['auc']} and pays "
             f"{multimodal['successes_among_top_10']} successes among its 10 best-paid episodes. Trained greedy "
             f"policies, successes and mean reward per episode under that reward: {runs}; the best-paid success "

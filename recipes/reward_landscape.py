@@ -336,8 +336,8 @@ def run(cfg: RewardLandscapeConfig, argv: list[str] | None = None) -> dict:
 
 def markdown(summary: dict) -> str:
     lines = [
-        f"# Reward landscape of the macro-action task ({summary.get('task', 'water')}{_target(summary)}, default cup, "
-        "validation seeds)",
+        f"# Reward landscape of the macro-action task ({summary.get('task', 'water')}{target_label(summary)}, "
+        "default cup, validation seeds)",
         "",
         f"`{summary['command']}`", "",
         f"Random sequences (tilt-biased, then uniform): {summary['random_success']} successful.", "",
@@ -383,9 +383,11 @@ def markdown(summary: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _target(summary: dict) -> str:
-    """The target volume, for the quantitative task (whose target is what the episode is scored on)."""
-    return f" to {summary['target_ml']:g} ml" if summary.get("task") == "quantitative" else ""
+def target_label(summary: dict) -> str:
+    """ " to <target> ml" for a landscape of the quantitative task (whose target is what its episodes are
+    scored on), else nothing."""
+    quantitative = summary.get("task") == "quantitative" and summary.get("target_ml")
+    return f" to {summary['target_ml']:g} ml" if quantitative else ""
 
 
 def _searched_lines(searched: list[dict] | None) -> list[str]:
