@@ -312,13 +312,18 @@ def table3_section(
     return lines
 
 
-def unsolvable_reason(task: str, results_dir: str, scale: str) -> list[str]:
+def unsolvable_reason(task: str, results_dir: str, scale: str, variant: str | None = None) -> list[str]:
     """When the discrete actions cannot solve `task` from every start tried (`recipes.solvability`), no method
-    can succeed more often than from the starts that can be solved: say so."""
-    report = _read(Path(results_dir) / f"solvability_{scale}.json")
+    can succeed more often than from the starts that can be solved: say so. `variant` names a setting of the
+    task such as a quantitative target, searched on its own (`solvability_<scale>_<task>_<variant>.json`)."""
+    from recipes.reward_landscape import target_label
+
+    file_name = f"solvability_{scale}_{task}_{variant}.json" if variant else f"solvability_{scale}.json"
+    report = _read(Path(results_dir) / file_name)
     if not report or task not in report["tasks"]:
         return []
     searches = report["tasks"][task]["searches"]
+    label = target_label({"task": task, "target_ml": report["tasks"][task].get("target_ml")})
     found = sum(s["success"] is not None for s in searches)
     if found == len(searches):
         return []
@@ -326,20 +331,21 @@ def unsolvable_reason(task: str, results_dir: str, scale: str) -> list[str]:
                        f"{len(t['searches'])}" for name, t in report["tasks"].items() if name != task)  # fmt: skip
     searched = (f"*The task.* A beam search over the env's discrete macro actions (width {report['width']}) and "
                 "the open-loop tilt / hold sequences, with the simulator's truth "
-                f"(`results/solvability_{scale}.json`), ")  # fmt: skip
+                f"(`results/{file_name}`), ")  # fmt: skip
     if found:
         from ucmr_policy.envs.pouring_env import PouringConfig
 
         jitter_cm = 100 * PouringConfig().start_jitter_m
-        return [searched + f"find a successful {task} pour from only {found} of the {len(searches)} episode starts "
-                f"they tried{'; ' + solved if solved else ''}. From the others none was found (the starts differ only "
-                f"in their jitter of up to {jitter_cm:g} cm), so no method may succeed from every start."]  # fmt: skip
+        return [searched + f"find a successful {task} pour{label} from only {found} of the {len(searches)} episode "
+                f"starts they tried{'; ' + solved if solved else ''}. From the others none was found (the starts "
+                f"differ only in their jitter of up to {jitter_cm:g} cm), so no method may succeed from every "
+                "start."]  # fmt: skip
     clean = max(s["most_in_cup_within_spill_tolerance"]["in_target_ml"] for s in searches)
-    return [searched + f"find no successful {task} pour from any of the "
+    return [searched + f"find no successful {task} pour{label} from any of the "
             f"{len(searches)} episode starts they tried, and at most {clean:.0f} ml in the cup while no more than the "
-            f"spill tolerance was on the table{'; ' + solved if solved else ''}. No method can succeed at {task} in "
-            "this env's discrete mode as it stands, so this row compares nothing: the material needs another "
-            "discrete-mode start (`PouringConfig.macro_start`, see `recipes.start_sweep`)."]  # fmt: skip
+            f"spill tolerance was on the table{'; ' + solved if solved else ''}. No method can succeed at "
+            f"{task}{label} in this env's discrete mode as it stands, so this row compares nothing: the material "
+            "needs another discrete-mode start (`PouringConfig.macro_start`, see `recipes.start_sweep`)."]  # fmt: skip
 
 
 def search_reason(task: str, results_dir: str, scale: str, variant: str | None = None) -> list[str]:

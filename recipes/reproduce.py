@@ -560,11 +560,11 @@ def fig9_markdown(results_dir: str, scale: str) -> str:
         sources.append(src)
         if data is not None:
             parts[name] = data
-            found = against_paper.search_reason("quantitative", results_dir, scale, str(round(100 * f)))
-            reasons += found
+            pct = str(round(100 * f))
+            found = against_paper.search_reason("quantitative", results_dir, scale, pct)
+            reasons += [*against_paper.unsolvable_reason("quantitative", results_dir, scale, pct), *found]
             unmeasured += [] if found else [target]
     if reasons:
-        reasons = [*against_paper.unsolvable_reason("quantitative", results_dir, scale), *reasons]
         if unmeasured:
             reasons.append(f"*{' and '.join(unmeasured)}:* the search has not been measured at "
                            f"{'these targets' if len(unmeasured) > 1 else 'this target'}.")  # fmt: skip

@@ -1,6 +1,8 @@
 """Can the discrete action set solve each task at all? A beam search over macro actions, with the truth.
 
     python -m recipes.solvability                      # -> results/solvability_cpu.{json,md}
+    python -m recipes.solvability --tasks='[quantitative]' --target_fraction=0.1 \
+        --out=results/solvability_cpu_quantitative_10    # one quantitative target (default: the task's 50 %)
 
 Why: a policy table where every method scores 0 % says nothing about the methods if no sequence of the
 env's 10 macro actions succeeds from the episode's start. This searches for one with the simulator's
@@ -37,6 +39,7 @@ class SolvabilityConfig:
     tasks: list[str] = field(default_factory=lambda: ["water", "quantitative", "sand"])
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3])
     width: int = 48
+    target_fraction: float | None = None  # quantitative only: the cup fraction to pour (None: the task's)
     spill_penalty: float = 4.0
     image_size: int = 64  # the CPU scale's; pixels are off, it only sizes the scene
     out: str = "results/solvability_cpu"
@@ -49,6 +52,11 @@ class SolvabilityConfig:
             problems.append(f"unknown task(s) {unknown}; tasks: {list(TASK_NAMES)}")
         if self.width < 1 or not self.seeds or not self.tasks:
             problems.append("width must be >= 1 and tasks, seeds non-empty")
+        if self.target_fraction is not None and self.tasks != ["quantitative"]:
+            problems.append(f"target_fraction is for the quantitative task alone; tasks must be ['quantitative'], "
+                            f"got {self.tasks}")  # fmt: skip
+        if self.target_fraction is not None and not 0 < self.target_fraction <= 1:
+            problems.append(f"target_fraction must be in (0, 1], got {self.target_fraction}")
         if self.spill_penalty < 0:
             problems.append(f"spill_penalty must be >= 0, got {self.spill_penalty}")
         if problems:
@@ -125,7 +133,8 @@ def run(cfg: SolvabilityConfig, argv: list[str]) -> dict:
 
     tasks = {}
     for task in cfg.tasks:
-        env = PouringEnv(task=task, render_mode=None, observe_pixels=False, image_size=cfg.image_size)
+        env = PouringEnv(task=task, render_mode=None, observe_pixels=False, image_size=cfg.image_size,
+                         target_fraction=cfg.target_fraction)  # fmt: skip
         start = time.perf_counter()
         searches = [search(env, s, cfg.width, cfg.spill_penalty) for s in cfg.seeds]
         tasks[task] = {"target_ml": env.target_ml, "spill_tolerance_ml": env.task.spill_tolerance_ml,

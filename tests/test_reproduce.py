@@ -247,6 +247,19 @@ def test_fig9_explains_a_failed_ordering_from_each_target_s_reward_landscape_and
     table = reproduce.fig9_markdown(str(tmp_path), "cpu")
     assert "*10 %:* the search has not been measured at this target." in table
 
+    def solvability(found):  # a beam search at one target: successes from `found` of its starts
+        searches = [{"success": {"actions": [0]} if hit else None,
+                     "most_in_cup_within_spill_tolerance": {"in_target_ml": 18.0}} for hit in found]  # fmt: skip
+        return json.dumps({"width": 48, "tasks": {"quantitative": {"target_ml": 20.0, "searches": searches}}})
+
+    (tmp_path / "solvability_cpu.json").write_text(solvability([False, False]))  # the default target's: not 10 %'s
+    assert "*The task.*" not in reproduce.fig9_markdown(str(tmp_path), "cpu")
+    (tmp_path / "solvability_cpu_quantitative_10.json").write_text(solvability([True, False]))
+    table = reproduce.fig9_markdown(str(tmp_path), "cpu")
+    assert "(`results/solvability_cpu_quantitative_10.json`), find a successful quantitative pour to 20 ml from only " \
+           "1 of the 2 episode starts" in table  # fmt: skip
+    assert "*10 %:* the search has not been measured at this target." in table
+
 
 def test_the_encoder_fingerprint_follows_the_saved_tensors_not_their_order(tmp_path):
     import torch

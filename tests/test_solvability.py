@@ -56,6 +56,24 @@ def test_the_beam_search_finds_a_success_and_the_most_in_the_cup_within_the_spil
 def test_bad_settings_are_named_in_one_error():
     with pytest.raises(ValueError, match=r"unknown task\(s\) \['honey'\].*width must be >= 1.*spill_penalty"):
         solvability.SolvabilityConfig(tasks=["honey"], width=0, spill_penalty=-1.0)
+    with pytest.raises(ValueError, match=r"quantitative task alone.*\['water', 'quantitative'\].*in \(0, 1\], got 1.5"):
+        solvability.SolvabilityConfig(tasks=["water", "quantitative"], target_fraction=1.5)
+
+
+def test_a_target_fraction_searches_the_quantitative_task_at_that_target(tmp_path, monkeypatch):
+    targets = []
+
+    def search(env, seed, width, spill_penalty):  # the env the search would run on, not the search
+        targets.append(env.target_ml)
+        clean = {"in_target_ml": 0.0}
+        return {"seed": seed, "success": None, "found_by": None, "most_in_cup_within_spill_tolerance": clean}
+
+    monkeypatch.setattr(solvability, "search", search)
+    out = tmp_path / "solvability_cpu_quantitative_10"
+    cfg = solvability.SolvabilityConfig(tasks=["quantitative"], seeds=[0, 1], target_fraction=0.1, out=str(out))
+    report = solvability.run(cfg, [])
+    assert targets == [20.0, 20.0] and report["tasks"]["quantitative"]["target_ml"] == 20.0
+    assert json.loads(out.with_suffix(".json").read_text())["tasks"]["quantitative"]["target_ml"] == 20.0
 
 
 def test_the_committed_report_is_its_json_rendered():
