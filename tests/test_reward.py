@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,6 +22,7 @@ from ucmr_policy.rewards.multimodal import (
     step_formants,
 )
 
+RESULTS = Path(__file__).resolve().parents[1] / "results"
 SAMPLE_RATE = 16_000  # a lower rate keeps the formant work small; the reward does not depend on it
 
 
@@ -191,3 +193,10 @@ def test_the_landscape_takes_the_beam_s_successes_for_its_own_task_and_target_an
         searched_successes(str(path), "quantitative", 20.0)
     with pytest.raises(ValueError, match="has no task 'sand'"):
         searched_successes(str(path), "sand", 100.0)
+
+
+@pytest.mark.parametrize("path", sorted(RESULTS.glob("reward_landscape_*.json")), ids=lambda p: p.stem)
+def test_each_committed_reward_landscape_is_its_json_rendered(path):
+    from recipes.reward_landscape import markdown
+
+    assert markdown(json.loads(path.read_text())) == path.with_suffix(".md").read_text()

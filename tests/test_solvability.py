@@ -76,8 +76,8 @@ def test_a_target_fraction_searches_the_quantitative_task_at_that_target(tmp_pat
     assert json.loads(out.with_suffix(".json").read_text())["tasks"]["quantitative"]["target_ml"] == 20.0
 
 
-def test_the_committed_report_is_its_json_rendered():
-    path = RESULTS / "solvability_cpu.json"
+@pytest.mark.parametrize("path", sorted(RESULTS.glob("solvability_*.json")), ids=lambda p: p.stem)
+def test_each_committed_report_is_its_json_rendered(path):
     assert solvability.markdown(json.loads(path.read_text())) == path.with_suffix(".md").read_text()
 
 
