@@ -370,7 +370,8 @@ def search_reason(task: str, results_dir: str, scale: str, variant: str | None =
     searched = f" (with the beam search's {n_searched} successes, from its own starts)" if n_searched else ""
     return [f"*The search.* On the reward landscape's validation episodes of {task}{target_label(landscape)}{searched} "
             f"(`{path}`) "
-            f"the configured reward ranks a successful pour above a failed one with AUC {multimodal['auc']} and pays "
+            f"the configured reward ranks a successful pour above a failed one with AUC {multimodal['auc']}"
+            f"{' (below chance: it pays failures more)' if multimodal['auc'] < 0.5 else ''} and pays "
             f"{multimodal['successes_among_top_10']} successes among its 10 best-paid episodes. Trained greedy "
             f"policies, successes and mean reward per episode under that reward: {runs}; the best-paid success "
             f"earns {best:.2f}: {verdict}."]  # fmt: skip

@@ -259,6 +259,17 @@ def test_fig9_explains_a_failed_ordering_from_each_target_s_reward_landscape_and
     assert "(`results/solvability_cpu_quantitative_10.json`), find a successful quantitative pour to 20 ml from only " \
            "1 of the 2 episode starts" in table  # fmt: skip
     assert "*10 %:* the search has not been measured at this target." in table
+    assert "below chance" not in table
+
+    landscape_10 = {**landscape, "target_ml": 20.0, "searched": [],
+                    "trained_policies": [{"run": "q10", "successes": "0/16", "mean_reward": 6.0,
+                                          "best_success_reward": 4.0}],
+                    "variants": {"multimodal": {"auc": 0.41, "successes_among_top_10": 0}}}  # fmt: skip
+    (tmp_path / "reward_landscape_cpu_quantitative_10.json").write_text(json.dumps(landscape_10))
+    table = reproduce.fig9_markdown(str(tmp_path), "cpu")
+    assert "of quantitative to 20 ml (`" in table and "AUC 0.41 (below chance: it pays failures more)" in table
+    assert "`q10` 0/16 (6.00)" in table and "the reward pays what they do" in table
+    assert "has not been measured" not in table
 
 
 def test_the_encoder_fingerprint_follows_the_saved_tensors_not_their_order(tmp_path):
