@@ -65,7 +65,7 @@ def scripted_episodes(cfg: EvalPolicyConfig, seeds: list[int]) -> list[dict]:
     from ucmr_policy.envs.demonstrator import ScriptedPourer
     from ucmr_policy.envs.pouring_env import PouringEnv
 
-    env = PouringEnv(task=cfg.env.task, cup=cfg.env.cup, action_mode="continuous", observe_pixels=False)
+    env = PouringEnv(task=cfg.env.task, **cfg.env.env_kwargs(), action_mode="continuous", observe_pixels=False)
     out = []
     for seed in seeds:
         env.reset(seed=seed, options={"performer": "robot"})

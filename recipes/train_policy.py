@@ -40,16 +40,12 @@ def make_vector_env(
     from gymnasium.vector import AutoresetMode
 
     kwargs = {
+        **env.env_kwargs(),
         "performer": "robot",
-        "cup": env.cup,
-        "image_size": env.image_size,
-        "sample_rate": env.sample_rate,
         "action_mode": action_mode,
         "render_mode": "rgb_array",
         "max_episode_steps": max_steps,
     }
-    if env.target_fraction is not None:
-        kwargs["target_fraction"] = env.target_fraction
     env_id = TASK_ENV_IDS[env.task]
 
     def one():

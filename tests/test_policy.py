@@ -438,3 +438,13 @@ def test_policy_results_recipe_trains_evaluates_and_writes_table_and_curve(encod
     assert (tmp_path / "results" / "ablation.png").stat().st_size > 1000
     again = run_results(cfg, argv=["--seeds=[0]"])  # rerun: nothing retrained, the same numbers back
     assert again["runs"]["self_bc"][0]["test"] == results["runs"]["self_bc"][0]["test"]
+
+
+@pytest.mark.parametrize("fraction", [0.1, 1.0])
+def test_the_scripted_ceiling_pours_to_the_run_s_own_quantitative_target(fraction):
+    """The ceiling row of a quantitative run at another target than the task's default 50 % (100 ml)."""
+    from recipes.eval_policy import scripted_episodes
+
+    env = PolicyEnvConfig(task="quantitative", image_size=IMAGE_SIZE, sample_rate=SAMPLE_RATE, target_fraction=fraction)
+    (episode,) = scripted_episodes(EvalPolicyConfig(env=env, rows=["scripted"]), seeds=[1000])
+    assert episode["success"] and abs(episode["in_target_ml"] - 200 * fraction) <= 5.0

@@ -104,6 +104,14 @@ class PolicyEnvConfig:
     vector: str = "sync"  # "async": one process per env (AsyncVectorEnv, forkserver)
     target_fraction: float | None = None  # quantitative task only
 
+    def env_kwargs(self) -> dict:
+        """`PouringEnv` arguments every episode of a run must share, training and evaluation alike (the
+        training envs, the floor and ceiling rows)."""
+        kwargs = {"cup": self.cup, "image_size": self.image_size, "sample_rate": self.sample_rate}
+        if self.target_fraction is not None:
+            kwargs["target_fraction"] = self.target_fraction
+        return kwargs
+
 
 @dataclass
 class DemoDatasetConfig:
