@@ -134,6 +134,7 @@ def lerobot_eval_command(policy_path, env: PolicyEnvConfig, n_episodes: int, out
         f"--seed={seed}",
         "--policy.device=cpu",
         f"--output_dir={out}",
+        *([] if env.target_fraction is None else [f"--env.target_fraction={env.target_fraction}"]),
     ]
 
 

@@ -308,3 +308,24 @@ def test_lerobot_make_env_builds_our_env():
     _, _, _, _, info = vec.step(action)
     assert info["tilt_deg"].min() > 5
     vec.close()
+
+
+def test_lerobot_builds_the_quantitative_env_at_the_policy_s_own_target():
+    """A fig9 policy evaluated through `lerobot-eval --env.target_fraction=F` is scored on its own target."""
+    from lerobot.envs.configs import EnvConfig
+    from lerobot.envs.factory import make_env
+    from lerobot.utils.import_utils import register_third_party_plugins
+
+    from recipes.eval_policy import lerobot_eval_command
+    from ucmr_policy.rl.train import PolicyEnvConfig
+
+    register_third_party_plugins()
+    cfg = EnvConfig.get_choice_class("ucmr")(task="PourQuantitative-v0", image_size=32, target_fraction=0.1)
+    vec = make_env(cfg, n_envs=1)["ucmr"][0]
+    assert vec.get_attr("target_ml") == (20.0,)
+    vec.close()
+    default = EnvConfig.get_choice_class("ucmr")(task="PourQuantitative-v0", image_size=32)
+    assert "target_fraction" not in default.gym_kwargs  # the task's own 50 %
+    command = lerobot_eval_command("policy", PolicyEnvConfig(task="quantitative", target_fraction=0.1), 2, "out")
+    assert "--env.target_fraction=0.1" in command
+    assert not any("target_fraction" in a for a in lerobot_eval_command("policy", PolicyEnvConfig(), 2, "out"))

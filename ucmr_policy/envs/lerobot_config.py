@@ -49,6 +49,7 @@ class UCMRPourEnvConfig(EnvConfig):
     sample_rate: int = DEFAULT_SAMPLE_RATE
     action_mode: str = "discrete_onehot"
     episode_length: int | None = None
+    target_fraction: float | None = None  # PourQuantitative-v0: the cup fraction to pour (None: the task's)
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(
         default_factory=lambda: {
@@ -95,6 +96,7 @@ class UCMRPourEnvConfig(EnvConfig):
             "action_mode": self.action_mode,
             "render_mode": "rgb_array",
             "max_episode_steps": self.episode_length,
+            **({} if self.target_fraction is None else {"target_fraction": self.target_fraction}),
         }
 
 
