@@ -269,6 +269,7 @@ def test_fig9_explains_a_failed_ordering_from_each_target_s_reward_landscape_and
     table = reproduce.fig9_markdown(str(tmp_path), "cpu")
     assert "of quantitative to 20 ml (`" in table and "AUC 0.41 (below chance: it pays failures more)" in table
     assert "`q10` 0/16 (6.00)" in table and "the reward pays what they do" in table
+    assert table.count("*The reward.* On the reward landscape's") == table.count("*The search.* On the") == 1
     assert "has not been measured" not in table
 
 
