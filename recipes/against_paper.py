@@ -368,7 +368,8 @@ def search_reason(task: str, results_dir: str, scale: str, variant: str | None =
 
     n_searched = sum(e["success"] for e in landscape.get("searched") or [])
     searched = f" (with the beam search's {n_searched} successes, from its own starts)" if n_searched else ""
-    return [f"*The {'search' if below else 'reward'}.* On the reward landscape's validation episodes of {task}{target_label(landscape)}{searched} "
+    heading = "*The search.*" if below else "*The reward.*"
+    return [f"{heading} On the reward landscape's validation episodes of {task}{target_label(landscape)}{searched} "
             f"(`{path}`) "
             f"the configured reward ranks a successful pour above a failed one with AUC {multimodal['auc']}"
             f"{' (below chance: it pays failures more)' if multimodal['auc'] < 0.5 else ''} and pays "
