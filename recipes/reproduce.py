@@ -463,6 +463,7 @@ def table2_markdown(results_dir: str, scale: str) -> str:
         + " |"
     )
     lines += against_paper.table2_section(runs, results_dir, scale, _part(results_dir, scale, "table3")[0])
+    lines += encoder_builds_section(parts)
     lines += ["", WALL_TIME_HEADER, "", *[_wall_time(name, data) for name, data in parts.items()]]
     lines += ["", "From:", "", *[f"- {s}" for s in sources]]
     return "\n".join(lines) + "\n"
@@ -521,6 +522,31 @@ def _wall_time(name: str, data: dict) -> str:
     return line
 
 
+def encoder_builds_section(parts: dict[str, dict]) -> list[str]:
+    """Where a table's parts used more than one build of the same encoder config (rebuilt in a later
+    session, whose outputs/ did not survive), which part used which: a gap between such parts includes
+    the rebuild's. A build is its path and weights fingerprint; parts from before fingerprints were
+    recorded count as one unfingerprinted build per path."""
+    builds: dict[str, dict[tuple, list[str]]] = {}
+    for name, data in parts.items():
+        key = (data.get("encoder_path"), data.get("encoder_fingerprint"))
+        builds.setdefault(PARTS[name].encoder, {}).setdefault(key, []).append(name)
+    lines = []
+    for encoder, by_build in builds.items():
+        if len(by_build) < 2:
+            continue
+        used = "; ".join(
+            f"`{path}` ({f'weights {fp[:12]}' if fp else 'weights not fingerprinted'}): {', '.join(names)}"
+            for (path, fp), names in by_build.items()
+        )
+        lines.append(f"- {ENCODER_LABELS[encoder].split(' (')[0]}: {used}")
+    if not lines:
+        return []
+    return ["", "Encoder builds: these parts ran on different builds of the same encoder config (rebuilt on a "
+            "dataset collected again and labelled by the labeler of its time), so a gap between them includes "
+            "the rebuild's:", "", *lines]  # fmt: skip
+
+
 def _rows_table(title: str, header: str, rows: list[tuple[str, list[dict] | None, float]], sources,
                 ordering: list[str], parts: dict[str, dict]) -> str:  # fmt: skip
     lines = [
@@ -537,6 +563,7 @@ def _rows_table(title: str, header: str, rows: list[tuple[str, list[dict] | None
         final = _cell(runs, lambda r: r["test"]["success_rate"])
         lines.append(f"| {label} | {best} | {final} | {paper} |")
     lines += ordering
+    lines += encoder_builds_section(parts)
     if parts:
         lines += ["", WALL_TIME_HEADER, "", *[_wall_time(name, data) for name, data in parts.items()]]
     lines += ["", "From:", "", *[f"- {s}" for s in sources if s]]

@@ -287,3 +287,18 @@ def test_the_encoder_fingerprint_follows_the_saved_tensors_not_their_order(tmp_p
     assert reproduce.weights_fingerprint(str(a)) == reproduce.weights_fingerprint(str(b))
     assert reproduce.weights_fingerprint(str(a)) != reproduce.weights_fingerprint(str(c))
     assert reproduce.weights_fingerprint(str(tmp_path / "none")) is None
+
+
+def test_a_table_says_which_parts_ran_on_a_rebuilt_encoder():
+    """Two parts on one unfingerprinted build say nothing; a part on a fingerprinted rebuild at the same
+    path is named beside the others, per encoder."""
+    old = {"encoder_path": "outputs/reproduce/cpu/encoder_generic/encoder", "encoder_fingerprint": None}
+    ucmr = {"encoder_path": "outputs/encoder_cpu_v2/encoder"}
+    parts = {"table2_ours": ucmr, "table2_acgd": ucmr, "table2_generic_ours": old}
+    assert reproduce.encoder_builds_section(parts) == []
+    rebuilt = {**old, "encoder_fingerprint": "0123456789abcdef"}
+    lines = reproduce.encoder_builds_section({**parts, "table2_generic_gaifo": rebuilt})
+    text = "\n".join(lines)
+    assert "weights 0123456789ab`" not in text and "weights 0123456789ab): table2_generic_gaifo" in text
+    assert "weights not fingerprinted): table2_generic_ours" in text
+    assert "table2_ours" not in text  # the UCMR parts share one build
