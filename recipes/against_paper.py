@@ -204,8 +204,47 @@ def table2_reasons(runs, comparisons: list[Comparison], results_dir: str, scale:
         else:
             text += " the scene probe that would be the nearest measurement is not committed."
         out.append(text)
+    out += self_bc_never_trained(runs)
     out += simple_cnn_note(runs)
     return out
+
+
+def same_runs(runs_a: list[dict] | None, runs_b: list[dict] | None) -> bool:
+    """Whether two variants' runs are the same to the last digit: each seed's test outcome, validation
+    history and last-iteration diagnostics equal. With and without Self-BC from the same seeds, that means Self-BC
+    never trained (a cloning step changes the actor)."""
+    if not runs_a or not runs_b:
+        return False
+
+    def key(runs: list[dict]) -> list[tuple]:
+        return [(r.get("seed"), r["test"], r.get("last_iteration"), r.get("best_val_success"), r.get("history"))
+                for r in runs]  # fmt: skip
+
+    return key(runs_a) == key(runs_b)
+
+
+SELF_BC_PAIRS = {"ours": ("self_bc", "no_self_bc"), "ACGD": ("acgd_self_bc", "acgd_no_self_bc"),
+                 "GAIfO": ("gaifo_self_bc", "gaifo_no_self_bc")}  # fmt: skip
+ROW_WORDS = {"ucmr": "UCMR", "generic": "the ResNet50 stand-in", "simple_cnn": "the simple CNN"}
+
+
+def self_bc_never_trained(runs) -> list[str]:
+    """Where a method's runs with Self-BC equal those without, its two columns are one experiment: say so,
+    with the pool it ended at (nothing empties the pool but a cloning step, so that is its largest)."""
+    found = []
+    for row, by_variant in runs.items():
+        for method, (with_bc, without) in SELF_BC_PAIRS.items():
+            if same_runs(by_variant.get(with_bc), by_variant.get(without)):
+                pools = [r["last_iteration"]["pool_size"] for r in by_variant[with_bc]
+                         if "pool_size" in r.get("last_iteration", {})]  # fmt: skip
+                held = f" (it ended at {min(pools):.0f}–{max(pools):.0f} pairs)" if pools else ""
+                found.append(f"{method} on {ROW_WORDS.get(row, row)}{held}")
+    if not found:
+        return []
+    return ["*Self-BC that never trained.* With and without Self-BC these runs are the same to the last digit "
+            "(each seed's test outcome, validations and last-iteration diagnostics): " + "; ".join(found)
+            + ". Self-BC waits for a pool of above-average steps (`self_bc.min_pool`, §4.1.3) that their reward "
+            "never filled, so their two columns are one experiment, not an ablation."]  # fmt: skip
 
 
 def cup_outcomes(runs: list[dict]) -> str:

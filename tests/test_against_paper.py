@@ -130,3 +130,22 @@ def test_the_search_reason_tells_a_policy_below_a_better_paid_success_from_one_o
     assert "did not find: the search falls short" in below[0]
     assert "the reward pays what they do" in landscape([3.0, 5.5])[0]
     assert against_paper.search_reason("sand", str(tmp_path / "none"), "cpu") == []
+
+
+def test_a_self_bc_pair_whose_runs_are_the_same_is_called_one_experiment_not_an_ablation():
+    same = {"pool_size": 64.0, "reward_mean": 1e-7}
+    pair = dict(gaifo_self_bc=runs(0.0, 0.02, diagnostics=same), gaifo_no_self_bc=runs(0.0, 0.02, diagnostics=same))
+    text = "\n".join(against_paper.self_bc_never_trained({"generic": pair}))
+    assert "GAIfO on the ResNet50 stand-in (it ended at 64–64 pairs)" in text and "one experiment" in text
+    # a different last iteration (Self-BC trained and emptied the pool) or test outcome: an ablation
+    for other in (
+        runs(0.0, 0.02, diagnostics={**same, "pool_size": 12.0}),
+        runs(0.0, 0.02, final=0.4, diagnostics=same),
+    ):
+        assert against_paper.self_bc_never_trained({"generic": {**pair, "gaifo_no_self_bc": other}}) == []
+    assert against_paper.self_bc_never_trained({"ucmr": {"gaifo_self_bc": pair["gaifo_self_bc"]}}) == []
+    # the same test outcome but another validation history is another run
+    assert (
+        against_paper.self_bc_never_trained({"generic": {**pair, "gaifo_no_self_bc": runs(0.0, 0.5, diagnostics=same)}})
+        == []
+    )
