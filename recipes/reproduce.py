@@ -67,6 +67,24 @@ class Part:
     policy_encoder: str = "frozen"  # "simple_cnn": the actor and critic train their own CNN end to end
     paper_best: tuple[tuple[str, float], ...] = ()  # variant -> the paper's best success %, when not Table II's
     stem: str | None = None  # results/<stem>_<scale>_<task>; default the name (never a table's own file)
+    # ACGD's success threshold is a cosine of *this* encoder's features: one chosen on another encoder's
+    # validation episodes may never be reached (then its curriculum never leaves the demos' ends). A part
+    # on another encoder reads its own from a committed `recipes.reward_landscape` report (CPU scale, as
+    # the policy configs' own threshold is).
+    success_image_sim_from: str | None = None
+
+    def own_success_flags(self) -> list[str]:
+        if self.success_image_sim_from is None:
+            return []
+        path = Path(self.success_image_sim_from)
+        if not path.exists():
+            raise FileNotFoundError(
+                f"part {self.name}: ACGD's success threshold for the {self.encoder} encoder is read from {path}, "
+                "which is missing; write it with python -m recipes.reward_landscape --encoder_path <that encoder> "
+                f"--out {path.with_suffix('')}"
+            )
+        threshold = json.loads(path.read_text())["own_success_signal"]["threshold"]
+        return [f"--curriculum.success_image_sim={threshold}"]
 
     def out(self, results_dir: str, scale: str) -> Path:
         return Path(results_dir) / f"{self.stem or self.name}_{scale}_{self.task}"
@@ -91,7 +109,7 @@ class Part:
             flags.append(f"--policy_encoder={self.policy_encoder}")
         if self.target_fraction is not None:
             flags.append(f"--env.target_fraction={self.target_fraction}")
-        return flags
+        return flags + self.own_success_flags()
 
 
 # Fig. 9 (quantitative, success within +-5 ml) and Table IV (sand): best success %
@@ -113,7 +131,13 @@ PARTS = {
         Part("table2_acgd", ("acgd_self_bc", "acgd_no_self_bc"), title="Table II, ACGD", other_cups=True),
         Part("table2_gaifo", ("gaifo_self_bc", "gaifo_no_self_bc"), title="Table II, GAIfO", other_cups=True),
         Part("table2_generic_ours", ("self_bc", "no_self_bc"), "generic", "Table II, ours on the generic encoder"),
-        Part("table2_generic_acgd", ("acgd_self_bc", "acgd_no_self_bc"), "generic", "Table II, ACGD, generic encoder"),
+        Part(
+            "table2_generic_acgd",
+            ("acgd_self_bc", "acgd_no_self_bc"),
+            "generic",
+            "Table II, ACGD, generic encoder",
+            success_image_sim_from="results/reward_landscape_cpu_water_generic.json",
+        ),
         Part("table2_generic_gaifo", ("gaifo_self_bc", "gaifo_no_self_bc"), "generic", "Table II, GAIfO, generic"),
         Part(
             "table2_cnn_ours",

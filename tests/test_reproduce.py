@@ -302,3 +302,18 @@ def test_a_table_says_which_parts_ran_on_a_rebuilt_encoder():
     assert "weights 0123456789ab`" not in text and "weights 0123456789ab): table2_generic_gaifo" in text
     assert "weights not fingerprinted): table2_generic_ours" in text
     assert "table2_ours" not in text  # the UCMR parts share one build
+
+
+def test_acgd_on_the_generic_encoder_reads_its_own_success_threshold(tmp_path, monkeypatch):
+    """A cosine threshold chosen on UCMR's features is not one on the generic encoder's: the generic ACGD
+    part takes the threshold its own landscape report chose; the UCMR ones keep the config's."""
+    monkeypatch.chdir(tmp_path)
+    generic = reproduce.PARTS["table2_generic_acgd"]
+    with pytest.raises(FileNotFoundError, match="reward_landscape_cpu_water_generic.json"):
+        generic.train_flags()
+    report = tmp_path / generic.success_image_sim_from
+    report.parent.mkdir(parents=True)
+    report.write_text(json.dumps({"own_success_signal": {"threshold": 0.417}}))
+    assert "--curriculum.success_image_sim=0.417" in generic.train_flags()
+    assert not any("success_image_sim" in f for f in reproduce.PARTS["table2_acgd"].train_flags())
+    assert not any("success_image_sim" in f for f in reproduce.PARTS["table2_cnn_acgd"].train_flags())
