@@ -563,7 +563,7 @@ def encoder_builds_section(parts: dict[str, dict]) -> list[str]:
             f"`{path}` ({f'weights {fp[:12]}' if fp else 'weights not fingerprinted'}): {', '.join(names)}"
             for (path, fp), names in by_build.items()
         )
-        lines.append(f"- {ENCODER_LABELS[encoder].split(' (')[0]}: {used}")
+        lines.append(f"- {ROW_LABELS[encoder]}: {used}")
     if not lines:
         return []
     return ["", "Encoder builds: these parts ran on different builds of the same encoder config (rebuilt on a "
