@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from recipes import against_paper, policy_results
+from ucmr_policy.encoders.checkpoint import saved_weights_fingerprint
 
 SCALES = ("cpu", "paper")
 TASK = "water"
@@ -67,21 +68,25 @@ class Part:
     policy_encoder: str = "frozen"  # "simple_cnn": the actor and critic train their own CNN end to end
     paper_best: tuple[tuple[str, float], ...] = ()  # variant -> the paper's best success %, when not Table II's
     stem: str | None = None  # results/<stem>_<scale>_<task>; default the name (never a table's own file)
-    # ACGD's success threshold is a cosine of *this* encoder's features: one chosen on another encoder's
-    # validation episodes may never be reached (then its curriculum never leaves the demos' ends). A part
-    # on another encoder reads its own from a committed `recipes.reward_landscape` report (CPU scale, as
-    # the policy configs' own threshold is).
-    success_image_sim_from: str | None = None
+    # ACGD's success threshold is a cosine of the features its reward sees through: one chosen on another
+    # encoder, or on another build of this one, may never be reached (then its curriculum never leaves the
+    # demos' ends). A part naming a `landscape` reads its threshold from that `recipes.reward_landscape`
+    # report on validation episodes, `<results_dir>/reward_landscape_<scale>_<landscape>.json`, which
+    # `ensure_landscape` writes first where it is missing or was made on another build; without one the
+    # policy config's threshold holds (chosen on the encoder of the committed UCMR water parts).
+    landscape: str | None = None
 
-    def own_success_flags(self) -> list[str]:
-        if self.success_image_sim_from is None:
+    def landscape_report(self, results_dir: str, scale: str) -> Path | None:
+        return None if self.landscape is None else Path(results_dir) / f"reward_landscape_{scale}_{self.landscape}.json"
+
+    def own_success_flags(self, results_dir: str, scale: str) -> list[str]:
+        path = self.landscape_report(results_dir, scale)
+        if path is None:
             return []
-        path = Path(self.success_image_sim_from)
         if not path.exists():
             raise FileNotFoundError(
-                f"part {self.name}: ACGD's success threshold for the {self.encoder} encoder is read from {path}, "
-                "which is missing; write it with python -m recipes.reward_landscape --encoder_path <that encoder> "
-                f"--out {path.with_suffix('')}"
+                f"part {self.name}: ACGD's success threshold is read from {path}, which is missing; "
+                f"ucmr-reproduce --scale {scale} --only '[{self.name}]' writes it before the part's runs"
             )
         threshold = json.loads(path.read_text())["own_success_signal"]["threshold"]
         return [f"--curriculum.success_image_sim={threshold}"]
@@ -103,13 +108,18 @@ class Part:
             suffix += f"_{round(100 * self.target_fraction)}"
         return f"runs_{self.encoder}{suffix}"
 
-    def train_flags(self) -> list[str]:
+    def env_flags(self) -> list[str]:
+        """The env of its task (what its reward landscape is measured on)."""
         flags = [] if self.task == TASK else [f"--env.task={self.task}"]
-        if self.policy_encoder != "frozen":
-            flags.append(f"--policy_encoder={self.policy_encoder}")
         if self.target_fraction is not None:
             flags.append(f"--env.target_fraction={self.target_fraction}")
-        return flags + self.own_success_flags()
+        return flags
+
+    def train_flags(self, results_dir: str, scale: str) -> list[str]:
+        flags = self.env_flags()
+        if self.policy_encoder != "frozen":
+            flags.append(f"--policy_encoder={self.policy_encoder}")
+        return flags + self.own_success_flags(results_dir, scale)
 
 
 # Fig. 9 (quantitative, success within +-5 ml) and Table IV (sand): best success %
@@ -136,7 +146,7 @@ PARTS = {
             ("acgd_self_bc", "acgd_no_self_bc"),
             "generic",
             "Table II, ACGD, generic encoder",
-            success_image_sim_from="results/reward_landscape_cpu_water_generic.json",
+            landscape="water_generic",
         ),
         Part("table2_generic_gaifo", ("gaifo_self_bc", "gaifo_no_self_bc"), "generic", "Table II, GAIfO, generic"),
         Part(
@@ -150,6 +160,7 @@ PARTS = {
             ("acgd_self_bc", "acgd_no_self_bc"),
             title="Table II, ACGD on a simple CNN, end to end",
             policy_encoder="simple_cnn",
+            landscape="water_ucmr",  # its reward sees through the UCMR encoder this command builds
         ),
         # table3_<scale>_water.md is Table III itself: the part writes beside it, not over it
         Part(
@@ -175,6 +186,7 @@ PARTS = {
             title="Table IV, pouring sand",
             task="sand",
             paper_best=PAPER_SAND,
+            landscape="sand",
         ),
     )  # fmt: skip
 }
@@ -244,7 +256,7 @@ def results_config(cfg: ReproduceConfig, part: Part, encoder_path: str, dataset_
         encoder_path=encoder_path,
         dataset_root=dataset_root,
         variants=list(part.variants),
-        train_overrides=part.train_flags(),
+        train_overrides=part.train_flags(cfg.results_dir, cfg.scale),
         runs_dir=str(cfg.work / part.runs),
         parallel=cfg.parallel,
         lerobot_eval_check=part.name == "table2_ours",
@@ -312,7 +324,8 @@ def earlier_labeler(labeler: dict | None, part: Part, current: dict) -> dict | N
 
 def up_to_date(cfg: ReproduceConfig, part: Part) -> bool:
     path = part.out(cfg.results_dir, cfg.scale).with_suffix(".json")
-    if not path.exists():
+    landscape = part.landscape_report(cfg.results_dir, cfg.scale)
+    if not path.exists() or (landscape is not None and not landscape.exists()):
         return False
     recorded = json.loads(path.read_text()).get("fingerprint")
     if recorded is None:
@@ -385,22 +398,32 @@ def dataset_labeler(root: str) -> dict:
     return saved.get("report", {}).get("config") or {"version": saved.get("version")}
 
 
-def weights_fingerprint(encoder_dir: str) -> str | None:
-    """A hash of the encoder's saved tensors (key order fixed): equal across sessions iff the encoder is the
-    same, which tells whether parts run on rebuilt inputs trained on the same encoder."""
-    from safetensors.torch import load_file
+def ensure_landscape(cfg: ReproduceConfig, part: Part, inputs: Inputs) -> None:
+    """Write the part's reward landscape report (its ACGD success threshold, `Part.landscape`) where it is
+    missing or was made on another build of its encoder; a report that names no build counts as another.
+    A report written here plays no trained policy (none exists before the part's runs)."""
+    path = part.landscape_report(cfg.results_dir, cfg.scale)
+    if path is None:
+        return
+    encoder_path = inputs.encoder(part.encoder, part.task)
+    build = saved_weights_fingerprint(encoder_path)
+    if path.exists() and json.loads(path.read_text()).get("encoder_fingerprint") == build:
+        return
+    from recipes import reward_landscape
 
-    from ucmr_policy.encoders.checkpoint import tensor_fingerprint
-
-    path = Path(encoder_dir) / "model.safetensors"
-    if not path.exists():
-        return None
-    state = load_file(path)
-    return tensor_fingerprint(*(state[k] for k in sorted(state)))
+    overrides = part.env_flags()
+    argv = [f"--encoder_path={encoder_path}", f"--dataset_root={inputs.dataset(part.task)}",
+            f"--train_config={config_file('policy', cfg.scale)}", f"--train_overrides=[{', '.join(overrides)}]",
+            f"--out={path.with_suffix('')}"]  # fmt: skip
+    print(f"writing {path} (ACGD's success threshold on encoder build {str(build)[:12]})", flush=True)
+    start = time.perf_counter()
+    reward_landscape.run(cli.parse_config(reward_landscape.RewardLandscapeConfig, argv), argv)
+    inputs.timings[f"landscape_{part.landscape}_s"] = round(time.perf_counter() - start, 1)
 
 
 def run_part(cfg: ReproduceConfig, part: Part, inputs: Inputs) -> dict:
     built_before = dict(inputs.timings)
+    ensure_landscape(cfg, part, inputs)
     rc = results_config(cfg, part, inputs.encoder(part.encoder, part.task), inputs.dataset(part.task))
     inputs_built = {k: v for k, v in inputs.timings.items() if k not in built_before}
     argv = [f"--{k}={v}" for k, v in (("scale", cfg.scale), ("only", f"[{part.name}]"))]
@@ -409,7 +432,7 @@ def run_part(cfg: ReproduceConfig, part: Part, inputs: Inputs) -> dict:
     extra = {
         "fingerprint": fingerprint(cfg, part),
         "encoder_path": rc.encoder_path,
-        "encoder_fingerprint": weights_fingerprint(rc.encoder_path),
+        "encoder_fingerprint": saved_weights_fingerprint(rc.encoder_path),
         "dataset_root": rc.dataset_root,
         "dataset_labeler": dataset_labeler(rc.dataset_root),
         "wall_s_this_call": round(time.perf_counter() - start, 1),

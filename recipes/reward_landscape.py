@@ -36,6 +36,7 @@ import numpy as np
 import torch
 
 from ucmr_policy.constants import EPISODE_MACRO_STEPS, MACRO_ACTIONS
+from ucmr_policy.encoders.checkpoint import saved_weights_fingerprint
 
 TILT, UNTILT, UP, DOWN = (MACRO_ACTIONS.index(a) for a in ("+tilt", "-tilt", "+z", "-z"))
 VALIDATION_SEED_START = 500_000  # the policy's validation seeds (ucmr_policy.rl.train)
@@ -311,6 +312,8 @@ def run(cfg: RewardLandscapeConfig, argv: list[str] | None = None) -> dict:
         "command": "python -m recipes.reward_landscape " + shlex.join(argv if argv is not None else sys.argv[1:]),
         "task": tcfg.env.task,
         "target_ml": target_ml,
+        "encoder_path": cfg.encoder_path,
+        "encoder_fingerprint": saved_weights_fingerprint(cfg.encoder_path),  # the build its cosines are on
         "random_success": f"{sum(e['success'] for e in random_eps)}/{len(random_eps)}",
         "searched": [
             {k: e[k] for k in ("sequence", "seed", "success", "in_target_ml", "spilled_ml")} for e in searched_eps
@@ -340,6 +343,7 @@ def markdown(summary: dict) -> str:
         "default cup, validation seeds)",
         "",
         f"`{summary['command']}`", "",
+        *_build_lines(summary),
         f"Random sequences (tilt-biased, then uniform): {summary['random_success']} successful.", "",
         "| fixed sequence (0..5 = " + " ".join(MACRO_ACTIONS) + ") | successes |", "|---|--:|",
         *[f"| {s} | {v} |" for s, v in summary["fixed_success_by_sequence"].items()], "",
@@ -381,6 +385,12 @@ def markdown(summary: dict) -> str:
             f"| {o['true_negative_rate']} | {o['auc']} | {o['mean_success']} | {o['mean_failure']} |",
         ]  # fmt: skip
     return "\n".join(lines) + "\n"
+
+
+def _build_lines(summary: dict) -> list[str]:
+    """The encoder build its cosines are on (reports from before builds were recorded name none)."""
+    build = summary.get("encoder_fingerprint")
+    return [f"Encoder build: weights {build[:12]}.", ""] if build else []
 
 
 def target_label(summary: dict) -> str:

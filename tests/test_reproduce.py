@@ -284,9 +284,11 @@ def test_the_encoder_fingerprint_follows_the_saved_tensors_not_their_order(tmp_p
     save_file({"w": w, "b": bias}, a / "model.safetensors")
     save_file({"b": bias, "w": w}, b / "model.safetensors")
     save_file({"w": w, "b": bias + 1e-6}, c / "model.safetensors")
-    assert reproduce.weights_fingerprint(str(a)) == reproduce.weights_fingerprint(str(b))
-    assert reproduce.weights_fingerprint(str(a)) != reproduce.weights_fingerprint(str(c))
-    assert reproduce.weights_fingerprint(str(tmp_path / "none")) is None
+    from ucmr_policy.encoders.checkpoint import saved_weights_fingerprint
+
+    assert saved_weights_fingerprint(a) == saved_weights_fingerprint(b)
+    assert saved_weights_fingerprint(a) != saved_weights_fingerprint(c)
+    assert saved_weights_fingerprint(tmp_path / "none") is None
 
 
 def test_a_table_says_which_parts_ran_on_a_rebuilt_encoder():
@@ -304,16 +306,65 @@ def test_a_table_says_which_parts_ran_on_a_rebuilt_encoder():
     assert "table2_ours" not in text  # the UCMR parts share one build
 
 
-def test_acgd_on_the_generic_encoder_reads_its_own_success_threshold(tmp_path, monkeypatch):
-    """A cosine threshold chosen on UCMR's features is not one on the generic encoder's: the generic ACGD
-    part takes the threshold its own landscape report chose; the UCMR ones keep the config's."""
-    monkeypatch.chdir(tmp_path)
+def test_acgd_reads_its_success_threshold_from_a_report_on_the_encoder_it_runs_on(tmp_path):
+    """A cosine threshold chosen on UCMR's features is not one on the generic encoder's (nor on sand's
+    encoder, nor on a rebuild): those ACGD parts take the threshold of their own landscape report; the
+    committed UCMR water ACGD part keeps the policy config's."""
+    results = str(tmp_path)
     generic = reproduce.PARTS["table2_generic_acgd"]
     with pytest.raises(FileNotFoundError, match="reward_landscape_cpu_water_generic.json"):
-        generic.train_flags()
-    report = tmp_path / generic.success_image_sim_from
-    report.parent.mkdir(parents=True)
+        generic.train_flags(results, "cpu")
+    generic.out(results, "cpu").with_suffix(".json").write_text(json.dumps({"fingerprint": {}}))
+    assert not reproduce.up_to_date(reproduce.ReproduceConfig(results_dir=results), generic)  # no report: to run
+    report = generic.landscape_report(results, "cpu")
     report.write_text(json.dumps({"own_success_signal": {"threshold": 0.417}}))
-    assert "--curriculum.success_image_sim=0.417" in generic.train_flags()
-    assert not any("success_image_sim" in f for f in reproduce.PARTS["table2_acgd"].train_flags())
-    assert not any("success_image_sim" in f for f in reproduce.PARTS["table2_cnn_acgd"].train_flags())
+    assert "--curriculum.success_image_sim=0.417" in generic.train_flags(results, "cpu")
+    assert not any("success_image_sim" in f for f in reproduce.PARTS["table2_acgd"].train_flags(results, "cpu"))
+    for name, landscape in (("table2_cnn_acgd", "water_ucmr"), ("table4_sand", "sand")):
+        assert (
+            reproduce.PARTS[name].landscape_report(results, "paper").name == f"reward_landscape_paper_{landscape}.json"
+        )
+
+
+def test_a_part_s_landscape_is_written_when_missing_or_made_on_another_build_of_its_encoder(tmp_path, monkeypatch):
+    import torch
+    from safetensors.torch import save_file
+
+    from recipes import reward_landscape
+
+    encoder = tmp_path / "encoder"
+    encoder.mkdir()
+    save_file({"w": torch.ones(3)}, encoder / "model.safetensors")
+    written = []
+
+    def fake_run(cfg, argv):
+        written.append(cfg)
+        Path(cfg.out).with_suffix(".json").write_text(json.dumps({"encoder_fingerprint": "stands for a build"}))
+
+    monkeypatch.setattr(reward_landscape, "run", fake_run)
+
+    class Inputs:
+        timings = {}
+
+        def encoder(self, name, task):
+            return str(encoder)
+
+        def dataset(self, task):
+            return str(tmp_path / "sand_data")
+
+    cfg, part = reproduce.ReproduceConfig(results_dir=str(tmp_path)), reproduce.PARTS["table4_sand"]
+    reproduce.ensure_landscape(cfg, part, Inputs())  # missing
+    assert len(written) == 1 and written[0].encoder_path == str(encoder)
+    assert written[0].train_overrides == ["--env.task=sand"] and written[0].dataset_root == str(tmp_path / "sand_data")
+    assert Path(written[0].out).with_suffix(".json") == part.landscape_report(str(tmp_path), "cpu")
+    assert "landscape_sand_s" in Inputs.timings
+    reproduce.ensure_landscape(cfg, part, Inputs())  # made on "another build"
+    assert len(written) == 2
+    from ucmr_policy.encoders.checkpoint import saved_weights_fingerprint
+
+    report = part.landscape_report(str(tmp_path), "cpu")
+    report.write_text(json.dumps({"encoder_fingerprint": saved_weights_fingerprint(encoder)}))
+    reproduce.ensure_landscape(cfg, part, Inputs())  # on this build: kept
+    assert len(written) == 2
+    reproduce.ensure_landscape(cfg, reproduce.PARTS["table2_acgd"], Inputs())  # none: the config's threshold
+    assert len(written) == 2

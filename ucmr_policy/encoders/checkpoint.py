@@ -79,6 +79,18 @@ def tensor_fingerprint(*tensors: torch.Tensor | None) -> str:
     return h.hexdigest()
 
 
+def saved_weights_fingerprint(encoder_dir: str | Path) -> str | None:
+    """A hash of a saved encoder's tensors (key order fixed), None where it has none: equal across sessions
+    iff the weights are, so results made on rebuilt encoders can say whether they share one build."""
+    from safetensors.torch import load_file
+
+    path = Path(encoder_dir) / "model.safetensors"
+    if not path.exists():
+        return None
+    state = load_file(path)
+    return tensor_fingerprint(*(state[k] for k in sorted(state)))
+
+
 class CheckpointManager:
     def __init__(self, output_dir: str | Path):
         self.root = Path(output_dir) / "checkpoints"
