@@ -121,9 +121,10 @@ def table2_comparisons(runs: dict[str, dict[str, list[dict]]]) -> list[Compariso
             _compare("acgd", f"ours {words}", f"ACGD {words}", ours, acgd, p[suffix], p[f"acgd_{suffix}"]),
             _compare("gaifo", f"ACGD {words}", f"GAIfO {words}", acgd, gaifo, p[f"acgd_{suffix}"],
                      p[f"gaifo_{suffix}"]),
-            _compare("generic", f"UCMR encoder, ours {words}", f"ResNet50 stand-in, ours {words}", ours,
-                     g.get(suffix), p[suffix], 0.0),
         ]  # fmt: skip
+        for method, variant in (("ours", suffix), ("ACGD", f"acgd_{suffix}"), ("GAIfO", f"gaifo_{suffix}")):
+            out.append(_compare("generic", f"UCMR encoder, {method} {words}", f"ResNet50 stand-in, {method} {words}",
+                                u.get(variant), g.get(variant), p[variant], 0.0))  # fmt: skip
     ours = u.get("self_bc")
     if ours and all("test_other_cups" in r for r in ours):
         new, train = _values(ours, "new_cups"), _values(ours, FINAL)
@@ -178,7 +179,8 @@ def table2_reasons(runs, comparisons: list[Comparison], results_dir: str, scale:
             text + " The paper does not say what success signal its ACGD read; a signal from the "
             "simulator's truth would give ACGD information our method never sees, so we keep its own."
         )
-    if "generic" in failed:
+    generic_failed = [c for c in comparisons if c.name == "generic" and not c.holds]
+    if any(c.ours_a[0] > 0 for c in generic_failed):
         probe = _read(Path(results_dir) / f"scene_probe_{scale}_water.json")
         text = ("*ResNet50.* The paper's ResNet50 is ImageNet-pretrained and scores 0 %; ours is an offline stand-in "
                 "trained on this env's own frames (SimSiam, no audio labels), so it has seen the scenes the policy "
@@ -190,6 +192,7 @@ def table2_reasons(runs, comparisons: list[Comparison], results_dir: str, scale:
                          f"the audio class {100 * enc['probe_heldout_acc_unmixed']:.0f} % of the time "
                          f"(`results/scene_probe_{scale}_water.json`).")  # fmt: skip
         out.append(text)
+    out += _fails_on_both_encoders(runs, generic_failed)
     if "cups" in failed:
         probe = _read(Path(results_dir) / f"scene_probe_{scale}_water.json")
         text = "*New cups.* " + cup_outcomes(u.get("self_bc", []))
@@ -207,6 +210,26 @@ def table2_reasons(runs, comparisons: list[Comparison], results_dir: str, scale:
     out += self_bc_never_trained(runs)
     out += simple_cnn_note(runs)
     return out
+
+
+def _fails_on_both_encoders(runs, generic_failed: list[Comparison]) -> list[str]:
+    """For a UCMR-above-stand-in comparison lost because the method scores 0 on UCMR's features: the
+    stand-in's few points are not a better encoder but the method failing on both (the paper's row is 0)."""
+    g = runs.get("generic", {})
+    lines = []
+    for method, prefix in (("ours", ""), ("ACGD", "acgd_"), ("GAIfO", "gaifo_")):
+        lost = [c for c in generic_failed if c.ours_a[0] == 0 and c.a.startswith(f"UCMR encoder, {method} ")]
+        if not lost:
+            continue
+        cells = []
+        for suffix, words in (("self_bc", "with Self-BC"), ("no_self_bc", "without Self-BC")):
+            if any(c.a.endswith(words) for c in lost):
+                v = g.get(f"{prefix}{suffix}") or []
+                cells.append(f"{words} {_values(v, BEST).mean():.1f} % best, {_values(v, FINAL).mean():.1f} % final")
+        lines.append(f"*{method} on the ResNet50 stand-in.* {method} scores 0 % on UCMR's features, so the stand-in's "
+                     f"few points ({'; '.join(cells)}; the best is the maximum over a run's validations) "
+                     f"out-score it: {method} fails on both encoders, as the paper's ResNet50 row does.")  # fmt: skip
+    return lines
 
 
 def same_runs(runs_a: list[dict] | None, runs_b: list[dict] | None) -> bool:

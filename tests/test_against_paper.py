@@ -149,3 +149,16 @@ def test_a_self_bc_pair_whose_runs_are_the_same_is_called_one_experiment_not_an_
         against_paper.self_bc_never_trained({"generic": {**pair, "gaifo_no_self_bc": runs(0.0, 0.5, diagnostics=same)}})
         == []
     )
+
+
+def test_a_stand_in_that_beats_a_method_scoring_0_on_ucmr_is_called_a_failure_on_both_not_a_better_encoder(tmp_path):
+    table = {"ucmr": dict(self_bc=runs(0.9, 0.8), gaifo_self_bc=runs(0.0, 0.0)),
+             "generic": dict(self_bc=runs(0.1, 0.0), gaifo_self_bc=runs(0.04, 0.0, final=0.01))}  # fmt: skip
+    text = "\n".join(against_paper.table2_section(table, str(tmp_path), "cpu", {}))
+    assert "UCMR encoder, GAIfO with Self-BC above ResNet50 stand-in, GAIfO with Self-BC" in text
+    assert "*GAIfO on the ResNet50 stand-in.*" in text and "with Self-BC 2.0 % best, 1.0 % final" in text
+    assert "without Self-BC" not in text.split("*GAIfO on the ResNet50 stand-in.*")[1]  # not run: not named
+    assert "*ResNet50.*" not in text  # ours on UCMR beats ours on the stand-in: nothing else to explain
+    table["generic"]["self_bc"] = runs(0.95, 0.95)  # the stand-in beating a method that works on UCMR
+    text = "\n".join(against_paper.table2_section(table, str(tmp_path), "cpu", {}))
+    assert "*ResNet50.*" in text and "*ours on the ResNet50 stand-in.*" not in text
