@@ -409,6 +409,8 @@ def ensure_landscape(cfg: ReproduceConfig, part: Part, inputs: Inputs) -> None:
     build = saved_weights_fingerprint(encoder_path)
     if path.exists() and json.loads(path.read_text()).get("encoder_fingerprint") == build:
         return
+    import torch
+
     from recipes import reward_landscape
 
     overrides = part.env_flags()
@@ -416,8 +418,11 @@ def ensure_landscape(cfg: ReproduceConfig, part: Part, inputs: Inputs) -> None:
             f"--train_config={config_file('policy', cfg.scale)}", f"--train_overrides=[{', '.join(overrides)}]",
             f"--out={path.with_suffix('')}"]  # fmt: skip
     print(f"writing {path} (ACGD's success threshold on encoder build {str(build)[:12]})", flush=True)
-    start = time.perf_counter()
-    reward_landscape.run(cli.parse_config(reward_landscape.RewardLandscapeConfig, argv), argv)
+    start, threads = time.perf_counter(), torch.get_num_threads()
+    try:
+        reward_landscape.run(cli.parse_config(reward_landscape.RewardLandscapeConfig, argv), argv)
+    finally:
+        torch.set_num_threads(threads)  # it plays on one thread; the part's evaluation should not
     inputs.timings[f"landscape_{part.landscape}_s"] = round(time.perf_counter() - start, 1)
 
 
