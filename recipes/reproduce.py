@@ -516,6 +516,7 @@ def table2_markdown(results_dir: str, scale: str) -> str:
     )
     lines += against_paper.table2_section(runs, results_dir, scale, _part(results_dir, scale, "table3")[0])
     lines += encoder_builds_section(parts)
+    lines += acgd_thresholds_section(parts, results_dir, scale)
     lines += ["", WALL_TIME_HEADER, "", *[_wall_time(name, data) for name, data in parts.items()]]
     lines += ["", "From:", "", *[f"- {s}" for s in sources]]
     return "\n".join(lines) + "\n"
@@ -599,8 +600,36 @@ def encoder_builds_section(parts: dict[str, dict]) -> list[str]:
             "the rebuild's:", "", *lines]  # fmt: skip
 
 
+def acgd_thresholds_section(parts: dict[str, dict], results_dir: str, scale: str) -> list[str]:
+    """The success threshold each ACGD part's curriculum ran with, and how well it told success from failure
+    on validation episodes where the report it was chosen from is committed (its `own_success_signal`)."""
+    lines = []
+    for name, data in parts.items():
+        part = PARTS[name]
+        configs = [data.get("train_configs", {}).get(v) for v in part.variants if v.startswith("acgd")]
+        if not configs or configs[0] is None:
+            continue
+        threshold = configs[0]["curriculum"]["success_image_sim"]
+        report = (
+            part.landscape_report(results_dir, scale) or Path(results_dir) / f"reward_landscape_{scale}_{TASK}.json"
+        )
+        line = f"- {name}: {threshold}"
+        signal = json.loads(report.read_text()).get("own_success_signal") if report.exists() else None
+        if signal and signal["threshold"] == threshold:
+            line += (f" (balanced accuracy {100 * signal['balanced_accuracy']:.0f} %; it calls "
+                     f"{100 * signal['true_positive_rate']:.0f} % of the successful and "
+                     f"{100 * (1 - signal['true_negative_rate']):.0f} % of the failed episodes successful; "
+                     f"`{report}`)")  # fmt: skip
+        lines.append(line)
+    if not lines:
+        return []
+    return ["", "ACGD's success threshold (its curriculum counts an episode as a success when the last step's image",
+            "similarity to the demos reaches it; chosen on validation episodes, in the features of the encoder its",
+            "reward uses):", "", *lines]  # fmt: skip
+
+
 def _rows_table(title: str, header: str, rows: list[tuple[str, list[dict] | None, float]], sources,
-                ordering: list[str], parts: dict[str, dict]) -> str:  # fmt: skip
+                ordering: list[str], parts: dict[str, dict], results_dir: str, scale: str) -> str:  # fmt: skip
     lines = [
         f"# {title}",
         "",
@@ -616,6 +645,7 @@ def _rows_table(title: str, header: str, rows: list[tuple[str, list[dict] | None
         lines.append(f"| {label} | {best} | {final} | {paper} |")
     lines += ordering
     lines += encoder_builds_section(parts)
+    lines += acgd_thresholds_section(parts, results_dir, scale)
     if parts:
         lines += ["", WALL_TIME_HEADER, "", *[_wall_time(name, data) for name, data in parts.items()]]
     lines += ["", "From:", "", *[f"- {s}" for s in sources if s]]
@@ -650,6 +680,7 @@ def fig9_markdown(results_dir: str, scale: str) -> str:
     return _rows_table(
         f"Fig. 9 at {scale} scale: quantitative pouring to 10 / 50 / 100 % of the 200 ml cup, with Self-BC",
         "target, reward", rows, sources, against_paper.pairs_section(_row_pairs(rows), reasons), parts,
+        results_dir, scale,
     )  # fmt: skip
 
 
@@ -662,7 +693,7 @@ def table4_markdown(results_dir: str, scale: str) -> str:
                *against_paper.search_reason("sand", results_dir, scale)]  # fmt: skip
     ordering = against_paper.pairs_section(_row_pairs(rows), reasons)
     return _rows_table(f"Table IV at {scale} scale: pouring sand, UCMR encoder", "method", rows, [src], ordering,
-                       {"table4_sand": data} if data else {})  # fmt: skip
+                       {"table4_sand": data} if data else {}, results_dir, scale)  # fmt: skip
 
 
 TABLES = {"table2": table2_markdown, "table3": table3_markdown, "fig9": fig9_markdown, "table4": table4_markdown}

@@ -368,3 +368,19 @@ def test_a_part_s_landscape_is_written_when_missing_or_made_on_another_build_of_
     assert len(written) == 2
     reproduce.ensure_landscape(cfg, reproduce.PARTS["table2_acgd"], Inputs())  # none: the config's threshold
     assert len(written) == 2
+
+
+def test_each_acgd_part_s_threshold_is_listed_with_how_well_its_report_says_it_separates(tmp_path):
+    curriculum = {"curriculum": {"success_image_sim": 0.279}}
+    generic = {"train_configs": {"acgd_self_bc": curriculum, "acgd_no_self_bc": curriculum}}
+    parts = {"table2_generic_acgd": generic, "table2_ours": {"train_configs": {"self_bc": {}}}}
+    signal = {"threshold": 0.279, "balanced_accuracy": 0.567, "true_positive_rate": 0.96, "true_negative_rate": 0.17}
+    report = reproduce.PARTS["table2_generic_acgd"].landscape_report(str(tmp_path), "cpu")
+    report.write_text(json.dumps({"own_success_signal": signal}))
+    text = "\n".join(reproduce.acgd_thresholds_section(parts, str(tmp_path), "cpu"))
+    assert "- table2_generic_acgd: 0.279 (balanced accuracy 57 %; it calls 96 % of the successful and 83 % of" in text
+    assert "table2_ours" not in text  # no ACGD variant
+    report.write_text(json.dumps({"own_success_signal": {**signal, "threshold": 0.5}}))  # another threshold's report
+    lines = reproduce.acgd_thresholds_section(parts, str(tmp_path), "cpu")
+    assert lines[-1] == "- table2_generic_acgd: 0.279"
+    assert reproduce.acgd_thresholds_section({"table2_ours": parts["table2_ours"]}, str(tmp_path), "cpu") == []
