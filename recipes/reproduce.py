@@ -263,7 +263,7 @@ def results_config(cfg: ReproduceConfig, part: Part, encoder_path: str, dataset_
         generalization_cups=OTHER_CUPS if part.other_cups else [],
         out=str(part.out(cfg.results_dir, cfg.scale)),
         title=f"{part.title}, task {part.task} ({cfg.scale} scale; encoder: {ENCODER_LABELS[part.encoder]})",
-        paper_best=dict(part.paper_best) or dict(policy_results.PAPER_BEST),
+        paper_best=dict(part.paper_best) or dict(TABLE2_PAPER.get(part.row, {})),  # the paper has no simple-CNN row
     )
 
 

@@ -384,3 +384,13 @@ def test_each_acgd_part_s_threshold_is_listed_with_how_well_its_report_says_it_s
     lines = reproduce.acgd_thresholds_section(parts, str(tmp_path), "cpu")
     assert lines[-1] == "- table2_generic_acgd: 0.279"
     assert reproduce.acgd_thresholds_section({"table2_ours": parts["table2_ours"]}, str(tmp_path), "cpu") == []
+
+
+def test_a_part_shows_the_paper_s_values_of_its_own_row_beside_its_results():
+    """The paper's ResNet50 row is 0 % throughout and it has no simple-CNN row: a part on those encoders
+    must not show the UCMR row's values as its paper's."""
+    cfg = reproduce.ReproduceConfig()  # the committed results: the generic ACGD part's threshold report
+    paper = {n: reproduce.results_config(cfg, reproduce.PARTS[n], "-", "-").paper_best
+             for n in ("table2_acgd", "table2_generic_acgd", "table2_cnn_ours")}  # fmt: skip
+    assert paper["table2_acgd"]["acgd_self_bc"] == 66.32
+    assert paper["table2_generic_acgd"]["acgd_self_bc"] == 0.0 and paper["table2_cnn_ours"] == {}
