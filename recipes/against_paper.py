@@ -103,6 +103,9 @@ def _gap_widened(c: Comparison) -> bool:
     return c.ours_a[0] > 2 * (c.paper_a / max(c.paper_b, 1e-9)) * max(c.ours_b[0], 1.0)
 
 
+METHOD_PREFIXES = {"ours": "", "ACGD": "acgd_", "GAIfO": "gaifo_"}  # a method's Table II variants: <prefix>self_bc ...
+
+
 def table2_comparisons(runs: dict[str, dict[str, list[dict]]]) -> list[Comparison]:
     """`runs`: encoder row -> variant -> runs, as Table II reads them."""
     u, g = runs.get("ucmr", {}), runs.get("generic", {})
@@ -122,7 +125,8 @@ def table2_comparisons(runs: dict[str, dict[str, list[dict]]]) -> list[Compariso
             _compare("gaifo", f"ACGD {words}", f"GAIfO {words}", acgd, gaifo, p[f"acgd_{suffix}"],
                      p[f"gaifo_{suffix}"]),
         ]  # fmt: skip
-        for method, variant in (("ours", suffix), ("ACGD", f"acgd_{suffix}"), ("GAIfO", f"gaifo_{suffix}")):
+        for method, prefix in METHOD_PREFIXES.items():
+            variant = f"{prefix}{suffix}"
             out.append(_compare("generic", f"UCMR encoder, {method} {words}", f"ResNet50 stand-in, {method} {words}",
                                 u.get(variant), g.get(variant), p[variant], 0.0))  # fmt: skip
     ours = u.get("self_bc")
@@ -217,7 +221,7 @@ def _fails_on_both_encoders(runs, generic_failed: list[Comparison]) -> list[str]
     stand-in's few points are not a better encoder but the method failing on both (the paper's row is 0)."""
     g = runs.get("generic", {})
     lines = []
-    for method, prefix in (("ours", ""), ("ACGD", "acgd_"), ("GAIfO", "gaifo_")):
+    for method, prefix in METHOD_PREFIXES.items():
         lost = [c for c in generic_failed if c.ours_a[0] == 0 and c.a.startswith(f"UCMR encoder, {method} ")]
         if not lost:
             continue
@@ -246,8 +250,7 @@ def same_runs(runs_a: list[dict] | None, runs_b: list[dict] | None) -> bool:
     return key(runs_a) == key(runs_b)
 
 
-SELF_BC_PAIRS = {"ours": ("self_bc", "no_self_bc"), "ACGD": ("acgd_self_bc", "acgd_no_self_bc"),
-                 "GAIfO": ("gaifo_self_bc", "gaifo_no_self_bc")}  # fmt: skip
+SELF_BC_PAIRS = {method: (f"{prefix}self_bc", f"{prefix}no_self_bc") for method, prefix in METHOD_PREFIXES.items()}
 ROW_WORDS = {"ucmr": "UCMR", "generic": "the ResNet50 stand-in", "simple_cnn": "the simple CNN"}
 
 
