@@ -46,6 +46,7 @@ class Comparison:
     ours_b: tuple[float, float]
     measure: str = "best"
     kind: str = "above"  # "above": a's mean above b's; "close": a's mean at most the spread below b's
+    variant: str | None = None  # the Table II variant both sides run, where they differ only in something else
 
     @property
     def spread(self) -> float:
@@ -74,12 +75,19 @@ class Comparison:
         return f"- {self.a} {relation} {self.b}: {paper}; here {ours} ({self.measure}): {verdict}"
 
 
-def _compare(name, a, b, runs_a, runs_b, paper_a, paper_b, measure=BEST) -> Comparison | None:
+def _compare(name, a, b, runs_a, runs_b, paper_a, paper_b, measure=BEST, variant=None) -> Comparison | None:
     if not runs_a or not runs_b:
         return None
     va, vb = _values(runs_a, measure), _values(runs_b, measure)
     label = "best" if measure == BEST else ("final, new cups vs training cup" if measure == "new_cups" else measure)
-    return Comparison(name, a, b, paper_a, paper_b, (va.mean(), va.std()), (vb.mean(), vb.std()), label)
+    return Comparison(name, a, b, paper_a, paper_b, (va.mean(), va.std()), (vb.mean(), vb.std()), label,
+                      variant=variant)  # fmt: skip
+
+
+def landscape_path(results_dir: str | Path, scale: str, name: str = "water") -> Path:
+    """Where `recipes.reward_landscape` writes its report on `name` (a task, or a task and its setting such as
+    `quantitative_50`, or a task and the encoder it was measured on such as `water_generic`)."""
+    return Path(results_dir) / f"reward_landscape_{scale}_{name}.json"
 
 
 def _read(path: Path) -> dict | None:
@@ -128,7 +136,7 @@ def table2_comparisons(runs: dict[str, dict[str, list[dict]]]) -> list[Compariso
         for method, prefix in METHOD_PREFIXES.items():
             variant = f"{prefix}{suffix}"
             out.append(_compare("generic", f"UCMR encoder, {method} {words}", f"ResNet50 stand-in, {method} {words}",
-                                u.get(variant), g.get(variant), p[variant], 0.0))  # fmt: skip
+                                u.get(variant), g.get(variant), p[variant], 0.0, variant=variant))  # fmt: skip
     ours = u.get("self_bc")
     if ours and all("test_other_cups" in r for r in ours):
         new, train = _values(ours, "new_cups"), _values(ours, FINAL)
@@ -165,7 +173,7 @@ def table2_reasons(runs, comparisons: list[Comparison], results_dir: str, scale:
                        "discriminator (real images, its own training schedule) kept some signal; we did not "
                        "weaken ours to match.")  # fmt: skip
     if "acgd" in failed or any(c.name == "acgd" and _gap_widened(c) for c in comparisons):
-        landscape = _read(Path(results_dir) / f"reward_landscape_{scale}_water.json")
+        landscape = _read(landscape_path(results_dir, scale))
         image = table3.get("image_reward_self_bc")
         text = "*ACGD.* ACGD's reward is Eq. 4's image term alone, so the reward does not explain its gap to ours"
         if image:
@@ -177,7 +185,7 @@ def table2_reasons(runs, comparisons: list[Comparison], results_dir: str, scale:
             s = landscape["own_success_signal"]
             text += (f" On validation episodes that signal calls {100 * (1 - s['true_negative_rate']):.0f} % of the "
                      f"failed episodes successful (balanced accuracy {100 * s['balanced_accuracy']:.0f} % at its "
-                     f"threshold; `results/reward_landscape_{scale}_water.json`): the curriculum counts episodes "
+                     f"threshold; `{landscape_path(results_dir, scale)}`): the curriculum counts episodes "
                      "that did not pour as successes and raises the difficulty on them.")  # fmt: skip
         out.append(
             text + " The paper does not say what success signal its ACGD read; a signal from the "
@@ -222,14 +230,14 @@ def _fails_on_both_encoders(runs, generic_failed: list[Comparison]) -> list[str]
     g = runs.get("generic", {})
     lines = []
     for method, prefix in METHOD_PREFIXES.items():
-        lost = [c for c in generic_failed if c.ours_a[0] == 0 and c.a.startswith(f"UCMR encoder, {method} ")]
-        if not lost:
-            continue
+        lost = {c.variant for c in generic_failed if c.ours_a[0] == 0}
         cells = []
         for suffix, words in (("self_bc", "with Self-BC"), ("no_self_bc", "without Self-BC")):
-            if any(c.a.endswith(words) for c in lost):
+            if f"{prefix}{suffix}" in lost:
                 v = g.get(f"{prefix}{suffix}") or []
                 cells.append(f"{words} {_values(v, BEST).mean():.1f} % best, {_values(v, FINAL).mean():.1f} % final")
+        if not cells:
+            continue
         lines.append(f"*{method} on the ResNet50 stand-in.* {method} scores 0 % on UCMR's features, so the stand-in's "
                      f"few points ({'; '.join(cells)}; the best is the maximum over a run's validations) "
                      f"out-score it: {method} fails on both encoders, as the paper's ResNet50 row does.")  # fmt: skip
@@ -350,7 +358,7 @@ def table3_section(
     lines = _heading(comparisons)
     audio = single.get("audio_reward_self_bc")
     if audio and _values(audio, BEST).mean() < p["audio_reward_self_bc"] / 2:
-        path = Path(results_dir) / f"reward_landscape_{scale}_water.json"
+        path = landscape_path(results_dir, scale)
         variants = (_read(path) or {}).get("variants")
         if variants and all(v in variants for v in ("multimodal", "image", "audio")):
             a, i, m = (variants[v] for v in ("audio", "image", "multimodal"))
@@ -419,7 +427,7 @@ def search_reason(task: str, results_dir: str, scale: str, variant: str | None =
     quantitative target, `reward_landscape_<scale>_<task>_<variant>.json`): the reward's fault or the
     search's."""
     name = f"{task}_{variant}" if variant else task
-    path = Path(results_dir) / f"reward_landscape_{scale}_{name}.json"
+    path = landscape_path(results_dir, scale, name)
     landscape = _read(path) or {}
     trained, multimodal = landscape.get("trained_policies"), (landscape.get("variants") or {}).get("multimodal")
     if not trained or not multimodal or any(r["best_success_reward"] is None for r in trained):

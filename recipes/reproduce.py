@@ -77,7 +77,7 @@ class Part:
     landscape: str | None = None
 
     def landscape_report(self, results_dir: str, scale: str) -> Path | None:
-        return None if self.landscape is None else Path(results_dir) / f"reward_landscape_{scale}_{self.landscape}.json"
+        return None if self.landscape is None else against_paper.landscape_path(results_dir, scale, self.landscape)
 
     def own_success_flags(self, results_dir: str, scale: str) -> list[str]:
         path = self.landscape_report(results_dir, scale)
@@ -610,9 +610,7 @@ def acgd_thresholds_section(parts: dict[str, dict], results_dir: str, scale: str
         if not configs or configs[0] is None:
             continue
         threshold = configs[0]["curriculum"]["success_image_sim"]
-        report = (
-            part.landscape_report(results_dir, scale) or Path(results_dir) / f"reward_landscape_{scale}_{TASK}.json"
-        )
+        report = part.landscape_report(results_dir, scale) or against_paper.landscape_path(results_dir, scale, TASK)
         line = f"- {name}: {threshold}"
         signal = json.loads(report.read_text()).get("own_success_signal") if report.exists() else None
         if signal and signal["threshold"] == threshold:
