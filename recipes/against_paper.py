@@ -228,9 +228,9 @@ def _fails_on_both_encoders(runs, generic_failed: list[Comparison]) -> list[str]
     """For a UCMR-above-stand-in comparison lost because the method scores 0 on UCMR's features: the
     stand-in's few points are not a better encoder but the method failing on both (the paper's row is 0)."""
     g = runs.get("generic", {})
+    lost = {c.variant for c in generic_failed if c.ours_a[0] == 0}
     lines = []
     for method, prefix in METHOD_PREFIXES.items():
-        lost = {c.variant for c in generic_failed if c.ours_a[0] == 0}
         cells = []
         for suffix, words in (("self_bc", "with Self-BC"), ("no_self_bc", "without Self-BC")):
             if f"{prefix}{suffix}" in lost:
