@@ -302,24 +302,32 @@ def cup_outcomes(runs: list[dict]) -> str:
 
 
 def simple_cnn_note(runs) -> list[str]:
-    """The end-to-end CNN is not in the paper's table, so it has no ordering to differ from; when every one
-    of its runs fails, say what the runs did (the test outcome, and whether it is the same for all seeds)."""
-    cnn = [r for v in ("self_bc", "no_self_bc") for r in runs.get("simple_cnn", {}).get(v, [])]
-    if not cnn or _values(cnn, BEST).max() > 0:
+    """The end-to-end CNN is not in the paper's table, so it has no ordering to differ from; for each method
+    whose every run on it fails, say what the runs did (the test outcome, and whether it is the same for all
+    seeds)."""
+    cnn_runs = runs.get("simple_cnn", {})
+    sentences = []
+    for method, prefix in METHOD_PREFIXES.items():
+        cnn = [r for suffix in ("self_bc", "no_self_bc") for r in cnn_runs.get(f"{prefix}{suffix}", [])]
+        if not cnn or _values(cnn, BEST).max() > 0:
+            continue
+        poured = np.array([r["test"]["in_target_ml"] for r in cnn])
+        spilled = np.array([r["test"]["spilled_ml"] for r in cnn])
+        text = (
+            f"{method.capitalize() if method == 'ours' else method}: none of its {len(cnn)} runs ever succeeds; on "
+            f"the test seeds they put {poured.mean():.0f} ml in the cup and spill {spilled.mean():.0f} ml on average"
+        )
+        if poured.std() < 0.1 and spilled.std() < 0.1:
+            text += ", the same to a tenth of a millilitre for every training seed"
+        if spilled.mean() > poured.mean() / 10:
+            text += ": they pour on past the point the demos stop"
+        sentences.append(text + ".")
+    if not sentences:
         return []
-    poured = np.array([r["test"]["in_target_ml"] for r in cnn])
-    spilled = np.array([r["test"]["spilled_ml"] for r in cnn])
-    text = (
-        f"*Simple CNN.* None of its {len(cnn)} runs ever succeeds; on the test seeds they put "
-        f"{poured.mean():.0f} ml in the cup and spill {spilled.mean():.0f} ml on average"
-    )
-    if poured.std() < 0.1 and spilled.std() < 0.1:
-        text += ", the same to a tenth of a millilitre for every training seed"
-    if spilled.mean() > poured.mean() / 10:
-        text += ": they pour on past the point the demos stop"
     return [
-        text + ". Trained from scratch by the PPO and Self-BC losses alone, the CNN has not learned the task at "
-        "this scale; UCMR's frozen features give the actor a reading of the scene from the start."
+        "*Simple CNN.* " + " ".join(sentences) + " Trained from scratch by the RL and Self-BC losses alone, the CNN "
+        "has not learned the task at this scale; UCMR's frozen features give the actor a reading of the scene from "
+        "the start."
     ]
 
 

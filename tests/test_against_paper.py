@@ -60,16 +60,23 @@ def test_the_new_cup_comparison_fails_only_when_the_new_cups_fall_more_than_the_
 
 
 def test_the_simple_cnn_note_appears_only_when_every_cnn_run_fails_and_says_whether_they_act_alike():
-    def cnn(best: float, poured: list[float]) -> dict:
+    def cnn(best: float, poured: list[float], variant: str = "self_bc") -> dict:
         out = runs(*[best] * len(poured))
         for r, ml in zip(out, poured):
             r["test"] |= {"in_target_ml": ml, "spilled_ml": 100.0}
-        return {"simple_cnn": {"self_bc": out}}
+        return {"simple_cnn": {variant: out}}
 
     alike = against_paper.simple_cnn_note(cnn(0.0, [199.2, 199.2]))
     assert "199 ml in the cup" in alike[0] and "the same to a tenth of a millilitre for every training seed" in alike[0]
     assert "the same to a tenth" not in against_paper.simple_cnn_note(cnn(0.0, [199.2, 150.0]))[0]
     assert against_paper.simple_cnn_note(cnn(0.1, [199.2, 199.2])) == []  # a run that succeeds: nothing to say
+    # each method on the CNN is described on its own: ours all fail alike, ACGD fails differently, GAIfO succeeds
+    both = cnn(0.0, [199.2, 199.2])
+    both["simple_cnn"] |= cnn(0.0, [150.0, 120.0], "acgd_no_self_bc")["simple_cnn"]
+    both["simple_cnn"] |= cnn(0.1, [199.2], "gaifo_self_bc")["simple_cnn"]
+    (note,) = against_paper.simple_cnn_note(both)
+    assert "Ours: none of its 2 runs" in note and "ACGD: none of its 2 runs" in note and "GAIfO" not in note
+    assert "135 ml in the cup" in note and note.count("the same to a tenth") == 1
 
 
 def test_the_audio_only_shortfall_is_explained_from_the_landscape_variants_when_they_are_measured(tmp_path):
