@@ -319,7 +319,9 @@ def simple_cnn_note(runs) -> list[str]:
         )
         if poured.std() < 0.1 and spilled.std() < 0.1:
             text += ", the same to a tenth of a millilitre for every training seed"
-        if spilled.mean() > poured.mean() / 10:
+        if poured.max() < 1 and spilled.max() < 1:
+            text += ": they never pour"
+        elif spilled.mean() > poured.mean() / 10:
             text += ": they pour on past the point the demos stop"
         sentences.append(text + ".")
     if not sentences:

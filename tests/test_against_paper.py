@@ -77,6 +77,10 @@ def test_the_simple_cnn_note_appears_only_when_every_cnn_run_fails_and_says_whet
     (note,) = against_paper.simple_cnn_note(both)
     assert "Ours: none of its 2 runs" in note and "ACGD: none of its 2 runs" in note and "GAIfO" not in note
     assert "135 ml in the cup" in note and note.count("the same to a tenth") == 1
+    idle = cnn(0.0, [0.0, 0.0], "acgd_self_bc")
+    for r in idle["simple_cnn"]["acgd_self_bc"]:
+        r["test"]["spilled_ml"] = 0.0
+    assert "they never pour" in against_paper.simple_cnn_note(idle)[0] and "never pour" not in note
 
 
 def test_the_audio_only_shortfall_is_explained_from_the_landscape_variants_when_they_are_measured(tmp_path):
