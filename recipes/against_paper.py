@@ -366,6 +366,7 @@ def table3_section(
     if not comparisons:
         return []
     lines = _heading(comparisons)
+    lines += _image_only_reason(comparisons, ours, single.get("image_reward_self_bc"), results_dir, scale)
     audio = single.get("audio_reward_self_bc")
     if audio and _values(audio, BEST).mean() < p["audio_reward_self_bc"] / 2:
         path = landscape_path(results_dir, scale)
@@ -393,6 +394,33 @@ def table3_section(
                       "measured why; the measurement that would tell is the audio term's own separation of "
                       "successful from failed episodes (`recipes.reward_landscape`'s `variants`)."]  # fmt: skip
     return lines
+
+
+def _image_only_reason(comparisons: list[Comparison], ours, image, results_dir: str, scale: str) -> list[str]:
+    """When multimodal does not beat image only: whether the audio term adds separation of successful from
+    failed episodes that the image term lacks (the reward landscape's `variants`), and how noisy the best
+    column is."""
+    if all(c.holds for c in comparisons if c.name == "image"):
+        return []
+    swing = _largest_swing([*ours, *image])
+    noise = (f" The best column is the maximum over a run's validations, which move by {swing:.0f} points between "
+             "consecutive evaluations (largest move, mean over both variants' runs).")  # fmt: skip
+    path = landscape_path(results_dir, scale)
+    variants = (_read(path) or {}).get("variants")
+    if not variants or not all(v in variants for v in ("multimodal", "image")):
+        return ["", "Multimodal does not beat image only here. We have not measured why; the measurement that would "
+                "tell is whether the audio term adds to the image term's separation of successful from failed "
+                f"episodes (`recipes.reward_landscape`'s `variants`).{noise}"]  # fmt: skip
+    m, i = variants["multimodal"], variants["image"]
+    if (i["auc"] or 0) >= (m["auc"] or 0) - 0.02 and i["successes_among_top_10"] >= m["successes_among_top_10"] - 1:
+        verdict = ("the audio term adds no separation the image term lacks, so adding it gives the policy no "
+                   "better guide")  # fmt: skip
+    else:
+        verdict = "the multimodal reward is the better guide, so the reward's separation does not explain it"
+    return ["", f"Multimodal does not beat image only here. On the reward landscape's validation episodes (`{path}`) "
+            f"the image term alone ranks a successful episode above a failed one with AUC {i['auc']} and pays "
+            f"{i['successes_among_top_10']} successes among its 10 best-paid episodes; the configured multimodal "
+            f"reward has AUC {m['auc']} and {m['successes_among_top_10']}: {verdict}.{noise}"]  # fmt: skip
 
 
 def unsolvable_reason(task: str, results_dir: str, scale: str, variant: str | None = None) -> list[str]:

@@ -103,6 +103,25 @@ def test_the_audio_only_shortfall_is_explained_from_the_landscape_variants_when_
     assert "we have not found it" in "\n".join(against_paper.table3_section(ours, single, str(tmp_path), "cpu"))
 
 
+def test_multimodal_not_beating_image_only_is_explained_from_the_landscape_variants_when_they_are_measured(tmp_path):
+    single = {"image_reward_self_bc": runs(0.7, 0.6)}
+    beats = "\n".join(against_paper.table3_section(runs(0.8, 0.75), single, str(tmp_path), "cpu"))
+    assert "Multimodal does not beat image only" not in beats  # the ordering holds: nothing to explain
+    ours = runs(0.6, 0.5)
+    assert "We have not measured why" in "\n".join(against_paper.table3_section(ours, single, str(tmp_path), "cpu"))
+
+    def variant(auc: float, top: int) -> dict:
+        return {"auc": auc, "successes_among_top_10": top}
+
+    landscape = tmp_path / "reward_landscape_cpu_water.json"
+    landscape.write_text(json.dumps({"variants": {"multimodal": variant(0.90, 10), "image": variant(0.93, 9)}}))
+    measured = "\n".join(against_paper.table3_section(ours, single, str(tmp_path), "cpu"))
+    assert "image term alone ranks a successful episode above a failed one with AUC 0.93" in measured
+    assert "adds no separation the image term lacks" in measured and "We have not measured why" not in measured
+    landscape.write_text(json.dumps({"variants": {"multimodal": variant(0.95, 10), "image": variant(0.80, 5)}}))
+    assert "does not explain it" in "\n".join(against_paper.table3_section(ours, single, str(tmp_path), "cpu"))
+
+
 def test_a_pairs_table_says_which_orderings_hold_and_that_a_reversal_is_not_explained_yet():
     held = against_paper.pairs_section([("ours", "ACGD", runs(0.8, 0.7), runs(0.3, 0.4), 81.19, 45.54)])
     assert held[-1].startswith("- ours above ACGD") and held[-1].endswith("holds")
