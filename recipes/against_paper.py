@@ -314,7 +314,7 @@ def simple_cnn_note(runs) -> list[str]:
         poured = np.array([r["test"]["in_target_ml"] for r in cnn])
         spilled = np.array([r["test"]["spilled_ml"] for r in cnn])
         text = (
-            f"{method.capitalize() if method == 'ours' else method}: none of its {len(cnn)} runs ever succeeds; on "
+            f"{'Ours' if method == 'ours' else method}: none of its {len(cnn)} runs ever succeeds; on "
             f"the test seeds they put {poured.mean():.0f} ml in the cup and spill {spilled.mean():.0f} ml on average"
         )
         if poured.std() < 0.1 and spilled.std() < 0.1:
