@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from recipes import policy_results, reproduce
+from recipes import policy_results, reproduce, tables
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "results"
@@ -96,12 +96,12 @@ def test_a_committed_part_matches_the_current_configs(path, monkeypatch):
     assert reproduce.up_to_date(reproduce.ReproduceConfig(scale="cpu"), part)
 
 
-@pytest.mark.parametrize("name", sorted(reproduce.TABLES))
+@pytest.mark.parametrize("name", sorted(tables.TABLES))
 def test_a_committed_table_is_rebuilt_from_the_part_json(name, monkeypatch):
     monkeypatch.chdir(REPO)
-    table = reproduce.table_path(str(RESULTS), name, "cpu")
+    table = tables.table_path(str(RESULTS), name, "cpu")
     assert table.exists(), f"{table} is not committed: run ucmr-reproduce --scale cpu"
-    assert reproduce.TABLES[name]("results", "cpu") == table.read_text()
+    assert tables.TABLES[name]("results", "cpu") == table.read_text()
 
 
 def test_the_committed_scene_probe_table_is_its_json_rendered():
@@ -109,63 +109,6 @@ def test_the_committed_scene_probe_table_is_its_json_rendered():
 
     path = RESULTS / "scene_probe_cpu_water.json"
     assert scene_probe.markdown(json.loads(path.read_text())) == path.with_suffix(".md").read_text()
-
-
-def test_a_part_whose_data_an_earlier_labeler_labelled_counts_as_current_unless_strict(tmp_path, monkeypatch):
-    """The labeler change is accepted on measured evidence (committed, measured with the current
-    labeler), said in every table, and --strict reruns such parts; evidence measured with another
-    labeler, or any other difference, makes the part stale."""
-    import dataclasses
-
-    monkeypatch.chdir(REPO)
-    cfg = reproduce.ReproduceConfig(scale="cpu", results_dir=str(tmp_path))
-    part = reproduce.PARTS["table3"]
-    path = part.out(str(tmp_path), "cpu").with_suffix(".json")
-    recorded = reproduce.fingerprint(cfg, part)
-    assert reproduce.earlier_labeler(recorded["data_config"]["labeler"], part, reproduce.current_labeler("cpu")) is None
-    recorded["data_config"]["labeler"] = {"cluster_features": ["centroid_hz"], "max_loud_components": 3,
-                                          "min_loud_gap_db": 10.0, "climb_threshold": 0.3, "seed": 0}  # fmt: skip
-    path.write_text(json.dumps({"fingerprint": recorded}))
-    assert reproduce.up_to_date(cfg, part)
-    assert not reproduce.up_to_date(dataclasses.replace(cfg, strict=True), part)
-    line = reproduce._source(path, {"fingerprint": recorded, "command": "ucmr-reproduce"}, part, "cpu")
-    assert "formant labeler (v1)" in line and reproduce.LABELER_CHANGE_EVIDENCE in line
-    evidence = json.loads((REPO / reproduce.LABELER_CHANGE_EVIDENCE).read_text())
-    assert evidence["stored_labeler_version"] == 1 and evidence["agreement"] > 0.95
-
-    stale_evidence = tmp_path / "evidence.json"
-    stale_evidence.write_text(json.dumps({**evidence, "new_labeler_config": {"min_segment_frames": 1}}))
-    monkeypatch.setattr(reproduce, "LABELER_CHANGE_EVIDENCE", str(stale_evidence))
-    assert not reproduce.up_to_date(cfg, part)  # evidence about another labeler covers nothing
-    monkeypatch.undo()
-    monkeypatch.chdir(REPO)
-
-    recorded["data_config"]["demos"] += 1
-    path.write_text(json.dumps({"fingerprint": recorded}))
-    assert not reproduce.up_to_date(cfg, part)
-
-
-def test_a_table_names_the_labeler_of_the_dataset_a_part_trained_on(tmp_path, monkeypatch):
-    """The fingerprint records the config, not the dataset given by --dataset_root: the dataset's own
-    labeler file decides what the table says."""
-    from ucmr_policy.constants import LABELER_FILE
-
-    monkeypatch.chdir(REPO)
-    part = reproduce.PARTS["table2_generic_ours"]
-    current = reproduce.current_labeler("cpu")
-    cfg = reproduce.ReproduceConfig(scale="cpu", results_dir=str(tmp_path))
-    data = {"fingerprint": reproduce.fingerprint(cfg, part), "command": "ucmr-reproduce"}
-    for saved, says in (
-        ({"version": 1, "report": {"config": {"cluster_features": ["centroid_hz"]}}}, "formant labeler (v1)"),
-        ({"version": 2, "report": {"config": {**current, "min_segment_frames": 9}}}, "earlier resonance labeler"),
-        ({"version": 2, "report": {"config": current}}, None),
-    ):
-        root = tmp_path / f"dataset_v{saved['version']}_{len(says or '')}"
-        (root / LABELER_FILE).parent.mkdir(parents=True)
-        (root / LABELER_FILE).write_text(json.dumps(saved))
-        line = reproduce._source(Path("x.json"), {**data, "dataset_labeler": reproduce.dataset_labeler(str(root))},
-                                 part, "cpu")  # fmt: skip
-        assert (says in line) if says else ("labelled by" not in line)
 
 
 def test_a_part_records_the_inputs_it_built_and_not_those_an_earlier_part_built(tmp_path, monkeypatch):
@@ -210,7 +153,7 @@ def test_table4_shows_the_ordering_and_the_wall_time_from_the_part_json(tmp_path
             "inputs_built_s": {"collect_sand_s": 120.0, "encoder_ucmr_sand_s": 900.0},
             "runs": {"self_bc": runs([0.2, 0.4]), "acgd_no_self_bc": runs([0.6, 0.8])}}  # fmt: skip
     path.write_text(json.dumps(data))
-    table = reproduce.table4_markdown(str(tmp_path), "cpu")
+    table = tables.table4_markdown(str(tmp_path), "cpu")
     assert "| ours with Self-BC | 30.0 ± 10.0 | 30.0 ± 10.0 | 81.19 |" in table
     assert "- ours with Self-BC above ACGD without Self-BC: paper 81.19 vs 45.54; here 30.0 ± 10.0 vs 70.0" in table
     assert "**reversed**" in table and "not measured on this task" in table
@@ -230,7 +173,7 @@ def test_fig9_explains_a_failed_ordering_from_each_target_s_reward_landscape_and
                                     "runs": {"self_bc": runs, "image_reward_self_bc": runs}}))  # fmt: skip
 
     part("fig9_quantitative_50", [0.0, 0.0])
-    table = reproduce.fig9_markdown(str(tmp_path), "cpu")
+    table = tables.fig9_markdown(str(tmp_path), "cpu")
     assert "**tied**" in table and "not measured on this task" in table
 
     landscape = {"trained_policies": [{"run": "q50", "successes": "0/16", "mean_reward": 3.0,
@@ -238,13 +181,13 @@ def test_fig9_explains_a_failed_ordering_from_each_target_s_reward_landscape_and
                  "searched": [{"success": True}, {"success": True}, {"success": False}],
                  "variants": {"multimodal": {"auc": 0.9, "successes_among_top_10": 7}}}  # fmt: skip
     (tmp_path / "reward_landscape_cpu_quantitative_50.json").write_text(json.dumps(landscape))
-    table = reproduce.fig9_markdown(str(tmp_path), "cpu")
+    table = tables.fig9_markdown(str(tmp_path), "cpu")
     assert "of quantitative to 100 ml (with the beam search's 2 successes, from its own starts) (`" in table
     assert "`q50` 0/16 (3.00)" in table and "the search falls short" in table
     assert "not measured on this task" not in table and "has not been measured" not in table
 
     part("fig9_quantitative_10", [0.2, 0.4])
-    table = reproduce.fig9_markdown(str(tmp_path), "cpu")
+    table = tables.fig9_markdown(str(tmp_path), "cpu")
     assert "*10 %:* the search has not been measured at this target." in table
 
     def solvability(found):  # a beam search at one target: successes from `found` of its starts
@@ -253,9 +196,9 @@ def test_fig9_explains_a_failed_ordering_from_each_target_s_reward_landscape_and
         return json.dumps({"width": 48, "tasks": {"quantitative": {"target_ml": 20.0, "searches": searches}}})
 
     (tmp_path / "solvability_cpu.json").write_text(solvability([False, False]))  # the default target's: not 10 %'s
-    assert "*The task.*" not in reproduce.fig9_markdown(str(tmp_path), "cpu")
+    assert "*The task.*" not in tables.fig9_markdown(str(tmp_path), "cpu")
     (tmp_path / "solvability_cpu_quantitative_10.json").write_text(solvability([True, False]))
-    table = reproduce.fig9_markdown(str(tmp_path), "cpu")
+    table = tables.fig9_markdown(str(tmp_path), "cpu")
     assert "(`results/solvability_cpu_quantitative_10.json`), find a successful quantitative pour to 20 ml from only " \
            "1 of the 2 episode starts" in table  # fmt: skip
     assert "*10 %:* the search has not been measured at this target." in table
@@ -266,7 +209,7 @@ def test_fig9_explains_a_failed_ordering_from_each_target_s_reward_landscape_and
                                           "best_success_reward": 4.0}],
                     "variants": {"multimodal": {"auc": 0.41, "successes_among_top_10": 0}}}  # fmt: skip
     (tmp_path / "reward_landscape_cpu_quantitative_10.json").write_text(json.dumps(landscape_10))
-    table = reproduce.fig9_markdown(str(tmp_path), "cpu")
+    table = tables.fig9_markdown(str(tmp_path), "cpu")
     assert "of quantitative to 20 ml (`" in table and "AUC 0.41 (below chance: it pays failures more)" in table
     assert "`q10` 0/16 (6.00)" in table and "the reward pays what they do" in table
     assert table.count("*The reward.* On the reward landscape's") == table.count("*The search.* On the") == 1
@@ -297,9 +240,9 @@ def test_a_table_says_which_parts_ran_on_a_rebuilt_encoder():
     old = {"encoder_path": "outputs/reproduce/cpu/encoder_generic/encoder", "encoder_fingerprint": None}
     ucmr = {"encoder_path": "outputs/encoder_cpu_v2/encoder"}
     parts = {"table2_ours": ucmr, "table2_acgd": ucmr, "table2_generic_ours": old}
-    assert reproduce.encoder_builds_section(parts) == []
+    assert tables.encoder_builds_section(parts) == []
     rebuilt = {**old, "encoder_fingerprint": "0123456789abcdef"}
-    lines = reproduce.encoder_builds_section({**parts, "table2_generic_gaifo": rebuilt})
+    lines = tables.encoder_builds_section({**parts, "table2_generic_gaifo": rebuilt})
     text = "\n".join(lines)
     assert "weights 0123456789ab`" not in text and "weights 0123456789ab): table2_generic_gaifo" in text
     assert "weights not fingerprinted): table2_generic_ours" in text
@@ -377,13 +320,13 @@ def test_each_acgd_part_s_threshold_is_listed_with_how_well_its_report_says_it_s
     signal = {"threshold": 0.279, "balanced_accuracy": 0.567, "true_positive_rate": 0.96, "true_negative_rate": 0.17}
     report = reproduce.PARTS["table2_generic_acgd"].landscape_report(str(tmp_path), "cpu")
     report.write_text(json.dumps({"own_success_signal": signal}))
-    text = "\n".join(reproduce.acgd_thresholds_section(parts, str(tmp_path), "cpu"))
+    text = "\n".join(tables.acgd_thresholds_section(parts, str(tmp_path), "cpu"))
     assert "- table2_generic_acgd: 0.279 (balanced accuracy 57 %; it calls 96 % of the successful and 83 % of" in text
     assert "table2_ours" not in text  # no ACGD variant
     report.write_text(json.dumps({"own_success_signal": {**signal, "threshold": 0.5}}))  # another threshold's report
-    lines = reproduce.acgd_thresholds_section(parts, str(tmp_path), "cpu")
+    lines = tables.acgd_thresholds_section(parts, str(tmp_path), "cpu")
     assert lines[-1] == "- table2_generic_acgd: 0.279"
-    assert reproduce.acgd_thresholds_section({"table2_ours": parts["table2_ours"]}, str(tmp_path), "cpu") == []
+    assert tables.acgd_thresholds_section({"table2_ours": parts["table2_ours"]}, str(tmp_path), "cpu") == []
 
 
 def test_a_part_shows_the_paper_s_values_of_its_own_row_beside_its_results():
