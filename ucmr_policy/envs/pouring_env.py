@@ -162,7 +162,170 @@ class PouringConfig:
 
 
 class PouringEnv(gym.Env):
-    """Pour from a held container into a target cup; observations are image, sound and joints."""
+    """Pour from a held container into a target cup, observed through a camera, a microphone and the joints.
+
+    ## Description
+
+    A performer (a UR5 with a parallel gripper, or a human arm) holds a source container of water or
+    sand above a target cup on a table and pours. Each control tick (`TICK_S`) turns the commanded
+    container pose into joint targets by IK, steps MuJoCo, moves the material with the flow model
+    (`flow.Pour`) and renders the tick's sound (`PouringSynth`); a step renders one camera frame at
+    its end. Three tasks are registered: `ucmr_policy/PourWater-v0`, `ucmr_policy/PourQuantitative-v0`
+    and `ucmr_policy/PourSand-v0` (`ENV_TASKS`); the task decides the material and what counts as
+    success (`TaskSpec.is_success`). The physics is described in docs/simulation.md.
+
+    ## Action Space
+
+    The space depends on `action_mode` (one of `ACTION_MODES`):
+
+    | `action_mode` | Space | One step | Default `max_episode_steps` |
+    |---|---|---|---|
+    | `"discrete"` | `Discrete(N_MACRO_ACTIONS)` | a macro action | `EPISODE_MACRO_STEPS` |
+    | `"discrete_onehot"` | `Box(0.0, 1.0, (N_MACRO_ACTIONS,), float32)` | a macro action | `EPISODE_MACRO_STEPS` |
+    | `"continuous"` | `Box(-1.0, 1.0, (CONTINUOUS_ACTION_DIM,), float32)` | a tick | `CONTINUOUS_EPISODE_TICKS` |
+
+    `"discrete"` is the paper's six-way action (§4.1.2), `N_MACRO_ACTIONS` (= 6) macro actions. One
+    is held for `PouringConfig.macro_duration_s` seconds (default `MACRO_DURATION_S` (= 1.0)), run as
+    ticks of `TICK_S`: the pose moves linearly over the first half and holds for the second while the
+    material goes on flowing. The macro actions, in index order (`MACRO_ACTIONS`; "x" points from the
+    start towards the cup):
+
+    | Index | Macro action | Move |
+    |---|---|---|
+    | 0 | `+x` | `PouringConfig.macro_move_m` towards the cup |
+    | 1 | `-x` | `PouringConfig.macro_move_m` away from the cup |
+    | 2 | `+z` | `PouringConfig.macro_move_m` up |
+    | 3 | `-z` | `PouringConfig.macro_move_m` down |
+    | 4 | `+tilt` | `PouringConfig.macro_tilt_deg` more tilt (towards pouring) |
+    | 5 | `-tilt` | `PouringConfig.macro_tilt_deg` less tilt |
+
+    `"discrete_onehot"` takes the same macro actions as a float vector (LeRobot passes
+    `(batch, action_dim)` arrays); the largest entry picks the action. `"continuous"` takes
+    `(dx, dy, dz, dtilt)` (`CONTINUOUS_ACTION_NAMES`) per tick as fractions of
+    `PouringConfig.max_speed_m_s` and `PouringConfig.max_tilt_speed_deg_s`. In every mode the
+    commanded pose is clipped to `Workspace` (a command beyond it is not an error); an action outside
+    its space raises `ValueError`.
+
+    ## Observation Space
+
+    A `Dict` (`image_size` and `sample_rate` are the constructor's arguments):
+
+    | Key | Space | What |
+    |---|---|---|
+    | `"pixels"` | `Box(0, 255, (image_size, image_size, 3), uint8)` | the camera frame at the step's end |
+    | `"audio"` | `Box(-1.0, 1.0, (window_samples(sample_rate),), float32)` | the last tick's audio window |
+    | `"agent_pos"` | `Box(-2 * pi, 2 * pi, (STATE_DIM,), float32)` | joint positions (below) |
+
+    `"pixels"` stays black with `observe_pixels=False`. `"agent_pos"` holds the UR5's six joints and
+    its gripper opening, or the human arm's seven joints.
+
+    The keys are `OBS_PIXELS`, `OBS_AUDIO` and `OBS_AGENT_POS`. The whole step's audio (one macro
+    action's ticks, padded with silence when a touch cuts the action short; silence at reset) is in
+    `info["audio_chunk"]`, `chunk_samples` long.
+
+    `info` holds the simulator's truth, for evaluation only, never a policy's or a reward model's
+    input:
+
+    | Key | What |
+    |---|---|
+    | `"in_target_ml"` | material in the target cup |
+    | `"spilled_ml"` | material on the table (including the cup's overflow) |
+    | `"remaining_ml"` | material still in the source |
+    | `"initial_ml"` | material in the source at reset |
+    | `"target_ml"` | the task's volume in this cup (`TaskSpec.target_ml`) |
+    | `"audio_label"` | the last window's ground-truth label (`label_from_flows`) |
+    | `"audio_label_name"` | its name (`LABEL_NAMES`) |
+    | `"audio_chunk"` | the step's audio (see above) |
+    | `"is_success"` | whether the episode is a success (see Rewards) |
+    | `"collision"` | whether the performer has touched the table or the cup |
+    | `"tilt_deg"` | the container's tilt |
+    | `"lip_pos"` | the container's lowest rim point |
+    | `"flow_ml_s"` | what left the source during the last tick |
+    | `"performer"` | the episode's performer |
+    | `"mode"` | the episode's mode (`MODES`) |
+
+    ## Rewards
+
+    The env's own reward (`PouringEnv.reward`) is sparse: 1 on the step that ends an episode in
+    success, else 0. An episode is a success when it pours (mode `"pour"`), the performer has touched
+    nothing, the material has stopped flowing (the last tick's outflow is under
+    `FLOW_LABEL_THRESHOLD_ML_S`) and the task's volumes hold (`TaskSpec.is_success`: at most
+    `spill_tolerance_ml` spilled, and at least `min_fill_fraction` of the cup, or the quantitative
+    task's `target_fraction` within `tolerance_ml`). In the discrete modes `info["is_success"]` is
+    False on every step that does not end the episode: a macro episode is judged when it ends.
+
+    Learning does not read this reward, nor any truth key of `info`: our policies learn from the
+    multimodal reward model on what the robot perceives (`rewards.MultimodalReward` on the frames and
+    `info["audio_chunk"]`; see `rl.rollout`). The env's reward and `info["is_success"]` are for
+    evaluation.
+
+    ## Starting State
+
+    `reset(seed=..., options=...)` accepts the options `RESET_OPTIONS`:
+
+    | Option | Effect |
+    |---|---|
+    | `"performer"` | who acts this episode (one of `PERFORMERS`; default: the constructor's `performer`) |
+    | `"mode"` | `"pour"` (holding the container) or `"wave"` (empty-handed, nothing to pour) |
+    | `"target_fraction"` | the quantitative task's target for this episode, a fraction of the cup |
+    | `"start_pos"` | the container's start position (3 numbers, metres), instead of the drawn one |
+    | `"start_state"` | a `PourState` (pose and volumes) to start from, e.g. a moment of a demo |
+    | `"elapsed_steps"` | steps already counted against `max_episode_steps` (a start mid-episode) |
+
+    Without `start_pos` or `start_state` the container starts at an offset from the cup's rim centre
+    plus a uniform jitter of up to `PouringConfig.start_jitter_m` per axis, drawn from the seed.
+    A discrete-mode pour starts at `PouringConfig.macro_start(material)`: offset `start_offset`
+    (`granular_macro_start_offset` for sand), tilted `macro_start_tilt_deg` past the material's
+    angle of repose, ready to pour. Continuous-mode and wave episodes start upright at
+    `start_offset`. The source holds the task's `TaskSpec.initial_ml` (nothing in a wave episode).
+    With `scene` other than `"none"` the lighting, colours and camera are drawn from the seed too
+    (`SceneVariation`). The sound's random generator is seeded from the env's.
+
+    ## Episode End
+
+    1. Termination: the performer touches the table or the target cup: the episode ends at once, a
+       failure (`info["collision"]`; the rest of a macro action is not run).
+    2. Termination: a pour episode's source is empty.
+    3. Truncation: `max_episode_steps` steps have passed (see Action Space for the defaults: a
+       discrete episode is `EPISODE_MACRO_STEPS` (= 10) macro actions, paper §4.1.3). The env truncates
+       itself; no `TimeLimit` wrapper is registered.
+
+    ## Arguments
+
+    Keyword arguments of `PouringEnv(...)` and of `gym.make(env_id, ...)`:
+
+    * `task` (`str`, default `"water"`): one of `TASK_NAMES`; the material and the success rule.
+    * `performer` (`str`, default `"robot"`): who acts when `reset` names nobody; one of `PERFORMERS`.
+    * `cup` (`str | CupSpec`, default `DEFAULT_CUP`): the target cup, a name of `CUP_NAMES` or a
+      `CupSpec`.
+    * `image_size` (`int`, default `DEFAULT_IMAGE_SIZE`): side of the square camera frame, pixels.
+    * `action_mode` (`str`, default `"discrete"`): one of `ACTION_MODES` (see Action Space).
+    * `render_mode` (`str | None`, default `"rgb_array"`): `"rgb_array"` (`render()` returns the last
+      frame) or None.
+    * `sample_rate` (`int`, default `DEFAULT_SAMPLE_RATE`): the audio's sample rate, Hz.
+    * `max_episode_steps` (`int | None`, default `None`): the truncation horizon; None takes the
+      mode's default (see Action Space).
+    * `target_fraction` (`float | None`, default `None`): the quantitative task's target, a fraction
+      of the cup (only for that task).
+    * `source` (`SourceSpec | None`, default `None`): the held container; None is `SourceSpec()`.
+    * `config` (`PouringConfig | None`, default `None`): every other tunable (macro moves, speeds,
+      start offsets, jitter, substeps); None is `PouringConfig()`.
+    * `observe_pixels` (`bool`, default `True`): False skips rendering and `"pixels"` stays black
+      (state- or audio-only runs, fast tests).
+    * `scene` (`str | SceneVariation`, default `"none"`): what changes per episode, a name of
+      `SCENE_PRESETS` or a `SceneVariation`.
+
+    ```python
+    >>> import gymnasium as gym
+    >>> import ucmr_policy  # registers the envs
+    >>> env = gym.make("ucmr_policy/PourWater-v0", action_mode="continuous", performer="human")
+    >>> obs, info = env.reset(seed=0, options={"mode": "pour"})
+    ```
+
+    ## Version History
+
+    * v0: initial version.
+    """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": FPS}
 
