@@ -532,13 +532,24 @@ def test_a_quantitative_robot_imitates_only_the_demos_of_its_target_fraction(tmp
     assert len(successful_demo_indices(root)) == 3
 
 
+def running_in_ci() -> bool:
+    """CI services (and .ci/run) set CI=true; there every test must run, none may skip for a missing tool."""
+    return os.environ.get("CI", "").strip().lower() in ("1", "true", "yes")
+
+
 def chromium() -> str:
-    """Headless Chromium (Debian package `chromium`; .ci/run installs it when missing)."""
+    """Headless Chromium (Debian package `chromium`; .ci/run installs it when missing).
+
+    Outside CI a machine without it skips the browser test; under CI=true that is a failure, so a
+    CI image whose install went wrong cannot pass with the page untested."""
     import shutil
 
     found = shutil.which("chromium") or shutil.which("chromium-browser")
     if found is None:
-        pytest.skip("no chromium on PATH (.ci/run installs the Debian package)")
+        missing = "no chromium on PATH (.ci/run installs the Debian package `chromium`)"
+        if running_in_ci():
+            pytest.fail(f"{missing}; under CI=true the browser test must run, not skip")
+        pytest.skip(missing)
     return found
 
 
