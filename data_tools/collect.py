@@ -1,7 +1,7 @@
 """`ucmr-collect`: simulated multimodal datasets, one LeRobot dataset per task (paper §4.1.4).
 
-    python -m data_tools.collect --config_path recipes/configs/data_cpu.yaml
-    python -m data_tools.collect --tasks '[water]' --demos 4 --root outputs/datasets/try
+    ucmr-collect --config_path recipes/configs/data_cpu.yaml
+    ucmr-collect --tasks '[water]' --demos 4 --root outputs/datasets/try
 
 Each task's dataset (`<root>/<task>`) holds human demonstrations (successful and failed pours),
 robot random-exploration episodes holding the container, and empty-handed waving episodes of both

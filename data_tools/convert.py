@@ -1,8 +1,8 @@
 """`ucmr-convert`: real recordings -> a ucmr LeRobot dataset (performer human, no actions).
 
-    python -m data_tools.convert --inputs '[pour1.mp4,pour2.mov]' --root outputs/datasets/real
-    python -m data_tools.convert --inputs '[pour1.mp4]' --audio '[pour1.wav]' --root ...
-    python -m data_tools.convert ... --labeler_path outputs/datasets/water/meta/ucmr_labeler.json
+    ucmr-convert --inputs '[pour1.mp4,pour2.mov]' --root outputs/datasets/real
+    ucmr-convert --inputs '[pour1.mp4]' --audio '[pour1.wav]' --root ...
+    ucmr-convert ... --labeler_path outputs/datasets/water/meta/ucmr_labeler.json
 
 Each input (a phone video with its AAC track, or a video plus a separate WAV) becomes one episode:
 frames resampled to 20 Hz (the frame on screen at k/20 s), each with the 50 ms audio window that

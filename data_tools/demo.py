@@ -1,8 +1,8 @@
 """`make demo` data step: collect a small water dataset and write its inspect PNGs.
 
-    python -m data_tools.demo --out outputs/demo/data
+    ucmr-demo-data --out outputs/demo/data
 
-Shows the whole data path in about a minute on a laptop CPU: simulated human demonstrations (a
+Shows the whole data path in minutes on a laptop CPU: simulated human demonstrations (a
 success, a spill, an overpour), robot exploration and empty-handed waving -> a LeRobot v3 dataset
 with audio windows, formants and unsupervised labels -> summary.md and one PNG per episode (frames
 over a spectrogram with the labeler's and the simulator's label bands) -> the Hub card a push would
@@ -11,28 +11,32 @@ upload (dry run, no network).
 
 from __future__ import annotations
 
-import argparse
+from data_tools import cli
+
+# isort: split
+
 import json
-import logging
+from dataclasses import dataclass
 from pathlib import Path
 
 
-def main(argv: list[str] | None = None) -> dict:
-    from data_tools import quiet_third_party
+@dataclass
+class DemoDataConfig:
+    out: str = "outputs/demo/data"
+    demos: int = 3
+    image_size: int = 64
+
+
+def run(args: DemoDataConfig) -> dict:
+    """Collect the small water dataset, inspect it, preview its Hub card; print and return a summary."""
     from data_tools.collect import CollectConfig, collect_task
     from data_tools.hub import PushConfig, push
     from data_tools.inspect_dataset import InspectConfig, inspect
 
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=Path("outputs/demo/data"))
-    parser.add_argument("--demos", type=int, default=3)
-    parser.add_argument("--image-size", type=int, default=64)
-    args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(message)s")
-    quiet_third_party()
+    out = Path(args.out)
     cfg = CollectConfig(
         tasks=["water"],
-        root=str(args.out / "datasets"),
+        root=str(out / "datasets"),
         demos=args.demos,
         success_fraction=1 / 3,
         explore_episodes=2,
@@ -42,9 +46,9 @@ def main(argv: list[str] | None = None) -> dict:
         image_size=args.image_size,
     )
     report = collect_task(cfg, "water")
-    summary = inspect(InspectConfig(root=report["root"], out=str(args.out / "inspect")))
+    summary = inspect(InspectConfig(root=report["root"], out=str(out / "inspect")))
     plan = push(PushConfig(root=report["root"], repo_id="your-name/ucmr_water_demo", dry_run=True))
-    (args.out / "hub_card_preview.md").write_text(plan["card"])
+    (out / "hub_card_preview.md").write_text(plan["card"])
     result = {
         "dataset": report["root"],
         "episodes": report["finalize"]["episodes"],
@@ -58,5 +62,9 @@ def main(argv: list[str] | None = None) -> dict:
     return result
 
 
+def main(argv: list[str] | None = None) -> int:
+    return cli.run_cli(DemoDataConfig, run, argv)
+
+
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

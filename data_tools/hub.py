@@ -1,7 +1,7 @@
 """`ucmr-push`: share a ucmr dataset on the Hugging Face Hub, with a dataset card.
 
-    python -m data_tools.hub --root outputs/datasets/water --repo_id me/ucmr_water --dry_run true
-    python -m data_tools.hub --root outputs/datasets/water --repo_id me/ucmr_water --private true
+    ucmr-push --root outputs/datasets/water --repo_id me/ucmr_water --dry_run true
+    ucmr-push --root outputs/datasets/water --repo_id me/ucmr_water --private true
 
 The dataset is validated first (a dataset with missing features, unlabeled frames or a single-class
 label set is refused). `--dry_run` lists every file that would be uploaded, the repo settings and the

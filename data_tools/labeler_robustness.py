@@ -1,6 +1,6 @@
 """The labeler on held-out recordings, clean and through each nuisance -> results/labeler_robustness.{json,png}.
 
-    python -m data_tools.labeler_robustness            # CPU scale, a few minutes on 2 cores
+    ucmr-labeler-robustness            # CPU scale, a few minutes on 2 cores
 
 The labeler's configuration is frozen before this runs: its defaults were chosen on development
 recordings (simulator episodes of seed 0 and the first-principles recordings of seeds 0-3), never on

@@ -1,6 +1,6 @@
 """`ucmr-merge`: merge ucmr datasets (e.g. human demonstrations + robot exploration) into one.
 
-    python -m data_tools.merge --roots '[outputs/human,outputs/robot]' --out outputs/both
+    ucmr-merge --roots '[outputs/human,outputs/robot]' --out outputs/both
 
 LeRobot's `aggregate_datasets` copies the frames and videos (it requires equal fps, robot type and
 features, which the shared schema guarantees when image size and sample rate agree; otherwise this

@@ -7,8 +7,12 @@ spectrogram of its sound underneath), and pour_<task>.wav (the sound of one robo
 
 from __future__ import annotations
 
-import argparse
+from data_tools import cli
+
+# isort: split
+
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -51,23 +55,26 @@ def spectrogram_strip(audio: np.ndarray, sample_rate: int, width: int, height: i
     return (np.stack([img, img**2, 0.3 + 0.7 * img], -1) * 255).astype(np.uint8)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=Path("outputs/demo"))
-    parser.add_argument("--episodes", type=int, default=4, help="per task, performer and outcome")
-    parser.add_argument("--image-size", type=int, default=DEFAULT_IMAGE_SIZE)
-    args = parser.parse_args()
-    args.out.mkdir(parents=True, exist_ok=True)
+@dataclass
+class DemoConfig:
+    out: str = "outputs/demo"
+    episodes: int = 4  # per task, performer and outcome
+    image_size: int = DEFAULT_IMAGE_SIZE
+
+
+def run(cfg: DemoConfig) -> dict:
+    """Roll out every task, performer and outcome; write the report, contact sheet and sounds."""
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
 
     report: dict = {}
     rows = []
     sheet_rows = []
     jobs = [(t, p, o) for t in TASK_NAMES for p in PERFORMERS for o in OUTCOMES]
     for task, performer, outcome in tqdm(jobs, desc="rollouts"):
-        env = PouringEnv(task=task, performer=performer, action_mode="continuous", image_size=args.image_size)
+        env = PouringEnv(task=task, performer=performer, action_mode="continuous", image_size=cfg.image_size)
         results = [
-            rollout(env, seed, outcome, keep_media=(seed == 0 and outcome == "success"))
-            for seed in range(args.episodes)
+            rollout(env, seed, outcome, keep_media=(seed == 0 and outcome == "success")) for seed in range(cfg.episodes)
         ]
         infos = [r["info"] for r in results]
         labels = np.concatenate([r["labels"] for r in results])
@@ -91,30 +98,35 @@ def main() -> None:
             frames = media["frames"]
             picks = np.linspace(0, len(frames) - 1, 8).astype(int)
             strip = np.concatenate([frames[i] for i in picks], axis=1)
-            spec = spectrogram_strip(media["audio"], env.sample_rate, strip.shape[1], args.image_size // 2)
+            spec = spectrogram_strip(media["audio"], env.sample_rate, strip.shape[1], cfg.image_size // 2)
             sheet_rows.append(np.concatenate([strip, spec], axis=0))
             if performer == "robot":
                 wav = np.clip(media["audio"], -1, 1)
-                wavfile.write(args.out / f"pour_{task}.wav", env.sample_rate, (wav * 32767).astype(np.int16))
+                wavfile.write(out / f"pour_{task}.wav", env.sample_rate, (wav * 32767).astype(np.int16))
         env.close()
 
     from PIL import Image
 
-    Image.fromarray(np.concatenate(sheet_rows, axis=0)).save(args.out / "contact_sheet.png")
-    (args.out / "report.json").write_text(json.dumps(report, indent=2))
+    Image.fromarray(np.concatenate(sheet_rows, axis=0)).save(out / "contact_sheet.png")
+    (out / "report.json").write_text(json.dumps(report, indent=2))
     header = (
         "| task | performer | outcome | success | in cup (ml) | spilled (ml) | target (ml) | "
         "ticks | noise / pour-in / pour-out |\n|---|---|---|---|---|---|---|---|---|\n"
     )
-    (args.out / "report.md").write_text(
+    (out / "report.md").write_text(
         "# Scripted demonstrators in every task\n\n"
-        f"{args.episodes} seeded episodes per row, {FPS} Hz ticks, labels are the simulator's ground truth.\n"
+        f"{cfg.episodes} seeded episodes per row, {FPS} Hz ticks, labels are the simulator's ground truth.\n"
         "Rows: task, performer, intended outcome. Contact sheet: one successful episode per task and "
         "performer (frames, then the spectrogram 0-8 kHz).\n\n" + header + "\n".join(rows) + "\n"
     )
-    print((args.out / "report.md").read_text())
-    print(f"wrote {args.out}/report.md, report.json, contact_sheet.png, pour_*.wav")
+    print((out / "report.md").read_text())
+    print(f"wrote {out}/report.md, report.json, contact_sheet.png, pour_*.wav")
+    return report
+
+
+def main(argv: list[str] | None = None) -> int:
+    return cli.run_cli(DemoConfig, run, argv)
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

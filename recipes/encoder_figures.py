@@ -5,8 +5,8 @@ r"""Encoder figures of the paper, as PNGs, from one command:
   figures.json linear-probe accuracy of each encoder's frozen features on the same held-out frames, for
                the audio class and for the performer (balanced; 50 % = the features do not tell who performs)
 
-    python recipes/encoder_figures.py --encoder_path outputs/encoder_cpu/encoder --dataset.synthetic=true
-    python recipes/encoder_figures.py --encoder_path outputs/encoder_cpu/encoder --dataset.root DATA \
+    ucmr-encoder-figures --encoder_path outputs/encoder_cpu/encoder --dataset.synthetic=true
+    ucmr-encoder-figures --encoder_path outputs/encoder_cpu/encoder --dataset.root DATA \
         --resnet50_weights weights/resnet50-11ad3fa6.pth
 
 Pass the same --dataset.* and --holdout.* as for training so the held-out episodes are the same. The baselines are

@@ -177,8 +177,8 @@ def write_report(report: dict, out: Path) -> None:
     out.with_suffix(".md").write_text("\n".join(lines) + "\n")
 
 
-def main() -> int:
-    return cli.run_cli(EvalPolicyConfig, run)
+def main(argv: list[str] | None = None) -> int:
+    return cli.run_cli(EvalPolicyConfig, run, argv)
 
 
 if __name__ == "__main__":

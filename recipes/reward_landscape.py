@@ -1,6 +1,6 @@
 """How hard the macro-action task is, and which reward settings rank its successes highest.
 
-    python -m recipes.reward_landscape --encoder_path outputs/encoder_cpu/encoder \
+    ucmr-reward-landscape --encoder_path outputs/encoder_cpu/encoder \
         --dataset_root outputs/datasets/cpu/water --out results/reward_landscape_cpu_water
 
 Plays fixed macro-action sequences (a small grammar: k tilts, h holds, then untilts), tilt-biased and

@@ -2,9 +2,9 @@
 
     ucmr-collect --config_path recipes/configs/data_cpu.yaml --tasks '[water]' --scene train \
         --root outputs/datasets/cpu_scene_train
-    python recipes/train_encoder.py --config_path recipes/configs/encoder_cpu.yaml \
+    ucmr-train-encoder --config_path recipes/configs/encoder_cpu.yaml \
         --dataset.root outputs/datasets/cpu_scene_train/water --output_dir outputs/encoder_cpu_scene_train
-    python -m recipes.scene_probe --encoder_path outputs/encoder_cpu/encoder \
+    ucmr-scene-probe --encoder_path outputs/encoder_cpu/encoder \
         --default_root outputs/datasets/cpu/water --varied_root outputs/datasets/cpu_scene_train/water \
         --varied_encoder_path outputs/encoder_cpu_scene_train/encoder
 

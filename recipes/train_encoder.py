@@ -1,7 +1,7 @@
 """Train the UCMR image encoder (Task-Performer Mixup -> ConLoss -> CroMLoss) and save it.
 
-    python recipes/train_encoder.py --config_path recipes/configs/encoder_cpu.yaml --dataset.root DATA
-    python recipes/train_encoder.py --config_path recipes/configs/encoder_cpu.yaml --dataset.synthetic=true
+    ucmr-train-encoder --config_path recipes/configs/encoder_cpu.yaml --dataset.root DATA
+    ucmr-train-encoder --config_path recipes/configs/encoder_cpu.yaml --dataset.synthetic=true
     accelerate launch --num_processes 2 recipes/train_encoder.py --config_path CONFIG --dataset.root DATA
 
 The config is the encoder's `EncoderTrainConfig` (recipes/configs/encoder_<scale>.yaml) plus

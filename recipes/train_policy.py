@@ -193,8 +193,8 @@ def train(cfg: PolicyTrainConfig, wrappers=()) -> dict:
     return result
 
 
-def main() -> int:
-    return cli.run_cli(PolicyTrainConfig, train)
+def main(argv: list[str] | None = None) -> int:
+    return cli.run_cli(PolicyTrainConfig, train, argv)
 
 
 if __name__ == "__main__":
