@@ -35,6 +35,7 @@ not a like-for-like comparison).
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import shlex
 import time
@@ -46,6 +47,7 @@ import torch
 from tqdm.auto import tqdm
 
 from data_tools.cli import parse_config
+from recipes.stats import mean_std, seeds_label
 from ucmr_policy.encoders.base import images_from_hwc
 
 # The appendix's Table 1 (Franka Kitchen): success % by (demos, instruction) and method.
@@ -488,157 +490,90 @@ def run(cfg: EC2FewShotConfig, argv: list[str] | None = None) -> dict:
 
 
 # -- 4. the table --------------------------------------------------------------------------------
+def cell_key(key: str) -> tuple[str, int, str, str]:
+    """A summary key "task|demos|instruction|representation" as (task, demos, instruction, representation)."""
+    task, demos, instruction, representation = key.split("|")
+    return task, int(demos), instruction, representation
+
+
 def summarize(runs: list[dict]) -> dict:
-    """(task, demos, instruction, representation) -> {best, final: [mean, std] in %, seeds}."""
+    """Per cell ("task|demos|instruction|representation"): {best, final: [mean, sample std] in % (std None
+    for one seed), seeds}."""
     groups: dict[tuple, list[dict]] = {}
     for r in runs:
         groups.setdefault((r["task"], r["demos"], r["instruction"], r["representation"]), []).append(r)
-    out = {}
-    for key, rs in sorted(groups.items()):
-        best, final = (np.array([r[k] for r in rs]) * 100 for k in ("best", "final"))
-        out["|".join(map(str, key))] = {"best": [best.mean(), best.std()], "final": [final.mean(), final.std()],
-                                        "seeds": len(rs)}  # fmt: skip
-    return out
+    return {
+        "|".join(map(str, key)): {k: list(mean_std([100 * r[k] for r in rs])) for k in ("best", "final")}
+        | {"seeds": len(rs)}
+        for key, rs in sorted(groups.items())
+    }
 
 
-def markdown(results: dict) -> str:
-    """The table of a results JSON (`write_table`): every number in it comes from there."""
-    summary, scale, pretrain_s = results["summary"], results["config"]["scale"], results["pretrain_wall_s"]
-    wall_s, runs_s = results["wall_s_this_call"], sum(r["wall_s"] for r in results["runs"])
-    reps = [r for r in REPRESENTATIONS if any(k.endswith("|" + r) for k in summary)]
-    pretrained = [r for r in reps if r in SAVED_MODEL]
-    pretraining = ", ".join(f"{r} {round(pretrain_s[r])} s" if r in pretrain_s else f"{r} not recorded"
-                            for r in pretrained)  # fmt: skip
-    lines = [f"# EC² few-shot BC ({scale} scale)", "",
-             f"From `{results['command']}` "
-             f"(`{results['config']['results_dir']}/ec2_{scale}.json`). Time: the BC runs took {round(runs_s)} s "
-             f"together (each run's own time is in the JSON), pre-training {pretraining or 'none'}, this call "
-             f"{round(wall_s)} s. "
-             "Best evaluation over checkpoints (R3M's measure), mean ± std over seeds, success %; the final "
-             "policy's in brackets. Appendix Table 1 is Franka Kitchen (not available here), for orientation.", "",
-             "| task | demos | instruction | " + " | ".join(reps) + " | appendix EC² / R3M (Kitchen) |",
-             "|---|---|---|" + "---|" * len(reps) + "---|"]  # fmt: skip
-    if "bcz" in reps:
-        lines.insert(3, "BC-Z is pre-trained by multi-task BC on the pre-training demos: unlike EC² and R3M it "
-                        "also reads their actions (its method).")  # fmt: skip
-    keys = sorted({tuple(k.split("|")[:3]) for k in summary}, key=lambda k: (k[0], int(k[1]), k[2]))
-    for task, n, instr in keys:
-        cells = []
-        for rep in reps:
-            s = summary.get(f"{task}|{n}|{instr}|{rep}")
-            cells.append("-" if s is None else f"{s['best'][0]:.1f} ± {s['best'][1]:.1f} ({s['final'][0]:.1f})")
-        paper = APPENDIX_TABLE.get((int(n), instr))
-        ref = f"{paper['ec2']} / {paper['r3m']}" if paper else "-"
-        lines.append(f"| {task} | {n} | {instr} | " + " | ".join(cells) + f" | {ref} |")
-    return "\n".join(lines + comparison(results)) + "\n"
+def _pm(pair: list) -> str:
+    """A summary's [mean, sample std] as the tables print it: the mean alone for one seed (no std)."""
+    mean, std = pair
+    return f"{mean:.1f}" if std is None else f"{mean:.1f} ± {std:.1f}"
 
 
-def comparison(results: dict) -> list[str]:
-    """Where this table's ordering differs from the appendix's, counted from the summary, and what the
-    EC² model's referential game shows (the reason we give for it)."""
-    summary = results["summary"]
-    best = {tuple(k.split("|")): v["best"][0] for k, v in summary.items()}
+def order(first: list, second: list) -> str:
+    """Above / below when the first [mean, std]'s mean is above / below the second's by more than the
+    larger of their sample stds, else "within the spread" (a one-seed cell has no std, so no spread)."""
+    spread = max((s for s in (first[1], second[1]) if s is not None), default=0.0)
+    diff = first[0] - second[0]
+    return "within the spread" if abs(diff) <= spread else "above" if diff > 0 else "below"
+
+
+VERDICT = {"above": "holds", "below": "reversed", "within the spread": "within the spread"}
+
+
+def appendix_orderings(results: dict) -> list[dict]:
+    """Every ordering appendix Table 1 (`appendix_table`) makes, checked in each cell of ours it applies to:
+    the order of its methods at each (demos, instruction) it has, and each method's order of the two
+    instructions at each demo count it has both for. Each row: the ordering, the cell, our [mean, std]
+    of the side the appendix puts first and of the other, and the verdict (`order`, as holds / reversed)."""
+    best = {cell_key(k): v["best"] for k, v in results["summary"].items()}
+    tasks = sorted({k[0] for k in best})
+    appendix = {(int(k.split("|")[0]), k.split("|")[1]): v for k, v in results["appendix_table"].items()}
+    checks = []  # (ordering, demos, instruction, (instruction, representation) first, ... second)
+    for (n, instr), scores in sorted(appendix.items()):
+        for a, b in itertools.permutations(sorted(scores), 2):
+            if scores[a] > scores[b]:
+                checks.append((f"{a} above {b}", n, instr, (instr, a), (instr, b)))
+    for n in sorted({n for n, _ in appendix}):
+        video, language = appendix.get((n, "video")), appendix.get((n, "language"))
+        for rep in sorted(set(video or {}) & set(language or {})):
+            if video[rep] != language[rep]:
+                hi, lo = ("video", "language") if video[rep] > language[rep] else ("language", "video")
+                checks.append((f"{rep}: {hi} above {lo}", n, "-", (hi, rep), (lo, rep)))
+    rows, kinds = [], list(dict.fromkeys(c[0] for c in checks))
+    for ordering, n, instr, (i1, r1), (i2, r2) in checks:
+        for task in tasks:
+            first, second = best.get((task, n, i1, r1)), best.get((task, n, i2, r2))
+            if first is not None and second is not None:
+                rows.append({"ordering": ordering, "task": task, "demos": n, "instruction": instr, "first": first,
+                             "second": second, "verdict": VERDICT[order(first, second)]})  # fmt: skip
+    return sorted(rows, key=lambda r: (kinds.index(r["ordering"]), r["task"], r["demos"], r["instruction"]))
+
+
+def best_counts(summary: dict) -> dict[str, tuple[int, int]]:
+    """Per representation: (cells where its best mean is the highest of the table or tied with it, cells)."""
+    best = {cell_key(k): v["best"][0] for k, v in summary.items()}
     cells = sorted({k[:3] for k in best})
-
-    def above(a: str, b: str, keep=lambda cell: True) -> str:
-        return "{} of {}".format(*count_above(best, [c for c in cells if keep(c)], a, b))
-
     reps = [r for r in REPRESENTATIONS if any(k[3] == r for k in best)]
-    high = {c: max(best.get((*c, q), -1.0) for q in reps) for c in cells}
-    top = {r: sum(best.get((*c, r)) == high[c] for c in cells) for r in reps}
-    lines = ["", "## Against the appendix", ""]
-    if "ec2" in reps and "r3m" in reps:
-        in_appendix = [c for c in cells if (int(c[1]), c[2]) in APPENDIX_TABLE]
-        at_counts = above("ec2", "r3m", lambda c: c in in_appendix)
-        lines.append(f"- EC² above R3M: in {above('ec2', 'r3m')} cells ({at_counts} at the appendix's demo "
-                     f"counts); the appendix has EC² above R3M in all {len(APPENDIX_TABLE)} of "
-                     "its cells.")  # fmt: skip
-    for rep in reps:
-        lines.append(f"- {rep}: video instruction above language in "
-                     f"{above_instr(best, rep, cells)} (task, demos) pairs; the best (or tied best) of "
-                     f"the table in {top[rep]} of {len(cells)} cells.")  # fmt: skip
-    lines.append("- The appendix has the video instruction above language for both EC² and R3M at 10 and 25 demos.")
-    probe = results.get("progress_probe") or {}
-    if probe:
-        tasks = sorted({t for per_task in probe.values() for t in per_task})
-        lines += ["", "Progress probe: R² of a ridge regression from the visual input of each BC head (language "
-                  "instruction) to where a frame lies in its demo, fit on a task's BC demos but the last 5 and "
-                  "scored on those (0: the features cannot tell the frames of a demo apart).", "",
-                  "| representation | " + " | ".join(tasks) + " |", "|---|" + "--:|" * len(tasks)]  # fmt: skip
-        lines += [f"| {rep} | " + " | ".join(f"{probe[rep].get(t, float('nan')):.2f}" for t in tasks) + " |"
-                  for rep in REPRESENTATIONS if rep in probe]  # fmt: skip
-    for missing in [a for a in results.get("ablations") or [] if a.get("missing")]:
-        lines += ["", f"Ablation `{missing['path']}`: not run yet (its command is beside it in the config)."]
-    ablations = [a for a in results.get("ablations") or []
-                 if not a.get("missing") and any(k in summary for k in a["summary"])]  # fmt: skip
-    for ab in ablations:
-        changed = ", ".join(f"{k}={v}" for k, v in ab["changed"].items()) or "no setting"
-        lines += ["", f"Ablation `{ab['command']}` ({changed} changed):", "",
-                  "| cell | this table | ablation |", "|---|--:|--:|"]  # fmt: skip
-        in_order = sorted(
-            (k for k in ab["summary"] if k in summary), key=lambda k: (k.split("|")[0], int(k.split("|")[1]), k)
-        )
-        for key in in_order:
-            here, there = summary[key]["best"], ab["summary"][key]["best"]
-            lines.append(
-                f"| {key.replace('|', ' ')} | {here[0]:.1f} ± {here[1]:.1f} | {there[0]:.1f} ± {there[1]:.1f} |"
-            )
-    game, wins = results.get("ec2_game"), count_above(best, cells, "ec2", "r3m")
-    if game and wins[0] < wins[1] / 2:
-        lines += ["", "Why we think EC² ranks lower here. " + " ".join(ec2_reasons(results, game, probe, ablations))]
-    lines += ["", f"Spread: {results['config']['eval_episodes']} evaluation rollouts per seed, "
-              f"{results['config']['seeds']} seeds; a difference within one std is not an ordering."]  # fmt: skip
-    return lines
-
-
-def ec2_reasons(results: dict, game: dict, probe: dict, ablations: list[dict]) -> list[str]:
-    """The measured reasons for EC²'s rank: what its messages carry, what its features carry, and what
-    changing its settings did; each sentence is conditional on what the measurement says."""
-    out = [f"Its representation is what pre-training taught it, and at this scale that is {game['game_steps']} "
-           f"referential-game and {game['completion_steps']} completion steps on {game['videos']} videos of "
-           f"{game['groups']} tasks (the appendix: ResNet-50 and a 25.8 M-parameter transformer on its full "
-           f"pre-training set). The referential game over all {game['videos']} pre-training videos at once "
-           f"(argmax messages, eval mode) gives {game['distinct_messages']} distinct messages; the listener picks "
-           f"the right video {100 * game['video_accuracy']:.0f} % of the time (chance {100 / game['videos']:.0f} %; "
-           f"a listener that knows only the task would score {100 * game['group_only_accuracy']:.0f} %) and a "
-           f"video of the right task {100 * game['group_accuracy']:.0f} %."]  # fmt: skip
-    if game["distinct_messages"] == game["groups"] and game["group_accuracy"] == 1:
-        out.append("The game was solved as far as the task and no further: one message per task, which adds "
-                   "nothing to a BC policy that serves one task (its instruction is a constant there).")  # fmt: skip
-    if "ec2" in probe and "r3m" in probe:
-        ec2, r3m = (float(np.mean(list(probe[r].values()))) for r in ("ec2", "r3m"))
-        if ec2 >= r3m - 0.05:
-            out.append(f"The features themselves are not short of within-demo information: the progress probe "
-                       f"gives EC² {ec2:.2f} and R3M {r3m:.2f} (mean R² over tasks).")  # fmt: skip
-        else:
-            out.append(f"Its features carry less of where a frame lies in its demo: the progress probe gives EC² "
-                       f"{ec2:.2f} and R3M {r3m:.2f} (mean R² over tasks).")  # fmt: skip
-    for ab in ablations:
-        effect = ablation_effect(results["summary"], ab)
-        if effect is None:
-            continue
-        changed = ", ".join(f"`{k}={v}`" for k, v in ab["changed"].items())
-        diff = effect["there"] - effect["here"]
-        verdict = ("more than twice its standard error: that setting accounts for part of the gap"
-                   if abs(diff) > 2 * effect["se"]
-                   else "within twice its standard error: that setting is not the reason")  # fmt: skip
-        out.append(f"With {changed} EC² scores {effect['there']:.1f} % where this table has {effect['here']:.1f} % "
-                   f"(mean over the {effect['cells']} cells both ran; the difference, {diff:+.1f} points, is "
-                   f"{verdict}). So changed, EC² is above R3M in {effect['above_r3m']} of {effect['vs_r3m']} of "
-                   "those cells.")  # fmt: skip
-    out.append(f"We did not tune EC² further: its CPU-scale settings are fixed in `{results['config']['ec2_config']}`.")
-    return out
+    high = {c: max(best.get((*c, r), -1.0) for r in reps) for c in cells}
+    return {r: (sum(best.get((*c, r)) == high[c] for c in cells), len(cells)) for r in reps}
 
 
 def ablation_effect(summary: dict, ab: dict) -> dict | None:
     """EC²'s mean best success over the cells an ablation shares with the table, here and there, the standard
-    error of their difference (seeds independent between the two calls), and how often the ablated EC² is
-    above this table's R3M; None when they share no EC² cell or the ablation changed nothing."""
+    error of their difference (seeds independent between the two calls; a one-seed cell adds no variance), and
+    how often the ablated EC² is above this table's R3M; None when they share no EC² cell or the ablation
+    changed nothing."""
     keys = [k for k in ab["summary"] if k in summary and k.endswith("|ec2")]
     if not keys or not ab["changed"]:
         return None
     mine, theirs = [summary[k] for k in keys], [ab["summary"][k] for k in keys]
-    var = sum(m["best"][1] ** 2 / m["seeds"] + t["best"][1] ** 2 / t["seeds"] for m, t in zip(mine, theirs))
+    var = sum((s["best"][1] or 0.0) ** 2 / s["seeds"] for s in mine + theirs)
     r3m = {k: summary[k.removesuffix("ec2") + "r3m"] for k in keys if k.removesuffix("ec2") + "r3m" in summary}
     return {"cells": len(keys), "here": float(np.mean([m["best"][0] for m in mine])),
             "there": float(np.mean([t["best"][0] for t in theirs])), "se": float(np.sqrt(var)) / len(keys),
@@ -646,17 +581,86 @@ def ablation_effect(summary: dict, ab: dict) -> dict | None:
             "vs_r3m": len(r3m)}  # fmt: skip
 
 
-def count_above(best: dict, cells: list[tuple], a: str, b: str) -> tuple[int, int]:
-    """(cells where representation a scores above b, cells where both ran)."""
-    pairs = [(best[(*c, a)], best[(*c, b)]) for c in cells if (*c, a) in best and (*c, b) in best]
-    return sum(x > y for x, y in pairs), len(pairs)
+def markdown(results: dict) -> str:
+    """The table of a results JSON (`write_table`): a pure function of it, numbers and mechanical comparisons
+    only (what they mean is read in docs/results.md)."""
+    summary, config = results["summary"], results["config"]
+    scale = config["scale"]
+    pretrain_s, runs_s = results["pretrain_wall_s"], sum(r["wall_s"] for r in results["runs"])
+    appendix = results["appendix_table"]
+    methods = sorted({m for v in appendix.values() for m in v})
+    reps = [r for r in REPRESENTATIONS if any(cell_key(k)[3] == r for k in summary)]
+    pretraining = ", ".join(f"{r} {round(pretrain_s[r])} s" if r in pretrain_s else f"{r} not recorded"
+                            for r in reps if r in SAVED_MODEL)  # fmt: skip
+    label = seeds_label(s["seeds"] for s in summary.values())
+    lines = [f"# EC² few-shot BC ({scale} scale)", "",
+             f"From `{results['command']}` (`{config['results_dir']}/ec2_{scale}.json`). Success % of the best "
+             f"evaluation over checkpoints (R3M's measure), {label}, {config['eval_episodes']} evaluation rollouts "
+             "per seed; the final policy's mean in brackets. The appendix's Table 1 (Franka Kitchen) beside it.", "",
+             f"Wall time: the BC runs {round(runs_s)} s together (each run's in the JSON), pre-training "
+             f"{pretraining or 'none'}, this call {round(results['wall_s_this_call'])} s.", "",
+             "| task | demos | instruction | " + " | ".join(reps) + f" | appendix {' / '.join(methods)} |",
+             "|---|---|---|" + "---|" * len(reps) + "---|"]  # fmt: skip
+    for task, n, instr in sorted({cell_key(k)[:3] for k in summary}):
+        cells = []
+        for rep in reps:
+            s = summary.get(f"{task}|{n}|{instr}|{rep}")
+            cells.append("-" if s is None else f"{_pm(s['best'])} ({s['final'][0]:.1f})")
+        paper = appendix.get(f"{n}|{instr}")
+        ref = " / ".join(str(paper[m]) for m in methods) if paper else "-"
+        lines.append(f"| {task} | {n} | {instr} | " + " | ".join(cells) + f" | {ref} |")
+    return "\n".join(lines + comparison(results)) + "\n"
 
 
-def above_instr(best: dict, rep: str, cells: list[tuple]) -> str:
-    pairs = sorted({c[:2] for c in cells})
-    found = [(best[(*p, "video", rep)], best[(*p, "language", rep)]) for p in pairs
-             if (*p, "video", rep) in best and (*p, "language", rep) in best]  # fmt: skip
-    return f"{sum(v > lang for v, lang in found)} of {len(found)}"
+def comparison(results: dict) -> list[str]:
+    """The appendix's orderings checked cell by cell and counted, the best representation per cell, the
+    progress probe and the ablations beside the same cells: numbers and verdicts computed from the JSON."""
+    summary = results["summary"]
+    rows = appendix_orderings(results)
+    lines = ["", "## Against the appendix", "",
+             "Each ordering the appendix's Table 1 makes, in each of our cells at its demo counts: *holds* when our "
+             "mean of the side it puts first is above the other's by more than the larger of their sample stds, "
+             "*reversed* when below by more, else *within the spread*.", "",
+             "| appendix ordering | task | demos | instruction | ours (first / second) | verdict |",
+             "|---|---|--:|---|---|---|"]  # fmt: skip
+    lines += [f"| {r['ordering']} | {r['task']} | {r['demos']} | {r['instruction']} | {_pm(r['first'])} / "
+              f"{_pm(r['second'])} | {r['verdict']} |" for r in rows]  # fmt: skip
+    lines += ["", "| appendix ordering | cells | holds | reversed | within the spread |", "|---|--:|--:|--:|--:|"]
+    for ordering in dict.fromkeys(r["ordering"] for r in rows):
+        verdicts = [r["verdict"] for r in rows if r["ordering"] == ordering]
+        lines.append(f"| {ordering} | {len(verdicts)} | " + " | ".join(str(verdicts.count(v)) for v in VERDICT.values())
+                     + " |")  # fmt: skip
+    lines += ["", "| representation | best or tied best in |", "|---|--:|"]
+    lines += [f"| {rep} | {k} of {n} cells |" for rep, (k, n) in best_counts(summary).items()]
+    if probe := results.get("progress_probe") or {}:
+        tasks = sorted({t for per_task in probe.values() for t in per_task})
+        lines += ["", "Progress probe (`progress_probe`): R² of a ridge regression from the visual input of each BC "
+                  "head (language instruction) to where a frame lies in its demo, fit on a task's BC demos but a few "
+                  "held out (`progress_probe`'s `held_out`) and scored on those.", "",
+                  "| representation | " + " | ".join(tasks) + " |", "|---|" + "--:|" * len(tasks)]  # fmt: skip
+        lines += [f"| {rep} | " + " | ".join(f"{probe[rep].get(t, float('nan')):.2f}" for t in tasks) + " |"
+                  for rep in REPRESENTATIONS if rep in probe]  # fmt: skip
+    for missing in [a for a in results.get("ablations") or [] if a.get("missing")]:
+        lines += ["", f"Ablation `{missing['path']}`: not run yet (its command is beside it in the config)."]
+    for ab in results.get("ablations") or []:
+        shared = sorted((k for k in ab.get("summary", {}) if k in summary), key=cell_key)
+        if ab.get("missing") or not shared:
+            continue
+        changed = ", ".join(f"{k}={v}" for k, v in ab["changed"].items()) or "no setting"
+        lines += ["", f"Ablation `{ab['command']}` ({changed} changed), best success %, "
+                  f"{seeds_label(ab['summary'][k]['seeds'] for k in shared)}:", "",
+                  "| cell | this table | ablation | ablation vs this table |", "|---|--:|--:|---|"]  # fmt: skip
+        for key in shared:
+            here, there = summary[key]["best"], ab["summary"][key]["best"]
+            lines.append(f"| {key.replace('|', ' ')} | {_pm(here)} | {_pm(there)} | {order(there, here)} |")
+        if effect := ablation_effect(summary, ab):
+            diff = effect["there"] - effect["here"]
+            lines += ["", f"Mean over the {effect['cells']} EC² cells both ran: this table {effect['here']:.1f}, "
+                      f"the ablation {effect['there']:.1f}, difference {diff:+.1f} (standard error {effect['se']:.1f}; "
+                      f"more than twice it: {'yes' if abs(diff) > 2 * effect['se'] else 'no'}). The ablated EC² is "
+                      f"above this table's R3M in {effect['above_r3m']} of {effect['vs_r3m']} of those "
+                      "cells."]  # fmt: skip
+    return lines
 
 
 def table_path(cfg: EC2FewShotConfig) -> Path:

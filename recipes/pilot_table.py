@@ -39,13 +39,11 @@ class PilotTableConfig:
 
 
 def setting(config: dict, dotted: str):
-    """A run's value of a dotted config key; a key added after the run was saved reads as what it did."""
-    from ucmr_policy.rl.train import ADDED_FIELDS
-
+    """A run's value of a dotted config key; None where its saved config lacks the key (made before it existed)."""
     value = config
     for key in dotted.split("."):
-        if key not in value:
-            return ADDED_FIELDS[tuple(dotted.split("."))]
+        if not isinstance(value, dict) or key not in value:
+            return None
         value = value[key]
     return value
 
@@ -65,12 +63,22 @@ def summarise(run: str) -> dict:
 def run(cfg: PilotTableConfig, argv: list[str] | None = None) -> dict:
     pilots = [summarise(r) for r in cfg.runs]
     varied = [k for k in SETTINGS if len({json.dumps(p["settings"][k]) for p in pilots}) > 1] or ["seed"]
-    points = sorted({e for p in pilots for e, _ in p["validation_success"]})
     summary = {
         "command": "python -m recipes.pilot_table " + shlex.join(argv if argv is not None else sys.argv[1:]),
         "varied": varied,
         "pilots": pilots,
     }
+    out = Path(cfg.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.with_suffix(".json").write_text(json.dumps(summary, indent=1))
+    out.with_suffix(".md").write_text(markdown(summary))
+    return summary
+
+
+def markdown(summary: dict) -> str:
+    """The pilots' table: a pure function of the JSON `run` writes."""
+    varied, pilots = summary["varied"], summary["pilots"]
+    points = sorted({e for p in pilots for e, _ in p["validation_success"]})
     lines = [
         "# Training pilots: validation success over training", "", f"`{summary['command']}`", "",
         "| run | " + " | ".join(varied) + " | " + " | ".join(f"val @ {e}" for e in points) + " | final entropy |",
@@ -84,11 +92,7 @@ def run(cfg: PilotTableConfig, argv: list[str] | None = None) -> dict:
             f"| {p['run']} | " + " | ".join(str(p["settings"][k]) for k in varied) + " | " + " | ".join(cells)
             + f" | {entropy} |"
         )  # fmt: skip
-    out = Path(cfg.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.with_suffix(".json").write_text(json.dumps(summary, indent=1))
-    out.with_suffix(".md").write_text("\n".join(lines) + "\n")
-    return summary
+    return "\n".join(lines) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:

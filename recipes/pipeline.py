@@ -9,9 +9,9 @@
 episodes, 16 test episodes) so the path runs in minutes: it shows the pieces fit, not a trained robot.
 `--data` skips collection and uses an existing dataset. Every stage resumes where a killed run
 stopped (each command checkpoints), so rerunning the same command finishes the pipeline. Writes
-`<out>/timings.json` (wall seconds per stage of this run, and their sum), `<out>/eval.md` and
-`<out>/pipeline.md` (both), and prints the success table beside a random policy and the scripted
-demonstrator.
+`<out>/timings.json` (wall seconds per stage of this run, and their sum, and the success rates),
+`<out>/eval.md` (the evaluation beside a random policy and the scripted demonstrator) and
+`<out>/pipeline.md` (timings.json rendered), and prints pipeline.md and the JSON.
 """
 
 from __future__ import annotations
@@ -109,16 +109,35 @@ def main(argv: list[str] | None = None) -> dict:
         "report": str(args.out / "eval.md"),
     }
     (args.out / "timings.json").write_text(json.dumps(result, indent=1))
-    (args.out / "pipeline.md").write_text(markdown(result, (args.out / "eval.md").read_text()))
+    (args.out / "pipeline.md").write_text(markdown(result))
     print((args.out / "pipeline.md").read_text())
     print(json.dumps(result))
     return result
 
 
-def markdown(result: dict, eval_md: str) -> str:
-    """The evaluation table, then the wall seconds of each stage."""
-    rows = [f"| {name.removesuffix('_s')} | {seconds} |" for name, seconds in result["timings"].items()]
-    return eval_md.rstrip() + "\n\nWall seconds per stage:\n\n| stage | s |\n|---|--:|\n" + "\n".join(rows) + "\n"
+def markdown(result: dict) -> str:
+    """The success rate of each evaluated row, the encoder's held-out accuracy and the wall seconds of each
+    stage: a pure function of timings.json (the evaluation's full table is its own report, `report`)."""
+    rates = {k.removesuffix("_success_rate"): v for k, v in result.items() if k.endswith("_success_rate")}
+    accuracy = result.get("encoder_heldout_acc")
+    lines = [
+        f"# The policy pipeline at {result['scale']} scale: collect, encoder, policy, evaluation",
+        "",
+        f"`{result['command']}`",
+        "",
+        "| row | success rate |",
+        "|---|--:|",
+        *[f"| {name} | {100 * rate:.1f} % |" for name, rate in rates.items()],
+        "",
+        f"Encoder held-out accuracy (unmixed clips): {'-' if accuracy is None else f'{100 * accuracy:.1f} %'}.",
+        "",
+        "Wall seconds per stage:",
+        "",
+        "| stage | s |",
+        "|---|--:|",
+        *[f"| {name.removesuffix('_s')} | {seconds} |" for name, seconds in result["timings"].items()],
+    ]
+    return "\n".join(lines) + "\n"
 
 
 if __name__ == "__main__":

@@ -158,14 +158,16 @@ def write_report(report: dict, out: str, render) -> dict:
 
 
 def markdown(report: dict) -> str:
+    from ucmr_policy.constants import EPISODE_MACRO_STEPS
+
     names = report["actions"]
     lines = [
         "# Can the discrete actions solve each task? (beam search with the simulator's truth)",
         "",
         f"Beam width {report['width']}, spill penalty {report['spill_penalty']} per ml; per reset seed: the best "
-        "successful sequence of 10 macro actions found, and the most ml in the cup with no more than the spill "
-        "tolerance on the table; start tilt: the container's at reset (40° past the material's angle of repose). "
-        "An analysis of the env (it reads the truth); no policy or reward does.",
+        f"successful sequence of {EPISODE_MACRO_STEPS} macro actions found, and the most ml in the cup with no more "
+        "than the spill tolerance on the table; start tilt: the container's at reset. An analysis of the env (it "
+        "reads the truth); no policy or reward does.",
         "",
         "| task | start tilt | target ml | seed | success found | its ml in cup / spilled | actions "
         "| most in cup, spill within tolerance (beam) |",

@@ -113,7 +113,8 @@ def markdown(report: dict) -> str:
     lines = [
         f"# Where a discrete-mode {report['task']} pour starts: the tilt / hold grammar's successes per offset",
         "",
-        f"Successes of the 66 grammar sequences (k tilts, h holds, untilts) on validation seeds "
+        f"Successes of the {episodes // len(report['seeds'])} grammar sequences (k tilts, h holds, untilts) on "
+        f"validation seeds "
         f"{report['seeds'][0]}-{report['seeds'][-1]} ({episodes} episodes per offset), from the container "
         f"offset (x before, z above the cup's rim centre), tilted {report['start_tilt_deg']:.0f}°; the simulator's "
         f"truth judges (an analysis of the env; no policy or reward reads it). Reference: {ref['task']} from its "

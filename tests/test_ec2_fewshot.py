@@ -45,7 +45,7 @@ def test_the_recipe_runs_every_stage_writes_the_table_and_skips_finished_runs(tm
     assert [e["step"] for e in run["evals"]] == [2, 4] and run["best"] == max(e["success"] for e in run["evals"])
     table = (tmp_path / "results" / "ec2_cpu.md").read_text()
     assert "| reach-v3 | 2 | video |" in table and "48.4 / 41.8" not in table  # no appendix row for 1 or 2 demos
-    assert "| ec2 | r3m | bcz |" in table and "BC-Z is pre-trained by multi-task BC" in table
+    assert "| ec2 | r3m | bcz |" in table
     assert json.loads((tmp_path / "results" / "ec2_cpu.json").read_text())["summary"] == json.loads(
         json.dumps(out["summary"])
     )
@@ -133,56 +133,6 @@ def test_demo_encodings_are_reused_across_runs_unless_the_instruction_conditions
                                   4, 4, 16).eval()  # fmt: skip
     ec2_fewshot.represent_demos(r3m, demos)
     assert len(demos[0]["encoded"]) == 3  # two BC-Z prompts, one R3M entry for every instruction
-
-
-@pytest.mark.parametrize("scale", ["cpu", "paper"])
-def test_a_committed_ec2_table_is_its_json_rendered(scale):
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "results" / f"ec2_{scale}.json"
-    if not path.exists():
-        pytest.skip(f"{path.name} is not committed")
-    assert ec2_fewshot.markdown(json.loads(path.read_text())) == path.with_suffix(".md").read_text()
-
-
-def test_the_table_counts_where_its_ordering_differs_from_the_appendix_and_explains_only_then():
-    def results(ec2: float) -> dict:
-        summary = {}
-        for n in (10, 25):
-            for instr, bonus in (("language", 0.0), ("video", 5.0)):
-                for rep, score in (("ec2", ec2), ("r3m", 50.0)):
-                    summary[f"drawer|{n}|{instr}|{rep}"] = {"best": [score + bonus, 1.0], "final": [0, 0], "seeds": 5}
-        game = {"videos": 30, "groups": 3, "video_accuracy": 0.1, "group_accuracy": 1.0, "group_only_accuracy": 0.1,
-                "distinct_messages": 3, "game_steps": 300, "completion_steps": 300}  # fmt: skip
-        config = {"scale": "cpu", "eval_episodes": 10, "seeds": 5, "ec2_config": "c.yaml", "results_dir": "results"}
-        return {"summary": summary, "config": config, "command": "ucmr-ec2", "ec2_game": game, "pretrain_wall_s": {},
-                "wall_s_this_call": 1.0, "runs": []}  # fmt: skip
-
-    lower = ec2_fewshot.markdown(results(ec2=40.0))
-    assert "EC² above R3M: in 0 of 4 cells (0 of 4 at the appendix's demo counts)" in lower
-    assert "- ec2: video instruction above language in 2 of 2 (task, demos) pairs" in lower
-    assert "Why we think EC² ranks lower here" in lower and "gives 3 distinct messages" in lower
-    assert "one message per task" in lower
-    # the measurements behind the reasons: each sentence follows what its measurement says
-    with_probe = results(ec2=40.0) | {"progress_probe": {"ec2": {"drawer": 0.9}, "r3m": {"drawer": 0.92}}}
-    cell = {"best": [70.0, 5.0], "final": [0, 0], "seeds": 5}
-    ablated = {"command": "ucmr-ec2 --ec2_history=1", "changed": {"ec2_history": 1},
-               "summary": {"drawer|10|language|ec2": cell}}  # fmt: skip
-    text = ec2_fewshot.markdown(with_probe | {"ablations": [ablated]})
-    assert "not short of within-demo information: the progress probe gives EC² 0.90 and R3M 0.92" in text
-    assert "| drawer 10 language ec2 | 40.0 ± 1.0 | 70.0 ± 5.0 |" in text
-    assert "With `ec2_history=1` EC² scores 70.0 % where this table has 40.0 % (mean over the 1 cells" in text
-    assert "+30.0 points, is more than twice its standard error: that setting accounts for part of the gap" in text
-    assert "So changed, EC² is above R3M in 1 of 1 of those cells" in text
-    ablated["summary"]["drawer|10|language|ec2"] = {"best": [42.0, 5.0], "final": [0, 0], "seeds": 5}
-    unchanged = ec2_fewshot.markdown(with_probe | {"ablations": [ablated]})
-    assert "standard error: that setting is not the reason" in unchanged
-    missing = ec2_fewshot.markdown(results(ec2=40.0) | {"ablations": [{"path": "a/ec2_cpu.json", "missing": True}]})
-    assert "Ablation `a/ec2_cpu.json`: not run yet" in missing
-    short = results(ec2=40.0) | {"progress_probe": {"ec2": {"drawer": 0.5}, "r3m": {"drawer": 0.92}}}
-    assert "Its features carry less of where a frame lies" in ec2_fewshot.markdown(short)
-    higher = ec2_fewshot.markdown(results(ec2=60.0))
-    assert "EC² above R3M: in 4 of 4 cells" in higher and "Why we think" not in higher
 
 
 def test_ec2_history_sets_how_many_past_frames_the_ec2_head_reads():
