@@ -28,8 +28,8 @@ from pathlib import Path
 import torch
 from bench_common import timed  # benchmarks/ is the script's folder
 
-from ucmr_policy.encoders.ec2 import EC2Model
-from ucmr_policy.encoders.ec2_train import EC2TrainConfig
+from ucmr_policy.fewshot.ec2 import EC2Model
+from ucmr_policy.fewshot.ec2_train import EC2TrainConfig
 
 REPO = Path(__file__).resolve().parents[1]
 TARGET = 1.3

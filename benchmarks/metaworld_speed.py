@@ -36,7 +36,7 @@ import numpy as np  # noqa: E402
 from bench_common import header, judge, pin_to_one_core, record_machine  # noqa: E402  (benchmarks/ is the script's folder)
 
 import ucmr_policy  # noqa: E402,F401  (MUJOCO_GL before mujoco)
-from ucmr_policy.envs.metaworld_env import make_metaworld_env, metaworld_sim  # noqa: E402
+from ucmr_policy.fewshot.metaworld_env import make_metaworld_env, metaworld_sim  # noqa: E402
 
 TARGETS = {"speedup_cheap_vs_default_64": (">=", 5.0)}
 SEED = 0

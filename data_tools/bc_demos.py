@@ -4,7 +4,7 @@
     python -m data_tools.bc_demos --tasks '[drawer-open-v3]' --demos 25      # the paper's horizon, 500 steps
 
 One LeRobot dataset per task (`<root>/<task>`). The source follows from the task name:
-* a MetaWorld task (`ucmr_policy.envs.metaworld_env.METAWORLD_TASKS`): MetaWorld's scripted expert
+* a MetaWorld task (`ucmr_policy.fewshot.metaworld_env.METAWORLD_TASKS`): MetaWorld's scripted expert
   drives the env for `horizon` steps (the paper's 500 by default); success is MetaWorld's `success`
   at the final step, what R3M's evaluation scores;
 * a pour task (water, sand): the robot performer's `ScriptedPourer` in continuous mode, played by
@@ -65,7 +65,7 @@ from ucmr_policy.constants import (
     ROBOT_TYPE,
     STATE_NAMES,
 )
-from ucmr_policy.envs.metaworld_env import CAMERAS, CPU_SCALE_TASKS, DEFAULT_CAMERA, METAWORLD_TASKS, PAPER_HORIZON
+from ucmr_policy.fewshot.metaworld_env import CAMERAS, CPU_SCALE_TASKS, DEFAULT_CAMERA, METAWORLD_TASKS, PAPER_HORIZON
 
 POUR_TASKS = ("water", "sand")  # the quantitative task needs a target fraction per demo: not a BC task here
 ROBOT_NAME = PERFORMER_NAMES[ROBOT]
@@ -162,7 +162,7 @@ class MetaWorldDemos:
 
     def _environment(self):
         if self._env is None:
-            from ucmr_policy.envs.metaworld_env import make_metaworld_env
+            from ucmr_policy.fewshot.metaworld_env import make_metaworld_env
 
             try:
                 self._env = make_metaworld_env(

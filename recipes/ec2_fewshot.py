@@ -180,8 +180,8 @@ def pretraining_set(cfg: EC2FewShotConfig) -> list[dict]:
 
 
 def pretrain_ec2(cfg: EC2FewShotConfig, videos, sentences: torch.Tensor):
-    from ucmr_policy.encoders.ec2 import EC2Model
-    from ucmr_policy.encoders.ec2_train import EC2TrainConfig, EC2Trainer
+    from ucmr_policy.fewshot.ec2 import EC2Model
+    from ucmr_policy.fewshot.ec2_train import EC2TrainConfig, EC2Trainer
 
     if saved := saved_model(cfg, "ec2"):
         return EC2Model.load(saved)
@@ -191,7 +191,7 @@ def pretrain_ec2(cfg: EC2FewShotConfig, videos, sentences: torch.Tensor):
 
 
 def pretrain_r3m(cfg: EC2FewShotConfig, videos, sentences: torch.Tensor):
-    from ucmr_policy.encoders.r3m import R3MConfig, R3MEncoder, R3MTrainConfig, train_r3m
+    from ucmr_policy.fewshot.r3m import R3MConfig, R3MEncoder, R3MTrainConfig, train_r3m
 
     if saved := saved_model(cfg, "r3m"):
         return R3MEncoder.from_pretrained(str(saved))
@@ -207,7 +207,7 @@ def pretrain_r3m(cfg: EC2FewShotConfig, videos, sentences: torch.Tensor):
 
 
 def pretrain_bcz(cfg: EC2FewShotConfig, episodes: list[dict], sentences: torch.Tensor):
-    from ucmr_policy.encoders.bcz import BCZConfig, BCZEncoder, BCZTrainConfig, train_bcz
+    from ucmr_policy.fewshot.bcz import BCZConfig, BCZEncoder, BCZTrainConfig, train_bcz
 
     if saved := saved_model(cfg, "bcz"):
         return BCZEncoder.from_pretrained(str(saved))
@@ -225,7 +225,7 @@ def pretrain_bcz(cfg: EC2FewShotConfig, episodes: list[dict], sentences: torch.T
 def ec2_game(cfg: EC2FewShotConfig, model, episodes: list[dict]) -> dict:
     """What the EC² model's messages tell apart (`referential_game_report` over the pre-training
     videos, grouped by task) and how long it was pre-trained: the table's comparison reads it."""
-    from ucmr_policy.encoders.ec2_train import EC2TrainConfig, referential_game_report
+    from ucmr_policy.fewshot.ec2_train import EC2TrainConfig, referential_game_report
 
     tc = parse_config(EC2TrainConfig, [f"--config_path={cfg.ec2_config}"])
     report = referential_game_report(model, [ep["video"] for ep in episodes], [ep["task"] for ep in episodes])
@@ -236,7 +236,7 @@ def ec2_game(cfg: EC2FewShotConfig, model, episodes: list[dict]) -> dict:
 def make_policy(representation: str, module, instruction: str, state_dim: int, action_dim: int, image_size: int,
                 ec2_history: int = 0):  # fmt: skip
     """`ec2_history`: frames EC²'s head reads, 0 for the model's own (`EC2Config.history`)."""
-    from ucmr_policy.policies.fewshot_bc import FewShotBCConfig, FewShotBCPolicy
+    from ucmr_policy.fewshot.policies.fewshot_bc import FewShotBCConfig, FewShotBCPolicy
 
     rep_cfg = dataclasses.asdict(module.config)  # the architecture; the weights are copied in below
     rep_cfg.pop("pretrained_path", None)
@@ -433,7 +433,7 @@ def check_models(cfg: EC2FewShotConfig, modules: dict) -> None:
 def run(cfg: EC2FewShotConfig, argv: list[str] | None = None) -> dict:
     """`argv`: the command line that made `cfg`, recorded in the table (default: the scale's config file)."""
     from ucmr_policy.encoders import make_encoder
-    from ucmr_policy.encoders.sentence import load_sentence_encoder
+    from ucmr_policy.fewshot.sentence import load_sentence_encoder
 
     t0 = time.perf_counter()
     check_protocol(cfg)

@@ -1,9 +1,13 @@
 """Architecture rules of the `ucmr_policy` package, read from its source with `ast` (nothing is imported).
 
-* Layers: constants, physics <- audio <- envs, encoders <- rl, rewards <- policies <- testing (stand-in
-  data for tests and smoke runs, which no production path imports). A module imports from its own
-  layer or the ones below. data_tools, recipes and lerobot_policy_ucmr sit on top of the package,
-  which never imports them, not even lazily inside a function.
+* Layers: constants, physics <- audio <- envs, encoders <- rl, rewards <- policies <- fewshot (the
+  second paper, EC² and its baselines) <- testing (stand-in data for tests and smoke runs, which no
+  production path imports). A module imports from its own layer or the ones below. data_tools,
+  recipes and lerobot_policy_ucmr sit on top of the package, which never imports them, not even
+  lazily inside a function.
+* The second paper stays apart: no module outside `fewshot/` imports it or names one of its modules
+  as an entry point (a gymnasium `entry_point="...fewshot.x:Env"` string imports it when the env is
+  made); only the plugin entry and the layers above the package reach it.
 * No import cycles among the package's modules.
 * One definition of each contract constant: no module but `constants.py` binds a name that
   `constants.py` defines at module level, none writes the sample rate 48000, and none gives 20 or
@@ -38,8 +42,10 @@ LAYERS = {
     "rl": 3,
     "rewards": 3,
     "policies": 4,
-    "testing": 5,
+    "fewshot": 5,
+    "testing": 6,
 }
+SECOND_PAPER = "fewshot"  # EC², R3M, BC-Z, MetaWorld, few-shot BC: above the UCMR core, which never reaches it
 ABOVE_THE_PACKAGE = ("data_tools", "recipes", "lerobot_policy_ucmr")
 
 SAMPLE_RATE_LITERAL = 48_000
@@ -130,6 +136,28 @@ def imports_of_the_entry(modules: dict[str, Module], package: str) -> list[str]:
         for item in package_imports(modules)
         if item.target == package and item.importer != package
     ]
+
+
+def imports_of_the_second_paper(modules: dict[str, Module], package: str) -> list[str]:
+    """Modules outside `fewshot/` (the exempt entry aside) that import it or name one of its modules."""
+    inside = f"{package}.{SECOND_PAPER}"
+
+    def in_it(name: str) -> bool:
+        return name == inside or name.startswith(f"{inside}.")
+
+    entry_point = re.compile(rf"{re.escape(inside)}(\.\w+)*(:\w+)?")
+    found = [
+        f"{item.importer}:{item.line} imports {item.target}, the second paper"
+        for item in package_imports(modules)
+        if in_it(item.target) and not in_it(item.importer) and item.importer != package
+    ]
+    for module in modules.values():
+        if in_it(module.name) or module.name == package:
+            continue
+        for node in ast.walk(module.tree):
+            if isinstance(node, ast.Constant) and isinstance(node.value, str) and entry_point.fullmatch(node.value):
+                found.append(f"{module.name}:{node.lineno} names {node.value}, the second paper")
+    return found
 
 
 def internal_edges(modules: dict[str, Module], package: str) -> set[tuple[str, str]]:
@@ -312,9 +340,14 @@ def timing_literals(modules: dict[str, Module], package: str) -> list[str]:
 def modules() -> dict[str, Module]:
     found = package_modules(PACKAGE_DIR)
     # The rules below would pass vacuously on an empty walk.
-    assert {"ucmr_policy", "ucmr_policy.constants", "ucmr_policy.envs.flow", "ucmr_policy.audio.synthesis"} <= set(
-        found
-    )
+    assert {
+        "ucmr_policy",
+        "ucmr_policy.constants",
+        "ucmr_policy.envs.flow",
+        "ucmr_policy.audio.synthesis",
+        "ucmr_policy.fewshot.ec2",
+        "ucmr_policy.fewshot.policies.fewshot_bc.modeling_fewshot_bc",
+    } <= set(found)
     return found
 
 
@@ -344,6 +377,15 @@ def test_no_import_cycles(modules):
     assert not cycles, "\n".join(" <-> ".join(cycle) for cycle in cycles)
 
 
+def test_the_second_paper_sits_above_the_core_which_never_reaches_it(modules):
+    edges = internal_edges(modules, "ucmr_policy")
+    # fewshot/ is walked and builds on the core (else the rules below hold vacuously for it).
+    assert ("ucmr_policy.fewshot.ec2", "ucmr_policy.encoders.factory") in edges
+    assert ("ucmr_policy.fewshot.lerobot_config", "ucmr_policy.constants") in edges
+    violations = imports_of_the_second_paper(modules, "ucmr_policy")
+    assert not violations, "\n".join(violations)
+
+
 def test_contract_constants_are_defined_once(modules):
     violations = constant_redefinitions(modules, "ucmr_policy")
     assert not violations, "\n".join(violations)
@@ -370,6 +412,7 @@ _CHECKERS = {
     "entry": lambda found: imports_of_the_entry(found, "pkg"),
     "unlayered": lambda found: unlayered_modules(found, "pkg"),
     "upward": lambda found: upward_imports(found, "pkg"),
+    "second_paper": lambda found: imports_of_the_second_paper(found, "pkg"),
     "cycle": lambda found: [" ".join(cycle) for cycle in import_cycles(found, "pkg")],
     "redefinition": lambda found: constant_redefinitions(found, "pkg"),
     "literal": lambda found: timing_literals(found, "pkg"),
@@ -386,6 +429,11 @@ _CLEAN = {
     "pkg/envs/sim.py": "import pkg.audio.synth\nfrom pkg.envs import helpers\nfrom pkg import physics\n"
     "from pkg.constants import FPS\nmass = 0.05\nmetadata = {'render_fps': FPS}\n",
     "pkg/envs/helpers.py": "import numpy\n",
+    "pkg/fewshot/__init__.py": "from pkg.constants import FPS\nMODEL_ID = 'pkg/Model-v0'\n",
+    "pkg/fewshot/model.py": "from pkg.envs import sim\nfrom pkg.fewshot import MODEL_ID\n"
+    "from pkg.constants import TICK_S\n",
+    "pkg/testing/__init__.py": "",
+    "pkg/testing/data.py": "from pkg.envs import sim\n",
 }
 
 
@@ -395,10 +443,12 @@ def test_the_checkers_accept_a_clean_package(tmp_path):
     assert len(found) == len(_CLEAN)
     assert ("pkg.envs.sim", "pkg.audio.synth") in internal_edges(found, "pkg")
     assert ("pkg.envs.sim", "pkg.physics") in internal_edges(found, "pkg")
+    assert ("pkg.fewshot.model", "pkg.envs.sim") in internal_edges(found, "pkg")
     assert imports_from_above(found) == []
     assert imports_of_the_entry(found, "pkg") == []
     assert unlayered_modules(found, "pkg") == []
     assert upward_imports(found, "pkg") == []
+    assert imports_of_the_second_paper(found, "pkg") == []
     assert import_cycles(found, "pkg") == []
     assert constant_redefinitions(found, "pkg") == []
     assert timing_literals(found, "pkg") == []
@@ -434,12 +484,51 @@ def test_the_checkers_accept_a_clean_package(tmp_path):
             "pkg/physics.py", "from pkg.audio import synth\n", "upward", "pkg.audio.synth", id="physics-imports-audio"
         ),
         pytest.param(
+            "pkg/envs/helpers.py", "from pkg.fewshot import model\n", "upward", "pkg.fewshot", id="core-imports-fewshot"
+        ),
+        pytest.param(
+            "pkg/envs/helpers.py",
+            "def load():\n    from pkg.fewshot.model import sim\n",
+            "second_paper",
+            "pkg.fewshot.model",
+            id="core-imports-fewshot-in-function",
+        ),
+        pytest.param(
+            "pkg/envs/helpers.py",
+            "ENTRY_POINT = 'pkg.fewshot.model:Env'\n",
+            "second_paper",
+            "pkg.fewshot.model:Env",
+            id="core-names-a-fewshot-entry-point",
+        ),
+        pytest.param(
+            "pkg/testing/data.py",
+            "from pkg import fewshot\n",
+            "second_paper",
+            "pkg.fewshot",
+            id="testing-above-fewshot-imports-it",
+        ),
+        pytest.param(
+            "pkg/fewshot/model.py",
+            "from pkg.testing import data\n",
+            "upward",
+            "pkg.testing",
+            id="fewshot-imports-testing",
+        ),
+        pytest.param(
             "pkg/envs/helpers.py", "from pkg.envs.sim import mass\n", "cycle", "pkg.envs.helpers", id="module-cycle"
+        ),
+        pytest.param(
+            "pkg/fewshot/__init__.py",
+            "from pkg.fewshot.model import sim\n",
+            "cycle",
+            "pkg.fewshot.model",
+            id="fewshot-init-cycle",
         ),
         pytest.param(
             "pkg/audio/synth.py", "from pkg.audio import render\n", "cycle", "pkg.audio.synth", id="package-init-cycle"
         ),
         pytest.param("pkg/envs/helpers.py", "TICK_S = 0.1\n", "redefinition", "TICK_S", id="tick-redefined"),
+        pytest.param("pkg/fewshot/model.py", "FPS = 30\n", "redefinition", "FPS", id="fewshot-redefines-fps"),
         pytest.param(
             "pkg/envs/helpers.py",
             "if True:\n    HUMAN, ROBOT = 1, 0\n",

@@ -20,7 +20,7 @@ from ucmr_policy.constants import (
     STATE_KEY,
     STATE_NAMES,
 )
-from ucmr_policy.envs.metaworld_env import metaworld_installed
+from ucmr_policy.fewshot.metaworld_env import metaworld_installed
 
 needs_metaworld = pytest.mark.skipif(
     not metaworld_installed(), reason="metaworld is not installed (make venv installs it with --no-deps)"

@@ -13,7 +13,8 @@ from safetensors.torch import save_file
 from torchvision.models import resnet18
 
 from ucmr_policy.encoders import make_encoder
-from ucmr_policy.encoders.bcz import (
+from ucmr_policy.encoders.clips import subsample_keep_ends
+from ucmr_policy.fewshot.bcz import (
     BCZConfig,
     BCZEncoder,
     BCZPolicy,
@@ -22,7 +23,6 @@ from ucmr_policy.encoders.bcz import (
     language_regression_loss,
     train_bcz,
 )
-from ucmr_policy.encoders.clips import subsample_keep_ends
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 TINY = BCZConfig(

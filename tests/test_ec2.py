@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from ucmr_policy.encoders.ec2 import (
+from ucmr_policy.fewshot.ec2 import (
     EC2Config,
     EC2Model,
     Speaker,
@@ -149,7 +149,7 @@ def test_save_then_load_gives_identical_outputs(tmp_path):
 
 def test_pretraining_resumes_after_a_kill_and_refuses_short_videos(tmp_path):
     """A run killed mid-stage and started again ends with the same model as one uninterrupted run."""
-    from ucmr_policy.encoders.ec2_train import EC2TrainConfig, EC2Trainer, StageConfig
+    from ucmr_policy.fewshot.ec2_train import EC2TrainConfig, EC2Trainer, StageConfig
 
     sentences = torch.randn(6, TINY.language_dim)
     videos = [torch.randint(0, 256, (TINY.video_frames + i, 3, 16, 16), dtype=torch.uint8) for i in range(6)]
@@ -186,6 +186,7 @@ def test_pretraining_resumes_after_a_kill_and_refuses_short_videos(tmp_path):
 
 def test_the_frame_encoder_is_available_by_name_and_loads_from_a_saved_model(tmp_path):
     from ucmr_policy.encoders import available_encoders, make_encoder
+    from ucmr_policy.fewshot import bcz, r3m  # noqa: F401  (importing a second-paper encoder registers it)
 
     assert {"ec2", "r3m", "bcz"} <= set(available_encoders())
     torch.manual_seed(0)
@@ -198,7 +199,7 @@ def test_the_frame_encoder_is_available_by_name_and_loads_from_a_saved_model(tmp
 
 def test_the_game_report_tells_a_message_naming_the_task_from_one_naming_the_video():
     """Six videos of two tasks; the listener's scores are written out by hand."""
-    from ucmr_policy.encoders.ec2_train import game_report
+    from ucmr_policy.fewshot.ec2_train import game_report
 
     groups = ["a", "a", "a", "b", "b", "b"]
     ids = torch.arange(6)[:, None].repeat(1, 3)
@@ -216,7 +217,7 @@ def test_the_game_report_tells_a_message_naming_the_task_from_one_naming_the_vid
 
 
 def test_the_referential_game_report_reads_the_model_in_eval_mode_and_restores_its_mode():
-    from ucmr_policy.encoders.ec2_train import referential_game_report
+    from ucmr_policy.fewshot.ec2_train import referential_game_report
 
     torch.manual_seed(0)
     model = EC2Model(dataclasses.replace(TINY, vocab_size=16, max_tokens=3, dropout=0.5)).train()

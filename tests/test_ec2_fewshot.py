@@ -71,7 +71,7 @@ def test_the_recipe_runs_every_stage_writes_the_table_and_skips_finished_runs(tm
 
     import torch
 
-    from ucmr_policy.encoders.r3m import R3MEncoder
+    from ucmr_policy.fewshot.r3m import R3MEncoder
 
     shutil.rmtree(tmp_path / "work" / "r3m")  # a lost model trained again: the same seeds give the same model
     assert ec2_fewshot.run(cfg)["summary"] == out["summary"]
@@ -115,8 +115,8 @@ def test_demo_encodings_are_reused_across_runs_unless_the_instruction_conditions
     """BC-Z's FiLM makes a frame's encoding depend on the instruction: its cache is per prompt."""
     import torch
 
-    from ucmr_policy.encoders.bcz import BCZConfig, BCZEncoder
-    from ucmr_policy.encoders.r3m import R3MConfig, R3MEncoder
+    from ucmr_policy.fewshot.bcz import BCZConfig, BCZEncoder
+    from ucmr_policy.fewshot.r3m import R3MConfig, R3MEncoder
 
     torch.manual_seed(0)
     demos = [{"frames": np.random.default_rng(0).integers(0, 256, (5, 16, 16, 3), dtype=np.uint8),
@@ -138,7 +138,7 @@ def test_demo_encodings_are_reused_across_runs_unless_the_instruction_conditions
 def test_ec2_history_sets_how_many_past_frames_the_ec2_head_reads():
     import torch
 
-    from ucmr_policy.encoders.ec2 import EC2Config, EC2Model
+    from ucmr_policy.fewshot.ec2 import EC2Config, EC2Model
 
     torch.manual_seed(0)
     model = EC2Model(EC2Config(backbone="resnet_small", image_size=16, frame_dim=16, video_frames=4, max_tokens=2,

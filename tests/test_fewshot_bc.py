@@ -8,8 +8,8 @@ import pytest
 import torch
 from torch import nn
 
-from ucmr_policy.encoders.ec2 import EC2Config, EC2Model
-from ucmr_policy.policies.fewshot_bc import FewShotBCConfig, FewShotBCPolicy
+from ucmr_policy.fewshot.ec2 import EC2Config, EC2Model
+from ucmr_policy.fewshot.policies.fewshot_bc import FewShotBCConfig, FewShotBCPolicy
 
 EC2 = EC2Config(
     backbone="resnet_small", image_size=16, frame_dim=16, video_frames=6, max_tokens=3, vocab_size=8,
@@ -211,8 +211,8 @@ def test_lerobot_train_then_lerobot_eval_on_a_metaworld_task(tmp_path):
 
     pytest.importorskip("metaworld", reason="MetaWorld is installed by the Makefile (pip --no-deps)")
     from data_tools.bc_demos import BCDemosConfig, make_task_demos
-    from ucmr_policy.encoders.r3m import R3MConfig, R3MEncoder
-    from ucmr_policy.encoders.sentence import load_sentence_encoder
+    from ucmr_policy.fewshot.r3m import R3MConfig, R3MEncoder
+    from ucmr_policy.fewshot.sentence import load_sentence_encoder
 
     make_task_demos(BCDemosConfig(tasks=["reach-v3"], demos=2, root=str(tmp_path / "demos"), horizon=55,
                                   image_size=32, progress=False), "reach-v3")  # fmt: skip

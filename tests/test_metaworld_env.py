@@ -8,8 +8,8 @@ pytest.importorskip("metaworld", reason="metaworld is not installed (make venv i
 from metaworld.sawyer_xyz_env import SawyerMocapBase  # noqa: E402
 
 from ucmr_policy.constants import METAWORLD_STATE_DIM, OBS_AGENT_POS, OBS_PIXELS  # noqa: E402
-from ucmr_policy.envs import metaworld_env  # noqa: E402
-from ucmr_policy.envs.metaworld_env import (  # noqa: E402
+from ucmr_policy.fewshot import metaworld_env  # noqa: E402
+from ucmr_policy.fewshot.metaworld_env import (  # noqa: E402
     CPU_SCALE_TASKS,
     METAWORLD_TASKS,
     MetaWorldEnvConfig,

@@ -9,8 +9,9 @@ import pytest
 import torch
 from safetensors.torch import save_file
 
-from ucmr_policy.encoders import make_encoder, r3m
-from ucmr_policy.encoders.r3m import (
+from ucmr_policy.encoders import make_encoder
+from ucmr_policy.fewshot import r3m
+from ucmr_policy.fewshot.r3m import (
     LanguageScore,
     R3MConfig,
     R3MEncoder,

@@ -88,7 +88,7 @@ ROBOT_TYPE = "ucmr_pouring"  # aggregate_datasets requires equal robot_type: one
 ENV_NAMESPACE = "ucmr_policy"
 ENV_TASKS = {"PourWater-v0": "water", "PourQuantitative-v0": "quantitative", "PourSand-v0": "sand"}
 
-# --- MetaWorld (the EC^2 / R3M few-shot BC tasks; ucmr_policy.envs.metaworld_env) -----------------
+# --- MetaWorld (the EC^2 / R3M few-shot BC tasks; ucmr_policy.fewshot.metaworld_env) -----------------
 # Proprioception = the first 4 entries of MetaWorld's 39-d state: hand xyz and the gripper opening
 # (finger distance / 0.1 m, clipped to [0, 1]); the action is the Sawyer's 4-d mocap command.
 METAWORLD_STATE_NAMES = ("hand_x", "hand_y", "hand_z", "gripper_opening")

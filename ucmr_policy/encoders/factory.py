@@ -1,8 +1,10 @@
 """Encoders by name: `make_encoder("ucmr" | "resnet50" | "simple_cnn", **kwargs)`.
 
 The built-in encoders are registered here, below their modules (which only know the interface in
-`base.py`), so the registry has no import cycle. A new encoder (EC2, R3M, ...) registers itself with
+`base.py`), so the registry has no import cycle. A new encoder registers itself with
 `register_encoder(name)(factory)`; a factory takes keyword arguments and returns an `ImageEncoder`.
+The second paper's encoders ("ec2", "r3m", "bcz") do so in `ucmr_policy.fewshot`, which sits above
+this package, so they exist once their module is imported.
 """
 
 from __future__ import annotations
@@ -37,7 +39,10 @@ def available_encoders() -> list[str]:
 def make_encoder(name: str, **kwargs) -> ImageEncoder:
     """Build a registered encoder (see each factory for its kwargs; "ucmr" takes `path=` or config fields)."""
     if name not in _REGISTRY:
-        raise ValueError(f"unknown encoder {name!r}; available: {available_encoders()}")
+        raise ValueError(
+            f"unknown encoder {name!r}; available: {available_encoders()} "
+            "(ec2, r3m, bcz register when `ucmr_policy.fewshot.<name>` is imported)"
+        )
     return _REGISTRY[name](**kwargs)
 
 

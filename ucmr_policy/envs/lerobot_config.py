@@ -1,5 +1,5 @@
-"""LeRobot env plugins: `lerobot-eval --env.type=ucmr --env.task=PourWater-v0 ...`, and the MetaWorld
-tasks of few-shot BC, `lerobot-eval --env.type=ucmr_metaworld --env.task=drawer-open-v3 ...`.
+"""LeRobot env plugin: `lerobot-eval --env.type=ucmr --env.task=PourWater-v0 ...` (the MetaWorld tasks
+of few-shot BC, `--env.type=ucmr_metaworld`, are in `ucmr_policy.fewshot.lerobot_config`).
 
 LeRobot hands the env (B, action_dim) float actions, so the paper's six macro actions travel as
 a one-hot Box (`discrete_onehot`); the env takes the argmax.
@@ -24,8 +24,6 @@ from ucmr_policy.constants import (
     FPS,
     IMAGE_KEY,
     MACRO_DURATION_S,
-    METAWORLD_FPS,
-    METAWORLD_STATE_DIM,
     N_MACRO_ACTIONS,
     OBS_AGENT_POS,
     OBS_AUDIO,
@@ -98,42 +96,3 @@ class UCMRPourEnvConfig(EnvConfig):
             "max_episode_steps": self.episode_length,
             **({} if self.target_fraction is None else {"target_fraction": self.target_fraction}),
         }
-
-
-@EnvConfig.register_subclass("ucmr_metaworld")
-@dataclass
-class MetaWorldFewShotEnvConfig(EnvConfig):
-    """A MetaWorld task as the few-shot BC policy sees it (`ucmr_policy.envs.metaworld_env`). lerobot-eval
-    counts an episode whose any step succeeds; `ucmr-ec2` scores the final step, as R3M does."""
-
-    task: str | None = "drawer-open-v3"
-    fps: int = METAWORLD_FPS
-    image_size: int = 64
-    camera: str = "corner"
-    horizon: int = 500  # EC² appendix C; use the demos' horizon
-    features: dict[str, PolicyFeature] = field(default_factory=dict)
-    features_map: dict[str, str] = field(
-        default_factory=lambda: {ACTION_KEY: ACTION_KEY, OBS_PIXELS: IMAGE_KEY, OBS_AGENT_POS: STATE_KEY}
-    )
-
-    def __post_init__(self) -> None:
-        self.features = {
-            ACTION_KEY: PolicyFeature(type=FeatureType.ACTION, shape=(4,)),
-            OBS_PIXELS: PolicyFeature(type=FeatureType.VISUAL, shape=(self.image_size, self.image_size, 3)),
-            OBS_AGENT_POS: PolicyFeature(type=FeatureType.STATE, shape=(METAWORLD_STATE_DIM,)),
-        }
-
-    @property
-    def package_name(self) -> str:
-        return "ucmr_policy"
-
-    @property
-    def gym_id(self) -> str:
-        from ucmr_policy.envs import METAWORLD_ENV_ID
-
-        return METAWORLD_ENV_ID
-
-    @property
-    def gym_kwargs(self) -> dict:
-        return {"task": self.task, "image_size": self.image_size, "camera": self.camera, "horizon": self.horizon,
-                "max_episode_steps": self.horizon}  # fmt: skip

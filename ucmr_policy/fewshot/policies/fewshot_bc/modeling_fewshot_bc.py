@@ -36,9 +36,10 @@ from torch import nn
 from ucmr_policy.constants import ACTION_KEY
 from ucmr_policy.encoders import make_encoder
 from ucmr_policy.encoders.clips import subsample_keep_ends
-from ucmr_policy.encoders.ec2 import EC2Config, EC2Model, Message
-from ucmr_policy.policies.fewshot_bc.configuration_fewshot_bc import FewShotBCConfig
-from ucmr_policy.policies.fewshot_bc.processor_fewshot_bc import make_fewshot_bc_pre_post_processors
+from ucmr_policy.fewshot import bcz, r3m  # noqa: F401  (register "bcz", "r3m" with make_encoder)
+from ucmr_policy.fewshot.ec2 import EC2Config, EC2Model, Message
+from ucmr_policy.fewshot.policies.fewshot_bc.configuration_fewshot_bc import FewShotBCConfig
+from ucmr_policy.fewshot.policies.fewshot_bc.processor_fewshot_bc import make_fewshot_bc_pre_post_processors
 
 
 def bc_head(in_dim: int, hidden: list[int], out_dim: int) -> nn.Sequential:
@@ -215,7 +216,7 @@ class FewShotBCPolicy(PreTrainedPolicy):
         if trained is not None:  # a new policy from a trained representation (e.g. lerobot-train)
             self.load_representation_weights(trained)
             if config.prompt_kind == "language" and config.instruction:
-                from ucmr_policy.encoders.sentence import load_sentence_encoder
+                from ucmr_policy.fewshot.sentence import load_sentence_encoder
 
                 self.set_instruction(sentence=load_sentence_encoder().encode(config.instruction)[0])
 

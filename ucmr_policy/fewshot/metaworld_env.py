@@ -142,7 +142,7 @@ def apply_mujoco4_shim() -> bool:
     if problem is not None:
         raise MetaWorldShimError(
             f"the MuJoCo 4 shim for metaworld 3.1.1 does not fit the installed versions: {problem}. "
-            f"Use metaworld 3.1.1 ({INSTALL_HINT}) or update ucmr_policy/envs/metaworld_env.py"
+            f"Use metaworld 3.1.1 ({INSTALL_HINT}) or update ucmr_policy/fewshot/metaworld_env.py"
         )
 
     def reset_mocap_welds(self) -> None:

@@ -1,6 +1,6 @@
 """Offline sentence embeddings of task instructions: all-MiniLM-L6-v2, with our own BERT forward.
 
-    from ucmr_policy.encoders.sentence import load_sentence_encoder
+    from ucmr_policy.fewshot.sentence import load_sentence_encoder
     encoder = load_sentence_encoder()
     z = encoder.encode(["open the drawer", "press the button from the top"])   # (2, 384) float32, unit norm
 

@@ -27,7 +27,7 @@ from tqdm.auto import tqdm
 
 from ucmr_policy.encoders.checkpoint import CheckpointManager
 from ucmr_policy.encoders.clips import subsample_keep_ends
-from ucmr_policy.encoders.ec2 import PROMPT_KINDS, EC2Config, EC2Model
+from ucmr_policy.fewshot.ec2 import PROMPT_KINDS, EC2Config, EC2Model
 
 
 @dataclass
