@@ -1,13 +1,13 @@
 """The Self-BC ablation on PourWater-v0 (paper Table II, Fig. 6) at one scale, from one command.
 
-    python -m recipes.policy_results --config_path recipes/configs/policy_results_cpu.yaml \
+    ucmr-policy-results --config_path recipes/configs/policy_results_cpu.yaml \
         --encoder_path outputs/encoder_cpu/encoder --dataset.root outputs/datasets/cpu/water
 
 Trains every (variant, seed) with `ucmr-train-policy` (`parallel` at a time, each resumable: rerun
 the command after a kill), then evaluates each *final* policy on `n_test_episodes` fresh seeds from
 1000 (the test split; training and validation use other seeds), and writes
-`<out>.json`, `<out>.md` and `<out>.png` (validation success over training, mean +- std over seeds).
-The headline is the final policy's test success, mean +- std over training seeds; the best validation
+`<out>.json`, `<out>.md` and `<out>.png` (validation success over training, mean +- sample std over seeds).
+The headline is the final policy's test success, mean +- sample std over training seeds; the best validation
 success during training (what the paper reports) and the episodes needed to reach 80 % are beside it.
 A random policy and the scripted robot demonstrator on the same test seeds are the floor and ceiling.
 One final policy is also run through `lerobot-eval` to check that both evaluations agree.
@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from recipes.stats import pm as _pm
+from recipes.stats import seeds_label
 from ucmr_policy.rl.train import CHECKPOINT_DIR, METRICS_FILE, POLICY_DIR
 
 # A variant is "<method prefix><self_bc | no_self_bc>": the method's flags, then Self-BC on or off.
@@ -216,6 +218,9 @@ def evaluate_runs(cfg: PolicyResultsConfig) -> dict:
     return {"runs": runs, "floor_ceiling": {k: _summary(r) for k, r in floor["rows"].items()}}
 
 
+ML_KEYS = ("in_target_ml", "spilled_ml")  # where the water went
+
+
 def _summary(row: dict) -> dict:
     return {k: row[k] for k in ("success_rate", "in_target_ml", "spilled_ml")}
 
@@ -242,11 +247,6 @@ def lerobot_eval_check(cfg: PolicyResultsConfig, ours: dict) -> dict:
         "ucmr_eval_success_rate": float(np.mean([e["success"] for e in mine])),
         "episodes_agreeing": f"{agree}/{len(mine)}",
     }
-
-
-def _pm(values: list[float], scale: float = 100.0) -> str:
-    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], float) * scale
-    return "n/a" if not len(v) else f"{v.mean():.1f} ± {v.std():.1f}"
 
 
 # Where a method's numbers come from, said under every table that has it.
@@ -312,9 +312,9 @@ def markdown(results: dict) -> str:
         "",
         f"`{results['command']}`",
         "",
-        f"Final policy: success on {results['n_test_episodes']} test episodes (seeds {results['test_seed_start']}+), "
-        f"mean ± std over training seeds {results['seeds']}. Best: the best validation success seen during training "
-        "(what the paper reports).",
+        f"Final policy: success on {results['n_test_episodes']} test episodes (seeds {results['test_seed_start']}+); "
+        f"{seeds_label(len(runs) for runs in results['runs'].values())} (training seeds {results['seeds']}). "
+        "Best: the best validation success seen during training (what the paper reports).",
         "",
         f"| variant | final success % (test) | in target ml | spilled ml | best val success % | episodes to "
         f"{100 * results['success_goal']:.0f} % | paper best % |",
@@ -343,12 +343,14 @@ def markdown(results: dict) -> str:
             "Generalization: the final policies of the Self-BC variants on cups training never showed, same test "
             "seeds (paper: both new cups together):",
             "",
-            "| variant | " + " | ".join(f"{c} success %" for c in cups) + " | paper best % |",
-            "|---|" + "--:|" * (len(cups) + 1),
+            "| variant | cup | success % | in target ml | spilled ml | paper best % (both new cups) |",
+            "|---|---|--:|--:|--:|--:|",
         ]
         for v, runs in general.items():
-            cells = [_pm([r["test_other_cups"][c]["success_rate"] for r in runs]) for c in cups]
-            lines.append(f"| {v} | " + " | ".join(cells) + f" | {PAPER_GENERALIZATION.get(v, '')} |")
+            for c in cups:
+                tests = [r["test_other_cups"][c] for r in runs]
+                cells = [_pm([t["success_rate"] for t in tests]), *(_pm([t[k] for t in tests], 1) for k in ML_KEYS)]
+                lines.append(f"| {v} | {c} | " + " | ".join(cells) + f" | {PAPER_GENERALIZATION.get(v, '')} |")
     diagnosed = {v: runs for v, runs in results["runs"].items() if all(r.get("last_iteration") for r in runs)}
     if diagnosed:
         lines += ["", "Last training iteration, mean over seeds (what the method's own signals ended at):", ""]
@@ -389,7 +391,8 @@ def plot_curves(results: dict, path: Path) -> None:
         )
         if not len(curves):
             continue
-        mean, std = 100 * curves.mean(0), 100 * curves.std(0)
+        mean = 100 * curves.mean(0)
+        std = 100 * curves.std(0, ddof=1) if len(curves) > 1 else np.zeros_like(mean)
         ax.plot(episodes, mean, label=f"{v} ({len(curves)} seeds)")
         ax.fill_between(episodes, mean - std, mean + std, alpha=0.2)
     ax.set_xlabel("training episodes")

@@ -5,10 +5,10 @@
     Net3  ConLoss, then CroMLoss (the UCMR recipe)
 Each net gets the same epoch budget, as in §4.2 (Net1 200 Con, Net2 200 CroM, Net3 100 + 100).
 
-    python recipes/table1.py --config_path recipes/configs/table1_cpu.yaml   # the committed cpu table
-    python recipes/table1.py --config_path recipes/configs/table1_cpu.yaml --dataset.synthetic=true --tag=smoke
-    python recipes/table1.py --config_path recipes/configs/table1_cpu.yaml --dataset.root DATA --tag=mydata
-    python recipes/table1.py --config_path recipes/configs/table1_paper.yaml   # needs a GPU
+    ucmr-table1 --config_path recipes/configs/table1_cpu.yaml   # the committed cpu table
+    ucmr-table1 --config_path recipes/configs/table1_cpu.yaml --dataset.synthetic=true --tag=smoke
+    ucmr-table1 --config_path recipes/configs/table1_cpu.yaml --dataset.root DATA --tag=mydata
+    ucmr-table1 --config_path recipes/configs/table1_paper.yaml   # needs a GPU
 
 The config nests the training config every net starts from (`train`, which the yaml includes from
 recipes/configs/encoder_<scale>.yaml) and the frames (`dataset`, as for recipes/train_encoder.py);
@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 from sklearn.metrics import confusion_matrix
 
+from recipes import stats
 from recipes.train_encoder import EncoderDataConfig
 from ucmr_policy.constants import LABEL_NAMES, NUM_CLASSES, PERFORMER_NAMES, PERFORMERS
 from ucmr_policy.encoders.data import EncoderTrainingSet
@@ -110,31 +111,29 @@ def heldout_summary(held: EncoderTrainingSet) -> dict:
 
 
 def _mean_std(xs: list[float]) -> tuple[float, float]:
-    return float(np.mean(xs)), float(np.std(xs, ddof=1)) if len(xs) > 1 else 0.0
+    """Stored beside the per-seed scores; the table renders from the per-seed scores (`stats.pm`)."""
+    mean, std = stats.mean_std(xs)
+    return mean, std or 0.0
 
 
 def _accuracy_table(res: dict) -> list[str]:
-    seeds = res["seeds"]
+    rows = res["rows"]
     lines = [
         f"Held-out episodes: {res.get('n_heldout_episodes', '?')} ({res['n_heldout']} frames: "
         + ", ".join(f"{k} {v}" for k, v in res.get("n_heldout_per_class", {}).items())
-        + f"); majority-class rate {100 * res['chance']:.2f}%. "
-        f"Seeds {seeds} ({'mean ± std' if len(seeds) > 1 else 'one seed'}). Epochs per net: "
+        + f"); majority-class rate {100 * res['chance']:.2f}%. Accuracy: "
+        f"{stats.seeds_label(len(r['acc_mixed']) for r in rows)} (training seeds {res['seeds']}). Epochs per net: "
         + ", ".join(f"{k} {v['con']}+{v['crom']}" for k, v in res["epochs"].items())
         + " (Con+CroM).",
         "",
         "| | ConLoss | CroMLoss | accuracy, mixed (%) | accuracy, unmixed (%) | paper (%) | train time (s) |",
         "|---|:-:|:-:|--:|--:|--:|--:|",
     ]
-    for row in res["rows"]:
-        m, s = row["acc_mixed_mean"], row["acc_mixed_std"]
-        um, us = row["acc_unmixed_mean"], row["acc_unmixed_std"]
-        pm = f" ± {100 * s:.2f}" if len(seeds) > 1 else ""
-        pu = f" ± {100 * us:.2f}" if len(seeds) > 1 else ""
+    for row in rows:
         lines.append(
             f"| {row['net']} | {'✓' if row['conloss'] else ''} | {'✓' if row['cromloss'] else ''} | "
-            f"{100 * m:.2f}{pm} | {100 * um:.2f}{pu} | {PAPER[row['net']]:.2f} | "
-            f"{np.mean(row['seconds']):.0f} |"
+            f"{stats.pm(row['acc_mixed'], digits=2)} | {stats.pm(row['acc_unmixed'], digits=2)} | "
+            f"{PAPER[row['net']]:.2f} | {np.mean(row['seconds']):.0f} |"
         )
     return lines
 
@@ -157,7 +156,16 @@ def _error_table(res: dict) -> list[str]:
     return lines
 
 
-def write_markdown(path: Path, res: dict) -> None:
+def _ordering(res: dict) -> str:
+    """The paper's ordering Net1 < Net2 < Net3 on our mean mixed accuracy, and its Net3 >= 98 %."""
+    acc = {row["net"]: np.mean(row["acc_mixed"]) for row in res["rows"]}
+    holds = acc["Net1"] < acc["Net2"] < acc["Net3"]
+    return (f"Paper's ordering Net1 < Net2 < Net3 (accuracy, mixed): {'holds' if holds else '**does not hold**'}; "
+            f"Net3 ≥ 98 %: {'yes' if acc['Net3'] >= 0.98 else '**no**'}.")  # fmt: skip
+
+
+def markdown(res: dict) -> str:
+    """Table I of one results JSON (a pure function of it: the committed markdown is regenerated from it)."""
     title = (
         f"# Table I (proxy-task accuracy), scale `{res['scale']}`"
         + (f", variant `{res['tag']}`" if res.get("tag") else "")
@@ -176,15 +184,18 @@ def write_markdown(path: Path, res: dict) -> None:
         f"Net1 is scored by a logistic-regression probe on its frozen {feature_dim}-d features; Net2/Net3 by their "
         'classification module. "Mixed" = held-out frames after Task-Performer Mixup with a fixed draw of '
         'aux partners (the proxy task as trained); "unmixed" = the raw held-out frames.',
-        "The paper does not say how Net1 was scored; its 16.27 % is below the majority-class rate, which "
-        "fits a classification module that ConLoss never trained. Net1's untrained module here scores "
+        "Net1's classification module, which ConLoss never trains, scored like Net2/Net3's (mixed, per seed): "
         + " / ".join(f"{100 * a:.2f}" for a in res["rows"][0]["acc_untrained_head"])
-        + " % (mixed, per seed); the probe measures what its features hold.",
-        f"Ordering Net1 < Net2 < Net3 holds: {res['ordering_holds']}; Net3 ≥ 98%: {res['net3_ge_98']}.",
+        + " %.",
+        _ordering(res),
         "",
         f"Command: `{res['command']}`",
     ]
-    path.write_text("\n".join(lines) + "\n")
+    return "\n".join(lines) + "\n"
+
+
+def write_markdown(path: Path, res: dict) -> None:
+    path.write_text(markdown(res))
 
 
 def run(cfg: Table1Config, argv: list[str]) -> dict:

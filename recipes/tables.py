@@ -1,5 +1,6 @@
-"""The policy tables (II, III, IV, Fig. 9) rendered from their parts' JSON under `results/`: pure
-functions of those files, so a committed table re-renders byte-identical from its JSON."""
+"""The policy tables (II, III, IV, Fig. 9) rendered from their parts' JSON under `results/`: pure functions of
+those files, so a committed table re-renders byte-identical from its JSON. Numbers and mechanical comparisons
+only; the reading of them is docs/results.md."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from recipes import against_paper, policy_results
+from recipes import against_paper, policy_results, stats
 from recipes.parts import (
     ENCODER_LABELS,
     PAPER_QUANTITATIVE,
@@ -18,84 +19,36 @@ from recipes.parts import (
     TABLE2_COLUMNS,
     TABLE2_PAPER,
     TASK,
-    Part,
+    landscape_path,
 )
 
+MEASURES_LEGEND = ("Best: the best validation success during training (the paper's measure); final: the final "
+                   "policy on the test seeds; largest validation move: a run's largest change of validation "
+                   "success between consecutive evaluations.")  # fmt: skip
 
-def _source(path: Path, data: dict, part: Part, scale: str) -> str:
-    """A table's "From:" line for one part JSON."""
-    return f"`{path}` (`{data['command']}`)"
+
+def best(run: dict) -> float:
+    return run["best_val_success"]
+
+
+def final(run: dict) -> float:
+    return run["test"]["success_rate"]
+
+
+def largest_validation_move(run: dict) -> float | None:
+    h = [e["success_rate"] for e in run.get("history", [])]
+    return max(abs(b - a) for a, b in zip(h, h[1:])) if len(h) > 1 else None
 
 
 def _cell(runs: list[dict] | None, key, applies: bool = True) -> str:
     if not applies:
         return "-"
-    if not runs:
-        return "not run"
-    values = np.array([key(r) for r in runs], float) * 100
-    return f"{values.mean():.1f} ± {values.std():.1f}"
+    return stats.pm([key(r) for r in runs]) if runs else "not run"
 
 
 def applies(row: str, variant: str) -> bool:
     """GAIfO's discriminator reads the policy's features: it has no end-to-end CNN row."""
     return not (row == "simple_cnn" and variant.startswith("gaifo"))
-
-
-def table2_markdown(results_dir: str, scale: str) -> str:
-    """Table II from the part JSONs (pure: reads only them): best validation success, the paper's measure,
-    and the final policy's test success beside it."""
-    runs: dict[str, dict[str, list[dict]]] = {row: {} for row in ROW_LABELS}
-    sources, parts = [], {}
-    for part in PARTS.values():
-        path = part.out(results_dir, scale).with_suffix(".json")
-        if part.name.startswith("table2") and path.exists():
-            data = json.loads(path.read_text())
-            runs[part.row].update(data["runs"])
-            sources.append(_source(path, data, part, scale))
-            parts[part.name] = data
-    header = "| encoder | measure | " + " | ".join(TABLE2_COLUMNS) + " |"
-    lines = [
-        f"# Table II at {scale} scale: pouring water, best and final success % (mean ± std over seeds)",
-        "",
-        "Best: the best validation success during training (the paper's measure); final: the final policy on",
-        "the test seeds. Methods: ours (multimodal reward), ACGD (image reward, demo-state curriculum with its",
-        "own-reward success signal), GAIfO (discriminator reward); each with and without Self-BC.",
-        f"Encoders: UCMR; {ENCODER_LABELS['generic']} (ImageNet weights cannot be fetched here); a simple",
-        "3-layer CNN trained end to end with the policy (its reward still sees through UCMR; not in the paper's",
-        "table, GAIfO needs a frozen encoder).",
-        "",
-        header,
-        "|---|---|" + "--:|" * len(TABLE2_COLUMNS),
-    ]
-    measures = {"best": lambda r: r["best_val_success"], "final": lambda r: r["test"]["success_rate"]}
-    for enc, label in ROW_LABELS.items():
-        got = runs[enc]
-        for name, key in measures.items():
-            cells = [_cell(got.get(c), key, applies(enc, c)) for c in TABLE2_COLUMNS]
-            lines.append(f"| {label} | {name} | " + " | ".join(cells) + " |")
-        paper = TABLE2_PAPER.get(enc)
-        if paper:
-            lines.append(f"| {label} | paper best | " + " | ".join(f"{paper[c]}" for c in TABLE2_COLUMNS) + " |")
-    general = runs["ucmr"]
-    cells = []
-    for c in TABLE2_COLUMNS:
-        got = general.get(c)
-        if got and all("test_other_cups" in r for r in got):
-            cells.append(_cell(got, lambda r: np.mean([v["success_rate"] for v in r["test_other_cups"].values()])))
-        else:
-            cells.append("-" if not policy_results.has_self_bc(c) else "not run")
-    lines.append("| UCMR | generalization (final, two new cups) | " + " | ".join(cells) + " |")
-    lines.append(
-        "| UCMR | generalization, paper best | "
-        + " | ".join(str(policy_results.PAPER_GENERALIZATION.get(c, "-")) for c in TABLE2_COLUMNS)
-        + " |"
-    )
-    lines += against_paper.table2_section(runs, results_dir, scale, _part(results_dir, scale, "table3")[0])
-    lines += encoder_builds_section(parts)
-    lines += acgd_thresholds_section(parts, results_dir, scale)
-    lines += ["", WALL_TIME_HEADER, "", *[_wall_time(name, data) for name, data in parts.items()]]
-    lines += ["", "From:", "", *[f"- {s}" for s in sources]]
-    return "\n".join(lines) + "\n"
 
 
 def _part(results_dir: str, scale: str, name: str) -> tuple[dict, str | None, dict | None]:
@@ -104,7 +57,58 @@ def _part(results_dir: str, scale: str, name: str) -> tuple[dict, str | None, di
     if not path.exists():
         return {}, None, None
     data = json.loads(path.read_text())
-    return data["runs"], _source(path, data, PARTS[name], scale), data
+    return data["runs"], f"`{path}` (`{data['command']}`)", data
+
+
+def _seeds(*cells: list[dict] | None) -> str:
+    return stats.seeds_label(len(c) for c in cells if c)
+
+
+def table2_markdown(results_dir: str, scale: str) -> str:
+    """Table II from the part JSONs (pure: reads only them)."""
+    runs: dict[str, dict[str, list[dict]]] = {row: {} for row in ROW_LABELS}
+    sources, parts = [], {}
+    for name, part in PARTS.items():
+        got, src, data = _part(results_dir, scale, name) if name.startswith("table2") else ({}, None, None)
+        if data is not None:
+            runs[part.row].update(got)
+            sources.append(src)
+            parts[name] = data
+    cells = [r for by_variant in runs.values() for r in by_variant.values()]
+    lines = [
+        f"# Table II at {scale} scale: pouring water, success % ({_seeds(*cells)})",
+        "",
+        MEASURES_LEGEND,
+        "",
+        "Methods: ours (multimodal reward), ACGD (image reward, demo-state curriculum with its own-reward success "
+        "signal), GAIfO (discriminator reward); each with and without Self-BC. Encoders: UCMR; "
+        f"{ENCODER_LABELS['generic']}; a simple 3-layer CNN trained end to end with the policy (its reward sees "
+        "through UCMR; not in the paper's table; GAIfO needs a frozen encoder).",
+        "",
+        "| encoder | measure | " + " | ".join(TABLE2_COLUMNS) + " |",
+        "|---|---|" + "--:|" * len(TABLE2_COLUMNS),
+    ]
+    measures = {"best": best, "final": final, "largest validation move": largest_validation_move}
+    for enc, label in ROW_LABELS.items():
+        for name, key in measures.items():
+            row = [_cell(runs[enc].get(c), key, applies(enc, c)) for c in TABLE2_COLUMNS]
+            lines.append(f"| {label} | {name} | " + " | ".join(row) + " |")
+        if paper := TABLE2_PAPER.get(enc):
+            lines.append(f"| {label} | paper best | " + " | ".join(f"{paper[c]}" for c in TABLE2_COLUMNS) + " |")
+    row = []
+    for c in TABLE2_COLUMNS:
+        got = runs["ucmr"].get(c)
+        if got and all("test_other_cups" in r for r in got):
+            row.append(_cell(got, lambda r: np.mean([v["success_rate"] for v in r["test_other_cups"].values()])))
+        else:
+            row.append("-" if not policy_results.has_self_bc(c) else "not run")
+    paper_general = [str(policy_results.PAPER_GENERALIZATION.get(c, "-")) for c in TABLE2_COLUMNS]
+    lines += ["| UCMR | generalization (final, two new cups) | " + " | ".join(row) + " |",
+              "| UCMR | generalization, paper best | " + " | ".join(paper_general) + " |"]  # fmt: skip
+    lines += against_paper.section(against_paper.table2_comparisons(runs))
+    lines += identical_self_bc_section(runs)
+    lines += _provenance(parts, results_dir, scale, sources)
+    return "\n".join(lines) + "\n"
 
 
 def table3_markdown(results_dir: str, scale: str) -> str:
@@ -119,24 +123,100 @@ def table3_markdown(results_dir: str, scale: str) -> str:
     lines = [
         f"# Table III at {scale} scale: reward ablation, pouring water, UCMR encoder, with Self-BC",
         "",
-        "Best: best validation success during training (the paper's measure); final: the final policy on the",
-        "test seeds; mean ± std over seeds. The paper reports one single-modal number without saying which",
-        "modality it kept; it stands beside both.",
+        f"{MEASURES_LEGEND} Cells: {_seeds(*[r for _, r, _ in rows])}. The paper reports one single-modal "
+        "number without saying which modality it kept; it stands beside both.",
         "",
-        "| reward | best % | final % | paper best % |",
-        "|---|--:|--:|--:|",
+        "| reward | best % | final % | largest validation move % | paper best % |",
+        "|---|--:|--:|--:|--:|",
     ]
     for label, runs, paper in rows:
-        best = _cell(runs, lambda r: r["best_val_success"])
-        final = _cell(runs, lambda r: r["test"]["success_rate"])
-        lines.append(f"| {label} | {best} | {final} | {paper} |")
-    lines += against_paper.table3_section(ours.get("self_bc"), single, results_dir, scale)
+        cells = [_cell(runs, key) for key in (best, final, largest_validation_move)]
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {paper} |")
+    lines += against_paper.section(against_paper.table3_comparisons(ours.get("self_bc"), single))
     lines += ["", "From:", "", *[f"- {s}" for s in (ours_src, single_src) if s]]
     return "\n".join(lines) + "\n"
 
 
-WALL_TIME_HEADER = ("Wall time per part (its runs summed, 2 side by side on 2 cores; a median run far below the mean "
-                    "marks runs slowed by other work on the machine):")  # fmt: skip
+def _rows_table(title: str, header: str, rows: list[tuple[str, list[dict] | None, float]], sources,
+                parts: dict[str, dict], results_dir: str, scale: str) -> str:  # fmt: skip
+    """A table of (label, runs, paper best) rows whose consecutive pairs are the paper's orderings (a above b)."""
+    lines = [
+        f"# {title}",
+        "",
+        f"{MEASURES_LEGEND} Cells: {_seeds(*[r for _, r, _ in rows])}.",
+        "",
+        f"| {header} | best % | final % | largest validation move % | paper best % |",
+        "|---|--:|--:|--:|--:|",
+    ]
+    for label, runs, paper in rows:
+        cells = [_cell(runs, key) for key in (best, final, largest_validation_move)]
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {paper} |")
+    pairs = [(a, b, ra, rb, pa, pb) for (a, ra, pa), (b, rb, pb) in zip(rows[::2], rows[1::2])]
+    lines += against_paper.section(against_paper.pair_comparisons(pairs))
+    lines += _provenance(parts, results_dir, scale, sources)
+    return "\n".join(lines) + "\n"
+
+
+def fig9_markdown(results_dir: str, scale: str) -> str:
+    """Quantitative pouring (success: within +-5 ml of the target) from the three fig9 parts."""
+    rows, sources, parts = [], [], {}
+    for f, (multi, image) in sorted(PAPER_QUANTITATIVE.items()):
+        name, target = f"fig9_quantitative_{round(100 * f)}", f"{round(100 * f)} %"
+        runs, src, data = _part(results_dir, scale, name)
+        rows += [(f"{target}, multimodal", runs.get("self_bc"), multi),
+                 (f"{target}, image only", runs.get("image_reward_self_bc"), image)]  # fmt: skip
+        sources.append(src)
+        if data is not None:
+            parts[name] = data
+    title = f"Fig. 9 at {scale} scale: quantitative pouring to 10 / 50 / 100 % of the 200 ml cup, with Self-BC"
+    return _rows_table(title, "target, reward", rows, sources, parts, results_dir, scale)
+
+
+def table4_markdown(results_dir: str, scale: str) -> str:
+    runs, src, data = _part(results_dir, scale, "table4_sand")
+    paper = dict(PAPER_SAND)
+    rows = [("ours with Self-BC", runs.get("self_bc"), paper["self_bc"]),
+            ("ACGD without Self-BC", runs.get("acgd_no_self_bc"), paper["acgd_no_self_bc"])]  # fmt: skip
+    return _rows_table(f"Table IV at {scale} scale: pouring sand, UCMR encoder", "method", rows, [src],
+                       {"table4_sand": data} if data else {}, results_dir, scale)  # fmt: skip
+
+
+def same_runs(runs_a: list[dict] | None, runs_b: list[dict] | None) -> bool:
+    """Whether two variants' runs are equal to the last digit: each seed's test outcome, validation history and
+    last-iteration diagnostics."""
+    if not runs_a or not runs_b:
+        return False
+
+    def key(runs: list[dict]) -> list[tuple]:
+        return [(r.get("seed"), r["test"], r.get("last_iteration"), r.get("best_val_success"), r.get("history"))
+                for r in runs]  # fmt: skip
+
+    return key(runs_a) == key(runs_b)
+
+
+def identical_self_bc_section(runs: dict[str, dict[str, list[dict]]]) -> list[str]:
+    """Each (encoder, method) whose runs with Self-BC equal those without, with the Self-BC pool they ended at."""
+    lines = []
+    for row, by_variant in runs.items():
+        for method, prefix in against_paper.METHOD_PREFIXES.items():
+            with_bc = by_variant.get(f"{prefix}self_bc")
+            if same_runs(with_bc, by_variant.get(f"{prefix}no_self_bc")):
+                pools = [r["last_iteration"].get("pool_size") for r in with_bc if r.get("last_iteration")]
+                pools = [x for x in pools if x is not None]
+                held = f": pool_size at the last iteration {min(pools):.0f}–{max(pools):.0f}" if pools else ""
+                lines.append(f"- {method}, {ROW_LABELS[row]}{held}")
+    if not lines:
+        return []
+    return ["", "Identical with and without Self-BC (each seed's test outcome, validations and last-iteration "
+            "diagnostics):", "", *lines]  # fmt: skip
+
+
+def _provenance(parts: dict[str, dict], results_dir: str, scale: str, sources) -> list[str]:
+    lines = encoder_builds_section(parts) + acgd_thresholds_section(parts, results_dir, scale)
+    if parts:
+        lines += ["", "Wall time per part (its runs summed; 2 runs side by side on 2 cores):", ""]
+        lines += [_wall_time(name, data) for name, data in parts.items()]
+    return lines + ["", "From:", "", *[f"- {s}" for s in sources if s]]
 
 
 def _wall_time(name: str, data: dict) -> str:
@@ -152,10 +232,9 @@ def _wall_time(name: str, data: dict) -> str:
 
 
 def encoder_builds_section(parts: dict[str, dict]) -> list[str]:
-    """Where a table's parts used more than one build of the same encoder config (rebuilt in a later
-    session, whose outputs/ did not survive), which part used which: a gap between such parts includes
-    the rebuild's. A build is its path and weights fingerprint; parts from before fingerprints were
-    recorded count as one unfingerprinted build per path."""
+    """Where a table's parts used more than one build of the same encoder config, which part used which. A build
+    is its path and weights fingerprint; parts from before fingerprints were recorded count as one
+    unfingerprinted build per path."""
     builds: dict[str, dict[tuple, list[str]]] = {}
     for name, data in parts.items():
         key = (data.get("encoder_path"), data.get("encoder_fingerprint"))
@@ -171,14 +250,12 @@ def encoder_builds_section(parts: dict[str, dict]) -> list[str]:
         lines.append(f"- {ROW_LABELS[encoder]}: {used}")
     if not lines:
         return []
-    return ["", "Encoder builds: these parts ran on different builds of the same encoder config (rebuilt on a "
-            "dataset collected again and labelled by the labeler of its time), so a gap between them includes "
-            "the rebuild's:", "", *lines]  # fmt: skip
+    return ["", "Encoder builds: these parts ran on different builds of the same encoder config:", "", *lines]
 
 
 def acgd_thresholds_section(parts: dict[str, dict], results_dir: str, scale: str) -> list[str]:
-    """The success threshold each ACGD part's curriculum ran with, and how well it told success from failure
-    on validation episodes where the report it was chosen from is committed (its `own_success_signal`)."""
+    """The success threshold each ACGD part's curriculum ran with and, where the reward landscape it was chosen
+    from is committed with that threshold, its `own_success_signal` on validation episodes."""
     lines = []
     for name, data in parts.items():
         part = PARTS[name]
@@ -186,88 +263,18 @@ def acgd_thresholds_section(parts: dict[str, dict], results_dir: str, scale: str
         if not configs or configs[0] is None:
             continue
         threshold = configs[0]["curriculum"]["success_image_sim"]
-        report = part.landscape_report(results_dir, scale) or against_paper.landscape_path(results_dir, scale, TASK)
+        report = part.landscape_report(results_dir, scale) or landscape_path(results_dir, scale, TASK)
         line = f"- {name}: {threshold}"
         signal = json.loads(report.read_text()).get("own_success_signal") if report.exists() else None
         if signal and signal["threshold"] == threshold:
-            line += (f" (balanced accuracy {100 * signal['balanced_accuracy']:.0f} %; it calls "
-                     f"{100 * signal['true_positive_rate']:.0f} % of the successful and "
-                     f"{100 * (1 - signal['true_negative_rate']):.0f} % of the failed episodes successful; "
-                     f"`{report}`)")  # fmt: skip
+            line += (f"; balanced accuracy {100 * signal['balanced_accuracy']:.0f} %, called successful: "
+                     f"{100 * signal['true_positive_rate']:.0f} % of successful and "
+                     f"{100 * (1 - signal['true_negative_rate']):.0f} % of failed episodes (`{report}`)")  # fmt: skip
         lines.append(line)
     if not lines:
         return []
-    return ["", "ACGD's success threshold (its curriculum counts an episode as a success when the last step's image",
-            "similarity to the demos reaches it; chosen on validation episodes, in the features of the encoder its",
-            "reward uses):", "", *lines]  # fmt: skip
-
-
-def _rows_table(title: str, header: str, rows: list[tuple[str, list[dict] | None, float]], sources,
-                ordering: list[str], parts: dict[str, dict], results_dir: str, scale: str) -> str:  # fmt: skip
-    lines = [
-        f"# {title}",
-        "",
-        "Best: best validation success during training (the paper's measure); final: the final policy on the",
-        "test seeds; mean ± std over seeds.",
-        "",
-        f"| {header} | best % | final % | paper best % |",
-        "|---|--:|--:|--:|",
-    ]
-    for label, runs, paper in rows:
-        best = _cell(runs, lambda r: r["best_val_success"])
-        final = _cell(runs, lambda r: r["test"]["success_rate"])
-        lines.append(f"| {label} | {best} | {final} | {paper} |")
-    lines += ordering
-    lines += encoder_builds_section(parts)
-    lines += acgd_thresholds_section(parts, results_dir, scale)
-    if parts:
-        lines += ["", WALL_TIME_HEADER, "", *[_wall_time(name, data) for name, data in parts.items()]]
-    lines += ["", "From:", "", *[f"- {s}" for s in sources if s]]
-    return "\n".join(lines) + "\n"
-
-
-def _row_pairs(rows: list[tuple[str, list[dict] | None, float]]) -> list[tuple]:
-    """Consecutive rows (a, b) as the comparisons `against_paper.pairs_section` reads: the paper has a above b."""
-    return [(a, b, runs_a, runs_b, paper_a, paper_b)
-            for (a, runs_a, paper_a), (b, runs_b, paper_b) in zip(rows[::2], rows[1::2])]  # fmt: skip
-
-
-def fig9_markdown(results_dir: str, scale: str) -> str:
-    """Quantitative pouring (success: within +-5 ml of the target) from the three fig9 parts."""
-    rows, sources, parts, reasons, unmeasured = [], [], {}, [], []
-    for f, (multi, image) in sorted(PAPER_QUANTITATIVE.items()):
-        name, target = f"fig9_quantitative_{round(100 * f)}", f"{round(100 * f)} %"
-        runs, src, data = _part(results_dir, scale, name)
-        rows += [(f"{target}, multimodal", runs.get("self_bc"), multi),
-                 (f"{target}, image only", runs.get("image_reward_self_bc"), image)]  # fmt: skip
-        sources.append(src)
-        if data is not None:
-            parts[name] = data
-            pct = str(round(100 * f))
-            found = against_paper.search_reason("quantitative", results_dir, scale, pct)
-            reasons += [*against_paper.unsolvable_reason("quantitative", results_dir, scale, pct), *found]
-            unmeasured += [] if found else [target]
-    if reasons:
-        if unmeasured:
-            reasons.append(f"*{' and '.join(unmeasured)}:* the search has not been measured at "
-                           f"{'these targets' if len(unmeasured) > 1 else 'this target'}.")  # fmt: skip
-    return _rows_table(
-        f"Fig. 9 at {scale} scale: quantitative pouring to 10 / 50 / 100 % of the 200 ml cup, with Self-BC",
-        "target, reward", rows, sources, against_paper.pairs_section(_row_pairs(rows), reasons), parts,
-        results_dir, scale,
-    )  # fmt: skip
-
-
-def table4_markdown(results_dir: str, scale: str) -> str:
-    runs, src, data = _part(results_dir, scale, "table4_sand")
-    paper = dict(PAPER_SAND)
-    rows = [("ours with Self-BC", runs.get("self_bc"), paper["self_bc"]),
-            ("ACGD without Self-BC", runs.get("acgd_no_self_bc"), paper["acgd_no_self_bc"])]  # fmt: skip
-    reasons = [*against_paper.unsolvable_reason("sand", results_dir, scale),
-               *against_paper.search_reason("sand", results_dir, scale)]  # fmt: skip
-    ordering = against_paper.pairs_section(_row_pairs(rows), reasons)
-    return _rows_table(f"Table IV at {scale} scale: pouring sand, UCMR encoder", "method", rows, [src], ordering,
-                       {"table4_sand": data} if data else {}, results_dir, scale)  # fmt: skip
+    return ["", "ACGD's success threshold (the last step's image similarity to the demos at which its curriculum "
+            "counts a success) and its own success signal on validation episodes:", "", *lines]  # fmt: skip
 
 
 TABLES = {"table2": table2_markdown, "table3": table3_markdown, "fig9": fig9_markdown, "table4": table4_markdown}

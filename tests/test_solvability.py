@@ -9,7 +9,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from recipes import against_paper, solvability
+from recipes import solvability
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 
@@ -79,28 +79,3 @@ def test_a_target_fraction_searches_the_quantitative_task_at_that_target(tmp_pat
 @pytest.mark.parametrize("path", sorted(RESULTS.glob("solvability_*.json")), ids=lambda p: p.stem)
 def test_each_committed_report_is_its_json_rendered(path):
     assert solvability.markdown(json.loads(path.read_text())) == path.with_suffix(".md").read_text()
-
-
-def test_a_task_not_solvable_from_every_start_gets_the_reason_and_a_solvable_one_none(tmp_path):
-    def search(success):
-        return {
-            "success": {"actions": [0]} if success else None,
-            "most_in_cup_within_spill_tolerance": {"in_target_ml": 2.0},
-        }
-
-    report = {"width": 8, "tasks": {"water": {"searches": [search(True), search(True)]},
-                                    "sand": {"searches": [search(False), search(False)]}}}  # fmt: skip
-    (tmp_path / "solvability_cpu.json").write_text(json.dumps(report))
-    reason = against_paper.unsolvable_reason("sand", str(tmp_path), "cpu")
-    assert len(reason) == 1 and "find no successful sand pour from any of the 2 episode starts they tried" in reason[0]
-    assert "for water they find one from 2 of 2" in reason[0]
-    assert against_paper.unsolvable_reason("water", str(tmp_path), "cpu") == []
-    report["tasks"]["sand"]["searches"][1] = search(True)
-    (tmp_path / "solvability_cpu.json").write_text(json.dumps(report))
-    reason = against_paper.unsolvable_reason("sand", str(tmp_path), "cpu")
-    assert len(reason) == 1 and "from only 1 of the 2 episode starts they tried" in reason[0]
-    assert against_paper.unsolvable_reason("sand", str(tmp_path / "none"), "cpu") == []
-    section = against_paper.pairs_section([("ours", "ACGD", [{"best_val_success": 0.0}], [{"best_val_success": 0.0}],
-                                            81.19, 45.54)], reason)  # fmt: skip
-    assert [line for line in section if line.startswith("- ours above ACGD")][0].endswith("**tied**")
-    assert section[-1] == reason[0] and not any("not measured" in line for line in section)
