@@ -32,10 +32,10 @@ test: $(VENV)/.installed
 	$(PY) -m pytest
 
 demo: $(VENV)/.installed
-	$(PY) recipes/demo.py --out $(DEMO_OUT)
-	$(PY) -m data_tools.demo --out $(DEMO_OUT)/data
+	$(VENV)/bin/ucmr-demo --out $(DEMO_OUT)
+	$(VENV)/bin/ucmr-demo-data --out $(DEMO_OUT)/data
 	rm -rf $(DEMO_OUT)/pipeline  # a demo starts over: a run saved under an older config would be refused
-	$(PY) -m recipes.pipeline --scale tiny --data $(DEMO_OUT)/data/datasets/water --out $(DEMO_OUT)/pipeline
+	$(VENV)/bin/ucmr-pipeline --scale tiny --data $(DEMO_OUT)/data/datasets/water --out $(DEMO_OUT)/pipeline
 
 lint: $(VENV)/.installed
 	$(VENV)/bin/ruff check .

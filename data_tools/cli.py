@@ -42,6 +42,22 @@ def parse_config[T](config_class: type[T], argv: list[str] | None = None) -> T:
         raise ConfigError(f"{config_class.__name__}: " + " <- ".join(p for p in parts if p)) from err
 
 
+def provenance() -> dict:
+    """The commit a result is made from, and the files that differed from it (`git status`): stored in each
+    result JSON beside its resolved config. Outside a git checkout: {"commit": None}."""
+    import subprocess
+
+    def git(*args: str) -> str:
+        return subprocess.run(["git", *args], capture_output=True, text=True, check=True).stdout
+
+    try:
+        commit = git("rev-parse", "HEAD").strip()
+        changed = [line[3:] for line in git("status", "--porcelain", "--untracked-files=no").splitlines()]
+    except (OSError, subprocess.CalledProcessError):
+        return {"commit": None}
+    return {"commit": commit, "uncommitted_changes": changed}
+
+
 def known_errors() -> tuple[type[Exception], ...]:
     """Errors that mean bad input, not a bug: shown as one line, not a traceback."""
     from ucmr_policy.audio.labeler import LabelerError

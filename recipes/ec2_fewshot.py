@@ -145,8 +145,7 @@ def make_demos(cfg: EC2FewShotConfig) -> None:
 def load_episodes(root: Path) -> list[dict]:
     """Every episode of a BC demo dataset: frames (T, H, W, 3) uint8, state, action, and its instruction
     (the LeRobot task string: "open the drawer", not the task's name)."""
-    from data_tools.dataset import episode_instructions, iter_episode_frames
-    from data_tools.finalize import read_columns
+    from data_tools.dataset import episode_instructions, iter_episode_frames, read_columns
     from ucmr_policy.constants import ACTION_KEY, STATE_KEY
 
     cols = read_columns(root, ["episode_index", "frame_index", STATE_KEY, ACTION_KEY])
@@ -399,14 +398,13 @@ def protocol(cfg: EC2FewShotConfig) -> dict:
 
 
 def check_protocol(cfg: EC2FewShotConfig) -> None:
-    """Refuse to mix runs of two protocols in one work directory; record the protocol on first use."""
+    """Refuse to mix runs of two protocols in one work directory (a setting missing from the saved protocol is
+    another protocol: no defaults are filled in); record the protocol on first use. This guards resuming;
+    whether a committed table is current is DVC's to say (`ucmr-results-status`)."""
     path, current = cfg.runs / "protocol.json", protocol(cfg)
     if path.exists():
         saved = json.loads(path.read_text())
-        # a setting added since the directory was made held its default there
-        defaults = {k: v for k, v in dataclasses.asdict(EC2FewShotConfig()).items() if k not in saved}
-        differ = sorted(k for k in {*saved, *current} - set(GRID_FIELDS)  # a grid field saved by older code
-                        if saved.get(k, defaults.get(k)) != current.get(k))  # fmt: skip
+        differ = sorted(k for k in {*saved, *current} - set(GRID_FIELDS) if saved.get(k) != current.get(k))
         if differ:
             raise ValueError(f"{cfg.work} holds runs made with other settings ({', '.join(differ)}): "
                              "use another work directory or the same settings")  # fmt: skip

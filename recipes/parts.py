@@ -13,7 +13,39 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from recipes import against_paper, policy_results
+from data_tools.schema import DataToolsError
+from recipes import policy_results
+
+
+# Where the pipeline's stages write and read (recipes.dvc_stages declares them; recipes.reproduce reads them).
+def work(scale: str) -> str:
+    return f"outputs/reproduce/{scale}"
+
+
+def dataset_dir(scale: str, task: str) -> str:
+    return f"{work(scale)}/datasets/{task}"
+
+
+def encoder_run(scale: str, encoder: str, task: str) -> str:
+    return f"{work(scale)}/encoder_{encoder}" + ("" if task == "water" else f"_{task}")
+
+
+def encoder_dir(scale: str, encoder: str, task: str) -> str:
+    return f"{encoder_run(scale, encoder, task)}/encoder"
+
+
+def landscape_out(scale: str, name: str) -> str:
+    return f"results/reward_landscape_{scale}_{name}"
+
+
+def config(kind: str, scale: str) -> str:
+    return f"{'recipes/configs'}/{kind}_{scale}.yaml"
+
+
+def landscape_path(results_dir: str | Path, scale: str, name: str = "water") -> Path:
+    """A `recipes.reward_landscape` report on validation episodes (`ucmr-reward-landscape --out`)."""
+    return Path(results_dir) / f"reward_landscape_{scale}_{name}.json"
+
 
 SCALES = ("cpu", "paper")
 TASK = "water"
@@ -44,22 +76,22 @@ class Part:
     # ACGD's success threshold is a cosine of the features its reward sees through: one chosen on another
     # encoder, or on another build of this one, may never be reached (then its curriculum never leaves the
     # demos' ends). A part naming a `landscape` reads its threshold from that `recipes.reward_landscape`
-    # report on validation episodes, `<results_dir>/reward_landscape_<scale>_<landscape>.json`, which
-    # `ensure_landscape` writes first where it is missing or was made on another build; without one the
-    # policy config's threshold holds (chosen on the encoder of the committed UCMR water parts).
+    # report on validation episodes, `<results_dir>/reward_landscape_<scale>_<landscape>.json`, which its
+    # dvc stage writes first on the encoder the part runs on (DVC reruns it when that encoder is rebuilt);
+    # without one the policy config's threshold holds (chosen on the encoder of the committed UCMR water parts).
     landscape: str | None = None
 
     def landscape_report(self, results_dir: str, scale: str) -> Path | None:
-        return None if self.landscape is None else against_paper.landscape_path(results_dir, scale, self.landscape)
+        return None if self.landscape is None else landscape_path(results_dir, scale, self.landscape)
 
     def own_success_flags(self, results_dir: str, scale: str) -> list[str]:
         path = self.landscape_report(results_dir, scale)
         if path is None:
             return []
         if not path.exists():
-            raise FileNotFoundError(
+            raise DataToolsError(
                 f"part {self.name}: ACGD's success threshold is read from {path}, which is missing; "
-                f"ucmr-reproduce --scale {scale} --only '[{self.name}]' writes it before the part's runs"
+                f"`dvc repro {scale}_landscape_{self.landscape}` writes it"
             )
         threshold = json.loads(path.read_text())["own_success_signal"]["threshold"]
         return [f"--curriculum.success_image_sim={threshold}"]

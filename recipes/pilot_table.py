@@ -1,6 +1,6 @@
 """Validation curves of training pilots side by side: how a CPU-config choice was made.
 
-    python -m recipes.pilot_table --runs '[outputs/policy_cpu/p4_ent05_s101, ...]' \
+    ucmr-pilot-table --runs '[outputs/policy_cpu/p4_ent05_s101, ...]' \
         --out results/policy_cpu_pilots
 
 Reads each run's `train_config.json` and `metrics.jsonl` (what `ucmr-train-policy` writes) and

@@ -1,7 +1,7 @@
 """The whole policy pipeline as one timed command: collect -> encoder -> policy -> evaluation.
 
-    python -m recipes.pipeline --scale cpu --out outputs/pipeline_cpu        # the committed configs
-    python -m recipes.pipeline --scale tiny --data outputs/demo/data/datasets/water --out outputs/demo/pipeline
+    ucmr-pipeline --scale cpu --out outputs/pipeline_cpu        # the committed configs
+    ucmr-pipeline --scale tiny --data outputs/demo/data/datasets/water --out outputs/demo/pipeline
 
 `cpu` and `paper` run the committed `recipes/configs/{data,encoder,policy}_<scale>.yaml` as they are
 (the water task, one training seed) and evaluate the final policy on 100 test seeds; `tiny` (what
@@ -20,11 +20,11 @@ from data_tools import cli
 
 # isort: split
 
-import argparse
 import json
 import shlex
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 SCALES = ("tiny", "cpu", "paper")
@@ -47,20 +47,28 @@ def stage_args(scale: str) -> tuple[str, list[str], list[str], int]:
     return scale, [], [], 100
 
 
-def main(argv: list[str] | None = None) -> dict:
+@dataclass
+class PipelineConfig:
+    scale: str = "tiny"  # one of SCALES
+    data: str | None = None  # an existing dataset (skips collection)
+    out: str = "outputs/demo/pipeline"
+    test_episodes: int | None = None  # default: the scale's
+
+    def __post_init__(self):
+        if self.scale not in SCALES:
+            raise ValueError(f"--scale must be one of {', '.join(SCALES)}, not {self.scale!r}")
+
+
+def run(cfg: PipelineConfig, argv: list[str] | None = None) -> dict:
+    """Collect (unless --data), train the encoder and the policy, evaluate; write timings.json and pipeline.md."""
     from data_tools.collect import CollectConfig, collect_task
     from recipes import train_encoder, train_policy
     from recipes.eval_policy import EvalPolicyConfig, PolicyPath
     from recipes.eval_policy import run as run_eval
     from ucmr_policy.rl.train import CHECKPOINT_DIR, POLICY_DIR, PolicyTrainConfig
 
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scale", choices=SCALES, default="tiny")
-    parser.add_argument("--data", default=None, help="an existing dataset (skips collection)")
-    parser.add_argument("--out", type=Path, default=Path("outputs/demo/pipeline"))
-    parser.add_argument("--test_episodes", type=int, default=None)
-    args = parser.parse_args(argv)
-    config_scale, encoder_args, policy_args, test_episodes = stage_args(args.scale)
+    out = Path(cfg.out)
+    config_scale, encoder_args, policy_args, test_episodes = stage_args(cfg.scale)
     configs = Path("recipes/configs")
     timings: dict[str, float] = {}
 
@@ -70,49 +78,53 @@ def main(argv: list[str] | None = None) -> dict:
         timings[name] = round(time.perf_counter() - start, 1)
         return result
 
-    data = args.data
+    data = cfg.data
     if data is None:
         collect_cfg = cli.parse_config(
             CollectConfig,
             [f"--config_path={configs / f'data_{config_scale}.yaml'}", f"--tasks=[{TASK}]",
-             f"--root={args.out / 'datasets'}"],
+             f"--root={out / 'datasets'}"],
         )  # fmt: skip
         data = timed("collect_s", lambda: collect_task(collect_cfg, TASK))["root"]
     enc_cfg = cli.parse_config(
         train_encoder.TrainEncoderConfig,
         [f"--config_path={configs / f'encoder_{config_scale}.yaml'}", f"--dataset.root={data}",
-         f"--output_dir={args.out / 'encoder_run'}", *encoder_args],
+         f"--output_dir={out / 'encoder_run'}", *encoder_args],
     )  # fmt: skip
     encoder_metrics = timed("encoder_s", lambda: train_encoder.run(enc_cfg))
     pol_cfg = cli.parse_config(
         PolicyTrainConfig,
         [f"--config_path={configs / f'policy_{config_scale}.yaml'}",
-         f"--encoder_path={args.out / 'encoder_run' / 'encoder'}", f"--dataset.root={data}",
-         f"--output_dir={args.out / 'policy_run'}", *policy_args],
+         f"--encoder_path={out / 'encoder_run' / 'encoder'}", f"--dataset.root={data}",
+         f"--output_dir={out / 'policy_run'}", *policy_args],
     )  # fmt: skip
     timed("policy_s", lambda: train_policy.train(pol_cfg))
     eval_cfg = EvalPolicyConfig(
-        policy=PolicyPath(str(args.out / "policy_run" / CHECKPOINT_DIR / POLICY_DIR)),
+        policy=PolicyPath(str(out / "policy_run" / CHECKPOINT_DIR / POLICY_DIR)),
         env=pol_cfg.env,
-        n_episodes=args.test_episodes or test_episodes,
-        out=str(args.out / "eval"),
+        n_episodes=cfg.test_episodes or test_episodes,
+        out=str(out / "eval"),
     )
-    command = "python -m recipes.pipeline " + shlex.join(argv if argv is not None else sys.argv[1:])
+    command = "ucmr-pipeline " + shlex.join(argv if argv is not None else sys.argv[1:])
     report = timed("eval_s", lambda: run_eval(eval_cfg, command=command))
     timings["total_s"] = round(sum(timings.values()), 1)
     result = {
         "command": command,
-        "scale": args.scale,
+        "scale": cfg.scale,
         "timings": timings,
         "encoder_heldout_acc": encoder_metrics.get("heldout_acc_unmixed"),
         **{f"{k}_success_rate": v["success_rate"] for k, v in report["rows"].items()},
-        "report": str(args.out / "eval.md"),
+        "report": str(out / "eval.md"),
     }
-    (args.out / "timings.json").write_text(json.dumps(result, indent=1))
-    (args.out / "pipeline.md").write_text(markdown(result))
-    print((args.out / "pipeline.md").read_text())
+    (out / "timings.json").write_text(json.dumps(result, indent=1))
+    (out / "pipeline.md").write_text(markdown(result))
+    print((out / "pipeline.md").read_text())
     print(json.dumps(result))
     return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    return cli.run_cli(PipelineConfig, lambda cfg: run(cfg, argv), argv)
 
 
 def markdown(result: dict) -> str:
@@ -141,4 +153,4 @@ def markdown(result: dict) -> str:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

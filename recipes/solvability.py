@@ -1,7 +1,7 @@
 """Can the discrete action set solve each task at all? A beam search over macro actions, with the truth.
 
-    python -m recipes.solvability                      # -> results/solvability_cpu.{json,md}
-    python -m recipes.solvability --tasks='[quantitative]' --target_fraction=0.1 \
+    ucmr-solvability                      # -> results/solvability_cpu.{json,md}
+    ucmr-solvability --tasks='[quantitative]' --target_fraction=0.1 \
         --out=results/solvability_cpu_quantitative_10    # one quantitative target (default: the task's 50 %)
 
 Why: a policy table where every method scores 0 % says nothing about the methods if no sequence of the

@@ -1,6 +1,6 @@
 """Where a discrete-mode pour of a material should start: the tilt / hold grammar's successes per offset.
 
-    python -m recipes.start_sweep                      # -> results/start_sweep_cpu.{json,md}
+    ucmr-start-sweep                      # -> results/start_sweep_cpu.{json,md}
 
 Why: water's discrete start (12 cm before and 10 cm above the cup's rim, tilted 40 deg) was set by
 playing fixed sequences with the simulator's truth (docs/policy.md). Sand pours 33 deg further over and

@@ -5,6 +5,7 @@ only; the reading of them is docs/results.md."""
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -292,3 +293,21 @@ def write_tables(results_dir: str, scale: str) -> list[Path]:
         out.write_text(render(results_dir, scale))
         written.append(out)
     return written
+
+
+@dataclass
+class RenderTablesConfig:
+    scale: str = "cpu"
+    results_dir: str = "results"
+
+
+def render(cfg: RenderTablesConfig) -> None:
+    for path in write_tables(cfg.results_dir, cfg.scale):
+        print(f"wrote {path}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`ucmr-render-tables --scale cpu`: Tables II, III, IV and Fig. 9 from the part JSON (the last stage)."""
+    from data_tools import cli
+
+    return cli.run_cli(RenderTablesConfig, render, argv)

@@ -99,16 +99,18 @@ def test_demo_windows_are_what_select_action_sees():
     assert w.tolist() == [[0, 0, 0], [0, 0, 1], [0, 1, 2], [1, 2, 3], [2, 3, 4]]
 
 
-def test_a_setting_added_since_a_work_directory_was_made_counts_as_its_default_there(tmp_path):
+def test_a_work_directory_made_with_other_settings_or_without_one_of_them_is_refused(tmp_path):
     cfg = ec2_fewshot.EC2FewShotConfig(work=str(tmp_path / "work"))
     ec2_fewshot.check_protocol(cfg)
-    path = tmp_path / "work" / "runs" / "protocol.json"
-    saved = json.loads(path.read_text())
-    del saved["bcz_steps"]  # a directory made before BC-Z joined the grid
-    path.write_text(json.dumps(saved))
-    ec2_fewshot.check_protocol(cfg)  # the default: the same protocol
+    ec2_fewshot.check_protocol(cfg)  # the same protocol: resumes
     with pytest.raises(ValueError, match=r"other settings \(bcz_steps\)"):
         ec2_fewshot.check_protocol(dataclasses.replace(cfg, bcz_steps=cfg.bcz_steps + 1))
+    path = tmp_path / "work" / "runs" / "protocol.json"
+    saved = json.loads(path.read_text())
+    del saved["bcz_steps"]  # a directory made before BC-Z joined the grid: no default is assumed
+    path.write_text(json.dumps(saved))
+    with pytest.raises(ValueError, match=r"other settings \(bcz_steps\)"):
+        ec2_fewshot.check_protocol(cfg)
 
 
 def test_demo_encodings_are_reused_across_runs_unless_the_instruction_conditions_the_frames():

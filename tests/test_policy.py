@@ -39,7 +39,6 @@ from ucmr_policy.rl.train import (
     PolicyEnvConfig,
     PolicyTrainConfig,
     ValidationConfig,
-    with_added_fields,
 )
 
 SAMPLE_RATE = 16_000
@@ -324,32 +323,19 @@ def test_lerobot_eval_runs_a_saved_policy_and_agrees_with_our_evaluation(saved_p
     assert theirs == [e["success"] for e in ours]
 
 
-def test_a_run_saved_before_a_field_existed_resumes_only_under_its_old_behaviour(
+def test_a_run_saved_under_another_config_is_refused_on_resume_even_where_a_field_is_only_missing(
     encoder_dir, demos, tmp_path, one_torch_thread
 ):
+    """No migration shims: a saved config that lacks a field (written before it existed) is another config."""
     out = tmp_path / "old_run"
     constant = dataclasses.replace(PolicyTrainConfig().ppo, anneal_lr=False)
     train_policy.train(tiny_config(encoder_dir, demos, out, episodes=4, ppo=constant))
+    assert train_policy.train(tiny_config(encoder_dir, demos, out, episodes=4, ppo=constant))["iteration"] == 1
     saved = json.loads((out / "train_config.json").read_text())
     del saved["ppo"]["anneal_lr"]  # as written before the field was added
     (out / "train_config.json").write_text(json.dumps(saved))
-    assert train_policy.train(tiny_config(encoder_dir, demos, out, episodes=4, ppo=constant))["iteration"] == 1
     with pytest.raises(ValueError, match="another config"):
-        train_policy.train(tiny_config(encoder_dir, demos, out, episodes=4))  # anneal_lr=True: not what it ran
-
-
-@pytest.mark.parametrize("task, still_current", [("water", True), ("quantitative", True), ("sand", False)])
-def test_a_run_saved_before_the_start_tilt_was_recorded_is_current_only_where_its_start_did_not_move(
-    task, still_current
-):
-    """Before the discrete start tilt was measured from the material's surface every task started at
-    40 deg: a water run saved then still matches its config, a sand run (now 73 deg) does not."""
-    fraction = 0.5 if task == "quantitative" else None
-    now = PolicyTrainConfig(env=PolicyEnvConfig(task=task, target_fraction=fraction)).computing_fields()
-    now = json.loads(json.dumps(now, default=str))
-    saved = json.loads(json.dumps(now))
-    del saved["env"]["start_tilt_deg"]  # as written before the field was recorded
-    assert (with_added_fields(saved) == now) is still_current
+        train_policy.train(tiny_config(encoder_dir, demos, out, episodes=4, ppo=constant))
 
 
 def test_bad_inputs_fail_before_training_and_touch_nothing(encoder_dir, demos, tmp_path, one_torch_thread):

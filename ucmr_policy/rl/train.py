@@ -61,37 +61,9 @@ METRICS_FILE = "metrics.jsonl"
 CONFIG_FILE = "train_config.json"
 # Fields that may differ on resume: they change how a run is watched or stopped, not what it computes.
 RESUME_FREE_FIELDS = ("progress", "tensorboard", "stop_after_iterations", "output_dir")
-# Fields added after runs were saved, with the value that means what those runs did: a run saved
-# without the field resumes under that value (and is refused under another).
-# The reset pose is recorded as the env resolves it for the task (computing_fields); before it depended
-# on the material every material started at water's 40 deg, 12 cm before and 10 cm above the rim.
-ADDED_FIELDS = {
-    ("ppo", "anneal_lr"): False,
-    ("method",): "ucmr",
-    ("policy_encoder",): "frozen",
-    ("env", "start_tilt_deg"): 40.0,
-    ("env", "start_offset_m"): [-0.12, 0.0, 0.10],
-}
 POLICY_ENCODERS = ("frozen", "simple_cnn")
 # A method's own section, recorded (and compared on resume) only for runs of that method.
 METHOD_SECTIONS = {"gaifo": "gaifo", "acgd": "curriculum"}
-
-
-def fill_added_fields(saved: dict, added: dict[tuple[str, ...], object]) -> dict:
-    """A copy of a saved (JSON) config with each field of `added` (a key path -> the value that means
-    what was done before the field existed) set where it is missing."""
-    out = json.loads(json.dumps(saved))
-    for path, value in added.items():
-        node = out
-        for key in path[:-1]:
-            node = node.setdefault(key, {})
-        node.setdefault(path[-1], json.loads(json.dumps(value)))
-    return out
-
-
-def with_added_fields(saved: dict) -> dict:
-    """A saved run config with every later-added field set to the value that means what the run did."""
-    return fill_added_fields(saved, ADDED_FIELDS)
 
 
 @dataclass
@@ -467,7 +439,7 @@ class PolicyTrainer:
         cfg_path = self.out / CONFIG_FILE
         now = json.loads(json.dumps(self.cfg.computing_fields(), default=str))
         if cfg_path.exists():
-            before = with_added_fields(json.loads(cfg_path.read_text()))
+            before = json.loads(cfg_path.read_text())
             changed = sorted(k for k in set(before) | set(now) if before.get(k) != now.get(k))
             if changed:
                 raise ValueError(
