@@ -106,8 +106,7 @@ def time_read(root: str, args) -> tuple[int, float]:
 
 def time_floor(root: str, args) -> tuple[int, float]:
     """The same frames the cheapest way: each video decoded once in order, numeric columns from parquet."""
-    from data_tools.dataset import iter_episode_frames
-    from data_tools.finalize import read_columns
+    from data_tools.dataset import iter_episode_frames, read_columns
     from data_tools.schema import make_features
 
     numeric = [k for k, v in make_features().items() if v["dtype"] not in ("video", "image")]

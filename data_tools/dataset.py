@@ -1,5 +1,9 @@
 """Opening, validating and bulk-reading ucmr datasets (local root or Hub repo id).
 
+Reading a dataset's frames lives here and nowhere else: consumers (policy and encoder data, inspect,
+the labelling step in `finalize`, recipes) import their readers from this module; `schema` below it
+holds the format (keys, features, the ucmr meta files).
+
 `validate_dataset` is the single gate every consumer passes (push, merge, inspect, encoder
 training): it raises one SchemaError that names each problem, e.g. a missing feature, a wrong
 sample rate, unlabeled frames or a single-class label set.
@@ -16,10 +20,10 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.dataset as pa_ds
 import pyarrow.parquet as pq
 
-from data_tools.finalize import data_files, read_columns
 from data_tools.schema import (
     PLACEHOLDER_LABEL,
     SchemaError,
@@ -138,6 +142,31 @@ def _video_problems(root: Path) -> list[str]:
     if not videos:
         return ["image feature is video but there are no video files"]
     return [f"empty video file {v.relative_to(root)}" for v in videos if v.stat().st_size == 0]
+
+
+def data_files(root: Path) -> list[Path]:
+    """The data parquet files of a LeRobot v3 dataset, in file order."""
+    return sorted((Path(root) / "data").glob("*/*.parquet"))
+
+
+def read_columns(root: str | Path, columns: list[str]) -> dict[str, np.ndarray]:
+    """Numeric columns of every frame, in `index` order, straight from parquet (no video decode)."""
+    files = data_files(Path(root))
+    if not files:
+        raise SchemaError(f"{root} has no data files (data/*/*.parquet): is it a LeRobot v3 dataset?")
+    cols = list(dict.fromkeys(["index", *columns]))
+    tables = [pq.read_table(f, columns=cols) for f in files]
+    table = pa.concat_tables(tables)
+    out = {}
+    for name in cols:
+        col = table.column(name).combine_chunks()
+        if pa.types.is_list(col.type) or pa.types.is_fixed_size_list(col.type):
+            width = len(col[0]) if len(col) else 0
+            out[name] = col.flatten().to_numpy(zero_copy_only=False).reshape(len(col), width)
+        else:
+            out[name] = col.to_numpy(zero_copy_only=False)
+    order = np.argsort(out["index"], kind="stable")
+    return {k: v[order] for k, v in out.items()}
 
 
 def read_episode_columns(root: str | Path, episode_index: int, columns: list[str]) -> dict[str, np.ndarray]:

@@ -12,8 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from data_tools.dataset import iter_episode_frames, resolve_root, validate_dataset
-from data_tools.finalize import read_columns
+from data_tools.dataset import iter_episode_frames, read_columns, resolve_root, validate_dataset
 from data_tools.schema import read_episode_records
 from ucmr_policy.constants import LABEL_KEY, PERFORMER_KEY
 from ucmr_policy.encoders.data import EncoderTrainingSet

@@ -21,6 +21,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from data_tools.card import write_local_card
+from data_tools.dataset import data_files, read_columns
 from data_tools.schema import (
     PLACEHOLDER_LABEL,
     SCHEMA_VERSION,
@@ -47,30 +48,6 @@ from ucmr_policy.constants import (
 )
 
 logger = logging.getLogger(__name__)
-
-
-def data_files(root: Path) -> list[Path]:
-    return sorted((Path(root) / "data").glob("*/*.parquet"))
-
-
-def read_columns(root: str | Path, columns: list[str]) -> dict[str, np.ndarray]:
-    """Numeric columns of every frame, in `index` order, straight from parquet (no video decode)."""
-    files = data_files(Path(root))
-    if not files:
-        raise SchemaError(f"{root} has no data files (data/*/*.parquet): is it a LeRobot v3 dataset?")
-    cols = list(dict.fromkeys(["index", *columns]))
-    tables = [pq.read_table(f, columns=cols) for f in files]
-    table = pa.concat_tables(tables)
-    out = {}
-    for name in cols:
-        col = table.column(name).combine_chunks()
-        if pa.types.is_list(col.type) or pa.types.is_fixed_size_list(col.type):
-            width = len(col[0]) if len(col) else 0
-            out[name] = col.flatten().to_numpy(zero_copy_only=False).reshape(len(col), width)
-        else:
-            out[name] = col.to_numpy(zero_copy_only=False)
-    order = np.argsort(out["index"], kind="stable")
-    return {k: v[order] for k, v in out.items()}
 
 
 def read_tracks(

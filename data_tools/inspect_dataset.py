@@ -18,8 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from data_tools.dataset import open_dataset, read_episode_columns, resolve_root, validate_dataset
-from data_tools.finalize import read_columns
+from data_tools.dataset import open_dataset, read_columns, read_episode_columns, resolve_root, validate_dataset
 from data_tools.schema import read_dataset_meta, read_episode_records
 from ucmr_policy.audio.formants import FORMANT_FEATURE_NAMES
 from ucmr_policy.constants import (

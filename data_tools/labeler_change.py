@@ -26,7 +26,8 @@ class LabelerChangeConfig:
 
 
 def run(cfg: LabelerChangeConfig) -> dict:
-    from data_tools.finalize import read_columns, read_tracks
+    from data_tools.dataset import read_columns
+    from data_tools.finalize import read_tracks
     from data_tools.schema import read_dataset_meta
     from ucmr_policy.audio.labeler import AudioLabeler, LabelerConfig, accuracy_table
     from ucmr_policy.constants import GT_LABEL_KEY, LABEL_KEY, LABEL_NAMES, LABELER_FILE

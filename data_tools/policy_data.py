@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from data_tools.dataset import iter_episode_frames, resolve_root, validate_dataset
-from data_tools.finalize import read_columns
-from data_tools.schema import FORMANTS_KEY, SchemaError, read_episode_records, sample_rate_of
+from data_tools.dataset import iter_episode_frames, read_columns, resolve_root, validate_dataset
+from data_tools.schema import SchemaError, read_episode_records, sample_rate_of
+from ucmr_policy.constants import FORMANTS_KEY
 from ucmr_policy.rewards.multimodal import DemoBank
 
 

@@ -176,7 +176,7 @@ def _unreadable_parquet(folder: Path) -> list[Path]:
 def test_resume_after_sigkill_loses_nothing_and_duplicates_nothing(water, tmp_path):
     from lerobot.datasets import LeRobotDataset
 
-    from data_tools.finalize import read_columns
+    from data_tools.dataset import read_columns
 
     labeler = str(water / LABELER_FILE)
     cmd = [sys.executable, "-m", "data_tools.collect", "--root", str(tmp_path / "run"), *RESUME_ARGS.split(),
@@ -245,7 +245,8 @@ def test_labeler_accuracy_on_other_tasks(task):
 
 
 def test_labeler_refuses_single_class_and_wrong_sample_rate(water, tmp_path):
-    from data_tools.finalize import read_columns, read_tracks
+    from data_tools.dataset import read_columns
+    from data_tools.finalize import read_tracks
     from ucmr_policy.audio.labeler import AudioLabeler, LabelerError
 
     tracks = read_tracks(water)
@@ -315,7 +316,7 @@ def test_convert_mp4_with_aac_and_wav(water, tmp_path):
     from scipy.io import wavfile
 
     from data_tools.convert import ConvertConfig, ConvertError, convert
-    from data_tools.finalize import read_columns
+    from data_tools.dataset import read_columns
 
     frames, audio, labels = _sim_recording(5, "spill")
     _encode(tmp_path / "pour.mp4", frames, audio)
@@ -488,6 +489,17 @@ def test_encoder_training_set_from_datasets(water):
     assert ts.images.dtype == np.uint8 and ts.images.shape[1:] == (32, 32, 3)
 
 
+def test_reading_a_dataset_does_not_load_the_labelling_step():
+    """Policy and encoder data read a dataset through `data_tools.dataset`: importing them loads neither
+    `finalize` (the labelling step) nor the labeler it fits."""
+    code = (
+        "import sys, data_tools.policy_data, data_tools.encoder_data; "
+        "print([m for m in ('data_tools.finalize', 'ucmr_policy.audio.labeler') if m in sys.modules])"
+    )
+    run = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True)
+    assert run.stdout.strip() == "[]", run.stdout
+
+
 def test_replaying_a_simulated_demo_gives_its_frames_states_and_final_volumes(water):
     from data_tools.collect import collection_env, replay_pour_states
     from data_tools.schema import read_dataset_meta
@@ -604,7 +616,7 @@ def test_the_html_page_plays_and_shows_the_label_bands(water, tmp_path):
     reports the seconds played), and a screenshot shows the labeler's and the simulator's bands."""
     from PIL import Image
 
-    from data_tools.finalize import read_columns
+    from data_tools.dataset import read_columns
     from data_tools.inspect_dataset import InspectConfig, inspect
     from data_tools.inspect_html import LABEL_COLORS
     from ucmr_policy.constants import LABEL_NAMES
