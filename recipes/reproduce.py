@@ -20,6 +20,7 @@ from data_tools import cli
 
 import dataclasses
 import json
+import os
 import shlex
 import subprocess
 import sys
@@ -30,6 +31,7 @@ from pathlib import Path
 from data_tools.schema import DataToolsError
 from recipes import parts, policy_results
 from recipes.parts import ENCODER_LABELS, OTHER_CUPS, PARTS, SCALES, TABLE2_PAPER, TASK, Part
+from ucmr_policy.encoders.checkpoint import saved_weights_fingerprint
 
 
 @dataclass
@@ -101,6 +103,7 @@ def run_part(cfg: ReproduceConfig, part: Part) -> dict:
     extra = {
         "config": {"data": data_config(cfg.scale, part.task), "encoder": encoder_config(part.encoder, cfg.scale)},
         "encoder_path": rc.encoder_path,
+        "encoder_fingerprint": saved_weights_fingerprint(rc.encoder_path),  # which build (tables list builds)
         "dataset_root": rc.dataset_root,
         "wall_s_this_call": round(time.perf_counter() - start, 1),
         **cli.provenance(),
@@ -117,9 +120,12 @@ def run(cfg: ReproduceConfig) -> None:
     if cfg.part is not None:
         run_part(cfg, PARTS[cfg.part])
     else:
+        # the stages' commands are this environment's console scripts, wherever the shell's PATH points
+        bin_dir = str(Path(sys.executable).parent)
+        env = {**os.environ, "PATH": os.pathsep.join([bin_dir, os.environ.get("PATH", "")])}
         command = ["dvc", "repro", *scale_targets(cfg.scale)]
         print("running", shlex.join(command), flush=True)
-        subprocess.run(command, check=True)
+        subprocess.run(command, check=True, env=env)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -364,3 +364,22 @@ def test_the_interface_imports_no_encoder():
     imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
     imported |= {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
     assert imported and not {m for m in imported if m.startswith("ucmr_policy.encoders")}, imported
+
+
+def test_the_encoder_fingerprint_follows_the_saved_tensors_not_their_order(tmp_path):
+    """The build a reward landscape report records (`encoder_fingerprint`)."""
+    import torch
+    from safetensors.torch import save_file
+
+    from ucmr_policy.encoders.checkpoint import saved_weights_fingerprint
+
+    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    for d in (a, b, c):
+        d.mkdir()
+    w, bias = torch.arange(6.0).reshape(2, 3), torch.ones(2)
+    save_file({"w": w, "b": bias}, a / "model.safetensors")
+    save_file({"b": bias, "w": w}, b / "model.safetensors")
+    save_file({"w": w, "b": bias + 1e-6}, c / "model.safetensors")
+    assert saved_weights_fingerprint(a) == saved_weights_fingerprint(b)
+    assert saved_weights_fingerprint(a) != saved_weights_fingerprint(c)
+    assert saved_weights_fingerprint(tmp_path / "none") is None

@@ -132,3 +132,31 @@ def test_a_code_change_stales_the_stages_that_run_it_and_everything_downstream(t
     data = json.loads(committed.read_text())
     committed.write_text(json.dumps({**data, "edited": True}))  # a result edited after its stage wrote it
     assert "output results/table2_acgd_cpu_water.json modified" in _stale(root)["cpu_part_table2_acgd"]
+
+
+def test_acgd_reads_its_success_threshold_from_the_landscape_report_on_the_encoder_it_runs_on(tmp_path):
+    """A cosine threshold chosen on UCMR's features is not one on the generic encoder's (nor on sand's
+    encoder): those ACGD parts take the threshold of their own landscape stage; the UCMR water ACGD part
+    keeps the policy config's."""
+    from data_tools.schema import DataToolsError
+
+    results = str(tmp_path)
+    generic = PARTS["table2_generic_acgd"]
+    with pytest.raises(DataToolsError, match=r"reward_landscape_cpu_water_generic.json.*dvc repro cpu_landscape"):
+        generic.train_flags(results, "cpu")
+    generic.landscape_report(results, "cpu").write_text(json.dumps({"own_success_signal": {"threshold": 0.417}}))
+    assert "--curriculum.success_image_sim=0.417" in generic.train_flags(results, "cpu")
+    assert not any("success_image_sim" in f for f in PARTS["table2_acgd"].train_flags(results, "cpu"))
+    for name, landscape in (("table2_cnn_acgd", "water_ucmr"), ("table4_sand", "sand")):
+        assert PARTS[name].landscape_report(results, "paper").name == f"reward_landscape_paper_{landscape}.json"
+
+
+def test_a_part_shows_the_paper_s_values_of_its_own_row_beside_its_results(monkeypatch):
+    """The paper's ResNet50 row is 0 % throughout and it has no simple-CNN row: a part on those encoders
+    must not show the UCMR row's values as its paper's."""
+    monkeypatch.chdir(REPO)  # the committed results: the generic ACGD part's threshold report
+    cfg = reproduce.ReproduceConfig()
+    paper = {n: reproduce.results_config(cfg, PARTS[n]).paper_best
+             for n in ("table2_acgd", "table2_generic_acgd", "table2_cnn_ours")}  # fmt: skip
+    assert paper["table2_acgd"]["acgd_self_bc"] == 66.32
+    assert paper["table2_generic_acgd"]["acgd_self_bc"] == 0.0 and paper["table2_cnn_ours"] == {}
