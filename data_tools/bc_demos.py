@@ -1,7 +1,7 @@
 """`ucmr-bc-demos`: few-shot behaviour-cloning demo datasets (EC^2 appendix C, R3M's BC protocol).
 
-    python -m data_tools.bc_demos --tasks '[drawer-open-v3,button-press-topdown-v3,water]' --demos 25 --horizon 150
-    python -m data_tools.bc_demos --tasks '[drawer-open-v3]' --demos 25      # the paper's horizon, 500 steps
+    ucmr-bc-demos --tasks '[drawer-open-v3,button-press-topdown-v3,water]' --demos 25 --horizon 150
+    ucmr-bc-demos --tasks '[drawer-open-v3]' --demos 25      # the paper's horizon, 500 steps
 
 One LeRobot dataset per task (`<root>/<task>`). The source follows from the task name:
 * a MetaWorld task (`ucmr_policy.fewshot.metaworld_env.METAWORLD_TASKS`): MetaWorld's scripted expert

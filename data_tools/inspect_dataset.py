@@ -1,7 +1,7 @@
 """`ucmr-inspect`: look at a dataset rather than read it.
 
-    python -m data_tools.inspect_dataset --root outputs/datasets/water
-    python -m data_tools.inspect_dataset --repo_id me/ucmr_water --episodes '[0,3]'
+    ucmr-inspect --root outputs/datasets/water
+    ucmr-inspect --repo_id me/ucmr_water --episodes '[0,3]'
 
 Writes to --out (default `<root>_inspect/`, outside the dataset): `summary.json` and `summary.md`
 (per episode: kind, performer, outcome, length, label shares, labeler agreement with the simulator;

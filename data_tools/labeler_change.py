@@ -1,6 +1,6 @@
 """How much a labeler change moves a dataset's labels -> JSON (nothing in the dataset is rewritten).
 
-    python -m data_tools.labeler_change --root outputs/datasets/cpu_v2/water \
+    ucmr-labeler-change --root outputs/datasets/cpu_v2/water \
         --out results/labeler_change_cpu_water.json
 
 Fits the current labeler on the dataset's audio, as finalize would, and compares its labels with
