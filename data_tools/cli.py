@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import os
 import sys
+from pathlib import Path
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
@@ -56,6 +57,27 @@ def provenance() -> dict:
     except (OSError, subprocess.CalledProcessError):
         return {"commit": None}
     return {"commit": commit, "uncommitted_changes": changed}
+
+
+def command_line(script: str, argv: list[str] | None) -> str:
+    """How a result was made, as its JSON records it: the console script and its arguments."""
+    import shlex
+
+    return " ".join([script, *map(shlex.quote, sys.argv[1:] if argv is None else argv)])
+
+
+def write_result(result: dict, out: str | Path, render=None) -> dict:
+    """A committed result: `<out>.json`, with the commit it was made from (`provenance`) added, and
+    `<out>.md` = `render(result)` where a renderer is given (a pure function of the JSON)."""
+    import json
+
+    path = Path(out)
+    result = {**result, **provenance()}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.with_suffix(".json").write_text(json.dumps(result, indent=1) + "\n")
+    if render is not None:
+        path.with_suffix(".md").write_text(render(result))
+    return result
 
 
 def known_errors() -> tuple[type[Exception], ...]:

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
+from data_tools import cli
 from ucmr_policy.audio.labeler import AudioLabeler, LabelerConfig, LabelerError, accuracy_table, track_windows
 from ucmr_policy.audio.realism import NUISANCES, AudioRealism, realism_preset
 from ucmr_policy.constants import DEFAULT_SAMPLE_RATE
@@ -227,7 +228,7 @@ def run(cfg: RobustnessConfig) -> dict:
         return {s: (results[s]["presets"].get(preset, {}).get("accuracy") or 0.0) >= target for s in results}
 
     out = {
-        "command": "python -m data_tools.labeler_robustness",
+        "command": cli.command_line("ucmr-labeler-robustness", []),
         "wall_s": time.perf_counter() - t0,
         "targets": {
             "clean": {"target": cfg.target_clean, "met": met("clean", cfg.target_clean)},
@@ -237,9 +238,7 @@ def run(cfg: RobustnessConfig) -> dict:
         "config": asdict(cfg),
         "sources": results,
     }
-    path = Path(cfg.out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(out, indent=2) + "\n")
+    out = cli.write_result(out, Path(cfg.out).with_suffix(""))
     plot(out, cfg.figure)
     return out
 

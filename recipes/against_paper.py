@@ -42,12 +42,15 @@ class Comparison:
     def spread(self) -> float:
         return max(stats.mean_std(self.ours_a)[1] or 0.0, stats.mean_std(self.ours_b)[1] or 0.0)
 
+    def _compared(self) -> tuple[str, bool]:
+        return stats.compare(stats.mean_std(self.ours_a), stats.mean_std(self.ours_b))
+
     @property
     def verdict(self) -> str:
-        a, b = np.mean(self.ours_a), np.mean(self.ours_b)
+        direction, within = self._compared()
         if self.kind == "close":
-            return "holds" if a >= b - self.spread else "does not hold"
-        return "tied" if a == b else "holds" if a > b else "reversed"
+            return "holds" if direction != "below" or within else "does not hold"
+        return {"tied": "tied", "above": "holds", "below": "reversed"}[direction]
 
     @property
     def holds(self) -> bool:
@@ -55,7 +58,7 @@ class Comparison:
 
     @property
     def within_spread(self) -> bool:
-        return self.kind == "above" and abs(np.mean(self.ours_a) - np.mean(self.ours_b)) < self.spread
+        return self.kind == "above" and self._compared()[1]
 
     def line(self) -> str:
         verdict = self.verdict if self.holds else f"**{self.verdict}**"

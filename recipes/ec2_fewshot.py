@@ -46,8 +46,9 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from data_tools import cli
 from data_tools.cli import parse_config
-from recipes.stats import mean_std, seeds_label
+from recipes.stats import compare, mean_std, seeds_label
 from ucmr_policy.encoders.base import images_from_hwc
 
 # The appendix's Table 1 (Franka Kitchen): success % by (demos, instruction) and method.
@@ -514,11 +515,10 @@ def _pm(pair: list) -> str:
 
 
 def order(first: list, second: list) -> str:
-    """Above / below when the first [mean, std]'s mean is above / below the second's by more than the
-    larger of their sample stds, else "within the spread" (a one-seed cell has no std, so no spread)."""
-    spread = max((s for s in (first[1], second[1]) if s is not None), default=0.0)
-    diff = first[0] - second[0]
-    return "within the spread" if abs(diff) <= spread else "above" if diff > 0 else "below"
+    """Above / below when the first [mean, std]'s mean is above / below the second's by at least the larger of
+    their sample stds, else "within the spread" (`stats.compare`; a one-seed cell has no std, so no spread)."""
+    direction, within = compare(tuple(first), tuple(second))
+    return "within the spread" if within or direction == "tied" else direction
 
 
 VERDICT = {"above": "holds", "below": "reversed", "within the spread": "within the spread"}
@@ -696,11 +696,7 @@ def write_table(cfg: EC2FewShotConfig, runs: list[dict], wall_s: float, ec2_game
         "runs": runs,
         "appendix_table": {f"{n}|{i}": v for (n, i), v in APPENDIX_TABLE.items()},
     }
-    path = table_path(cfg)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(out, indent=1) + "\n")
-    path.with_suffix(".md").write_text(markdown(json.loads(path.read_text())))
-    return out
+    return cli.write_result(out, table_path(cfg).with_suffix(""), markdown)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -18,13 +18,13 @@ Images are drawn with PIL (no matplotlib dependency).
 
 from __future__ import annotations
 
+from data_tools import cli
 from data_tools.cli import run_cli
 
 # isort: split
 
 import json
 import logging
-import shlex
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -194,7 +194,7 @@ def run(cfg: FiguresConfig, argv: list[str]) -> dict:
         "n_heldout_shown": len(shown),
         "encoders": summary,
         "files": [str(out / "gradcam.png"), str(out / "tsne.png")],
-        "command": "python recipes/encoder_figures.py " + shlex.join(argv),
+        "command": cli.command_line("ucmr-encoder-figures", argv),
     }
     (out / "figures.json").write_text(json.dumps(summary, indent=2))
     print(json.dumps(summary))

@@ -16,8 +16,6 @@ from data_tools import cli
 # isort: split
 
 import json
-import shlex
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -64,15 +62,11 @@ def run(cfg: PilotTableConfig, argv: list[str] | None = None) -> dict:
     pilots = [summarise(r) for r in cfg.runs]
     varied = [k for k in SETTINGS if len({json.dumps(p["settings"][k]) for p in pilots}) > 1] or ["seed"]
     summary = {
-        "command": "python -m recipes.pilot_table " + shlex.join(argv if argv is not None else sys.argv[1:]),
+        "command": cli.command_line("ucmr-pilot-table", argv),
         "varied": varied,
         "pilots": pilots,
     }
-    out = Path(cfg.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.with_suffix(".json").write_text(json.dumps(summary, indent=1))
-    out.with_suffix(".md").write_text(markdown(summary))
-    return summary
+    return cli.write_result(summary, cfg.out, markdown)
 
 
 def markdown(summary: dict) -> str:

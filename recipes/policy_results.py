@@ -295,13 +295,9 @@ def write(
     cfg: PolicyResultsConfig, results: dict, argv: list[str], command: str | None = None, extra: dict | None = None
 ) -> dict:
     """`<out>.json`, `.md` and `.png`; `command` (default: this recipe with `argv`) and `extra` go into the JSON."""
-    out = Path(cfg.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    command = command or "python -m recipes.policy_results " + shlex.join(argv)
-    results = {"command": command, **protocol(cfg), **results, **(extra or {})}
-    out.with_suffix(".json").write_text(json.dumps(results, indent=1))
-    out.with_suffix(".md").write_text(markdown(results))
-    plot_curves(results, out.with_suffix(".png"))
+    command = command or cli.command_line("ucmr-policy-results", argv)
+    results = cli.write_result({"command": command, **protocol(cfg), **results, **(extra or {})}, cfg.out, markdown)
+    plot_curves(results, Path(cfg.out).with_suffix(".png"))
     return results
 
 

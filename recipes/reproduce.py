@@ -106,7 +106,6 @@ def run_part(cfg: ReproduceConfig, part: Part) -> dict:
         "encoder_fingerprint": saved_weights_fingerprint(rc.encoder_path),  # which build (tables list builds)
         "dataset_root": rc.dataset_root,
         "wall_s_this_call": round(time.perf_counter() - start, 1),
-        **cli.provenance(),
     }
     return policy_results.write(rc, results, argv, command="ucmr-reproduce " + shlex.join(argv), extra=extra)
 

@@ -27,8 +27,6 @@ import collections
 import dataclasses
 import itertools
 import json
-import shlex
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -309,7 +307,7 @@ def run(cfg: RewardLandscapeConfig, argv: list[str] | None = None) -> dict:
         envs.close()
     table = score_rewards(tcfg, bank, everything)
     summary = {
-        "command": "python -m recipes.reward_landscape " + shlex.join(argv if argv is not None else sys.argv[1:]),
+        "command": cli.command_line("ucmr-reward-landscape", argv),
         "task": tcfg.env.task,
         "target_ml": target_ml,
         "encoder_path": cfg.encoder_path,
@@ -330,11 +328,7 @@ def run(cfg: RewardLandscapeConfig, argv: list[str] | None = None) -> dict:
             {k: e[k] for k in ("sequence", "seed", "success", "in_target_ml", "spilled_ml")} for e in everything
         ],
     }
-    out = Path(cfg.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.with_suffix(".json").write_text(json.dumps(summary, indent=1))
-    out.with_suffix(".md").write_text(markdown(summary))
-    return summary
+    return cli.write_result(summary, cfg.out, markdown)
 
 
 def markdown(summary: dict) -> str:

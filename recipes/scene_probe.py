@@ -19,12 +19,12 @@ A figures folder that already holds its figures.json is reused.
 
 from __future__ import annotations
 
+from data_tools import cli
 from data_tools.cli import run_cli
 
 # isort: split
 
 import json
-import shlex
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -91,11 +91,10 @@ def run(cfg: SceneProbeConfig, argv: list[str]) -> dict:
         scenes["varied, UCMR trained on varied scenes"] = figures(
             cfg, cfg.varied_root, f"{cfg.tag}_scene_train", encoder_path=cfg.varied_encoder_path
         )
-    summary = {"command": "python -m recipes.scene_probe " + shlex.join(argv), "scenes": scenes}
-    out = Path(cfg.out)
-    out.with_suffix(".json").write_text(json.dumps(summary, indent=1))
-    out.with_suffix(".md").write_text(markdown(summary))
-    print(out.with_suffix(".md").read_text())
+    summary = cli.write_result(
+        {"command": cli.command_line("ucmr-scene-probe", argv), "scenes": scenes}, cfg.out, markdown
+    )
+    print(markdown(summary))
     return summary
 
 

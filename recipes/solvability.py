@@ -22,16 +22,14 @@ are played too. Either finds what exists only within its reach: "none found" is 
 
 from __future__ import annotations
 
+from data_tools import cli
 from data_tools.cli import run_cli
 
 # isort: split
 
-import json
-import shlex
 import sys
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 
 @dataclass
@@ -141,19 +139,11 @@ def run(cfg: SolvabilityConfig, argv: list[str]) -> dict:
                        "start_tilt_deg": env.config.macro_start(env.material)[1],
                        "searches": searches, "wall_s": round(time.perf_counter() - start, 1)}  # fmt: skip
         env.close()
-    command = " ".join(["python -m recipes.solvability", *map(shlex.quote, argv)])
+    command = cli.command_line("ucmr-solvability", argv)
     report = {"command": command, "actions": list(MACRO_ACTIONS), "width": cfg.width,
               "spill_penalty": cfg.spill_penalty, "tasks": tasks}  # fmt: skip
-    return write_report(report, cfg.out, markdown)
-
-
-def write_report(report: dict, out: str, render) -> dict:
-    """`<out>.json` and `<out>.md` (`render(report)`, printed): an analysis's files."""
-    path = Path(out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.with_suffix(".json").write_text(json.dumps(report, indent=1))
-    path.with_suffix(".md").write_text(render(report))
-    print(path.with_suffix(".md").read_text())
+    report = cli.write_result(report, cfg.out, markdown)
+    print(markdown(report))
     return report
 
 

@@ -19,12 +19,12 @@ the nearest to the reference task's offset).
 
 from __future__ import annotations
 
+from data_tools import cli
 from data_tools.cli import run_cli
 
 # isort: split
 
 import dataclasses
-import shlex
 import sys
 import time
 from dataclasses import dataclass, field
@@ -77,7 +77,6 @@ def best_offset(sweep: list[dict], reference: list[float]) -> list[float]:
 
 def run(cfg: StartSweepConfig, argv: list[str]) -> dict:
     from recipes.reward_landscape import VALIDATION_SEED_START
-    from recipes.solvability import write_report
     from ucmr_policy.envs.pouring_env import PouringEnv
 
     seeds = [VALIDATION_SEED_START + i for i in range(cfg.seeds)]
@@ -91,7 +90,7 @@ def run(cfg: StartSweepConfig, argv: list[str]) -> dict:
     sweep = [grammar_successes(env, (x, 0.0, z), seeds) for z in cfg.z_offsets_m for x in cfg.x_offsets_m]
     env.close()
     report = {
-        "command": " ".join(["python -m recipes.start_sweep", *map(shlex.quote, argv)]),
+        "command": cli.command_line("ucmr-start-sweep", argv),
         "seeds": seeds,
         "reference": {"task": cfg.reference_task, "start_tilt_deg": ref_tilt, **reference},
         "task": cfg.task,
@@ -101,7 +100,9 @@ def run(cfg: StartSweepConfig, argv: list[str]) -> dict:
         "sweep": sweep,
         "wall_s": round(time.perf_counter() - start, 1),
     }
-    return write_report(report, cfg.out, markdown)
+    report = cli.write_result(report, cfg.out, markdown)
+    print(markdown(report))
+    return report
 
 
 def markdown(report: dict) -> str:

@@ -29,6 +29,15 @@ def pm(values: Iterable[float | None], scale: float = 100.0, digits: int = 1) ->
     return f"{mean:.{digits}f}" if std is None else f"{mean:.{digits}f} ± {std:.{digits}f}"
 
 
+def compare(first: tuple[float, float | None], second: tuple[float, float | None]) -> tuple[str, bool]:
+    """How the first (mean, sample std) stands to the second: "above" / "below" / "tied" by the means, and
+    whether the means are closer than the larger sample std ("within the spread": no ordering at these seeds;
+    a one-seed side has no std). Every table's comparison with a paper's ordering is this one."""
+    spread = max((s for s in (first[1], second[1]) if s is not None), default=0.0)
+    diff = first[0] - second[0]
+    return ("tied" if diff == 0 else "above" if diff > 0 else "below"), abs(diff) < spread
+
+
 def seeds_label(counts: Iterable[int]) -> str:
     """What a table's ± means, with the number of seeds read from the data (one per cell, or their range)."""
     n = sorted(set(counts))

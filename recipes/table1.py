@@ -19,6 +19,7 @@ into outputs/table1/<scale>[_<tag>]/seed<k>/net<i> and resumes there if the comm
 
 from __future__ import annotations
 
+from data_tools import cli
 from data_tools.cli import run_cli
 
 # isort: split
@@ -26,7 +27,6 @@ from data_tools.cli import run_cli
 import dataclasses
 import json
 import logging
-import shlex
 import sys
 import time
 from dataclasses import dataclass, field
@@ -194,10 +194,6 @@ def markdown(res: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_markdown(path: Path, res: dict) -> None:
-    path.write_text(markdown(res))
-
-
 def run(cfg: Table1Config, argv: list[str]) -> dict:
     """Train and score every net for every seed; write the json and markdown tables; return the json."""
     t_all = time.perf_counter()
@@ -238,13 +234,10 @@ def run(cfg: Table1Config, argv: list[str]) -> dict:
         "ordering_holds": bool(acc[0] < acc[1] < acc[2]),
         "net3_ge_98": bool(acc[2] >= 0.98),
         "wall_seconds_this_call": time.perf_counter() - t_all,
-        "command": "python recipes/table1.py " + shlex.join(argv),
+        "command": cli.command_line("ucmr-table1", argv),
         "train_config": json.loads(json.dumps(dataclasses.asdict(cfg.train), default=str)),
     }
-    out = Path(cfg.results_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / f"table1_{cfg.name}.json").write_text(json.dumps(res, indent=2))
-    write_markdown(out / f"table1_{cfg.name}.md", res)
+    res = cli.write_result(res, Path(cfg.results_dir) / f"table1_{cfg.name}", markdown)
     print(json.dumps({r["net"]: round(100 * r["acc_mixed_mean"], 2) for r in res["rows"]}))
     return res
 

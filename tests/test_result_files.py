@@ -1,39 +1,14 @@
-"""Each committed result table is its committed JSON rendered (byte for byte), and the renderers' numbers are
-the data's: sample std (ddof = 1) over the seeds the data has, the appendix's orderings checked cell by cell."""
+"""The renderers' numbers are the data's: sample std (ddof = 1) over the seeds the data has, the appendix's
+orderings checked cell by cell (that each committed table is its JSON rendered: tests/test_tables.py)."""
 
 import json
 from pathlib import Path
 
 import pytest
 
-from recipes import ec2_fewshot, pilot_table, pipeline, reward_landscape, scene_probe, solvability, start_sweep
+from recipes import ec2_fewshot, pilot_table, pipeline
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
-
-RENDERERS = {
-    "reward_landscape_*.json": reward_landscape.markdown,
-    "solvability_*.json": solvability.markdown,
-    "start_sweep_*.json": start_sweep.markdown,
-    "scene_probe_*.json": scene_probe.markdown,
-    "pipeline_*.json": pipeline.markdown,
-    "policy_cpu_pilots_*.json": pilot_table.markdown,
-    "policy_cpu_water_curves.json": pilot_table.markdown,
-    "ec2_*.json": ec2_fewshot.markdown,
-    "ec2_*_ablation_*/ec2_*.json": ec2_fewshot.markdown,
-}
-COMMITTED = [(path, render) for pattern, render in RENDERERS.items() for path in sorted(RESULTS.glob(pattern))]
-
-
-def test_every_family_has_a_committed_file():
-    """A pattern that matches nothing would leave its renderer untested here."""
-    assert {render for _, render in COMMITTED} == set(RENDERERS.values())
-    assert all(path.with_suffix(".md").exists() for path, _ in COMMITTED)
-
-
-@pytest.mark.parametrize(("path", "render"), COMMITTED, ids=[str(p.relative_to(RESULTS)) for p, _ in COMMITTED])
-def test_a_committed_table_is_its_json_rendered(path, render):
-    assert render(json.loads(path.read_text())) == path.with_suffix(".md").read_text()
-
 
 EC2_RESULTS = sorted([*RESULTS.glob("ec2_*.json"), *RESULTS.glob("ec2_*/ec2_*.json")])
 

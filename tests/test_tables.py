@@ -33,17 +33,19 @@ def committed_renderings() -> dict[str, str]:
 
 
 def owned_tables() -> list[str]:
-    names = [str(tables.table_path("results", name, "cpu")) for name in tables.TABLES]
-    for path in sorted(RESULTS.glob("*.json")):
-        if path.name.startswith("table1_") or "train_configs" in json.loads(path.read_text()):
-            names.append(f"results/{path.stem}.md")
-    return names
+    return sorted(committed_renderings())
 
 
 @pytest.mark.parametrize("name", owned_tables())
 def test_each_committed_table_is_its_json_rendered(name):
-    assert (REPO / name).exists(), f"{name} is not committed: python -m recipes.rerender"
-    assert committed_renderings()[name] == (REPO / name).read_text(), f"re-render: python -m recipes.rerender ({name})"
+    assert (REPO / name).exists(), f"{name} is not committed: ucmr-rerender"
+    assert committed_renderings()[name] == (REPO / name).read_text(), f"re-render: ucmr-rerender ({name})"
+
+
+def test_every_result_family_has_a_committed_table():
+    """A family whose pattern matches nothing would leave its renderer untested."""
+    for pattern in rerender.FAMILIES:
+        assert sorted(RESULTS.glob(pattern)), pattern
 
 
 def test_table_one_and_every_part_are_among_the_tables_checked():
@@ -195,3 +197,18 @@ def test_the_doc_check_catches_a_typed_figure_a_missing_key_and_a_missing_row():
     assert doc_problems("`results/reward_landscape_cpu_water.json: variants.image.no_such_key`")
     assert doc_problems("`results/table3_cpu_water.md`, row `no such row`")
     assert not doc_problems("`results/reward_landscape_cpu_water.json: variants.image.auc`")
+
+
+def test_one_comparison_serves_every_table():
+    """Table II's verdicts and the EC² table's come from `stats.compare`: the same pair gets the same reading."""
+    from recipes import against_paper, ec2_fewshot
+
+    a, b = [60.0, 70.0, 80.0], [50.0, 55.0, 60.0]  # means 70 vs 55, sample stds 10 and 5: apart by more
+    c = against_paper.Comparison("a", "b", 1.0, 0.0, tuple(a), tuple(b))
+    assert (c.verdict, c.within_spread) == ("holds", False)
+    assert ec2_fewshot.order(list(stats.mean_std(a)), list(stats.mean_std(b))) == "above"
+    close = [62.0, 64.0, 66.0]  # mean 64: 6 below a's 70, closer than a's sample std 10
+    c = against_paper.Comparison("a", "b", 1.0, 0.0, tuple(close), tuple(a))
+    assert (c.verdict, c.within_spread) == ("reversed", True)
+    assert ec2_fewshot.order(list(stats.mean_std(close)), list(stats.mean_std(a))) == "within the spread"
+    assert stats.compare((1.0, None), (1.0, None)) == ("tied", False)
