@@ -25,6 +25,8 @@ from pathlib import Path
 
 import yaml
 
+from data_tools.schema import DataToolsError
+
 REPO = Path(__file__).resolve().parents[1]
 INTERMEDIATE = "outputs/"  # never committed: rebuilt by its stage where missing
 
@@ -63,7 +65,10 @@ def committed(root: Path) -> set[str]:
 def report(root: str | Path = REPO) -> dict:
     """{"stages": {name: {"current", "reasons", "outs"}} for each stage with a committed output,
     "undeclared": committed result files no stage writes}."""
-    from dvc.repo import Repo
+    try:
+        from dvc.repo import Repo
+    except ImportError as err:
+        raise DataToolsError("the results pipeline needs dvc: pip install -e '.[pipeline]'") from err
 
     root = Path(root)
     lock_path = root / "dvc.lock"

@@ -1,5 +1,5 @@
 """The robustness command end to end on a few first-principles recordings (the committed figures come
-from `python -m data_tools.labeler_robustness` at its defaults)."""
+from `ucmr-labeler-robustness` at its defaults)."""
 
 import json
 

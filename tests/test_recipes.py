@@ -50,7 +50,7 @@ def test_table1_writes_all_nets_and_seeds_and_the_figures_recipe_reads_its_encod
     }
     assert sum(saved["n_heldout_per_class"].values()) == saved["n_heldout"]
     md = (tmp_path / "results/table1_cpu_t.md").read_text()
-    assert "Synthetic" in md and "± " in md and "python recipes/table1.py" in md
+    assert "Synthetic" in md and "± " in md and "ucmr-table1" in md
 
     figures = _recipe("encoder_figures")
     out = tmp_path / "figs"

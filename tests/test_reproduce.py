@@ -4,8 +4,10 @@ results are current from the lock alone, intermediates under outputs/ absent (as
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -14,7 +16,11 @@ from recipes import dvc_stages, reproduce, results_status
 from recipes.parts import PARTS
 
 REPO = Path(__file__).resolve().parents[1]
-DVC = shutil.which("dvc", path=str(Path(__import__("sys").executable).parent)) or shutil.which("dvc")
+DVC = shutil.which("dvc", path=str(Path(sys.executable).parent)) or shutil.which("dvc")
+# dvc comes with the test extra; in CI its absence fails these tests instead of skipping them
+NEEDS_DVC = pytest.mark.skipif(
+    DVC is None and not os.environ.get("CI"), reason="dvc is not installed: pip install -e '.[pipeline]'"
+)
 
 
 def test_dvc_yaml_is_what_recipes_dvc_stages_declares():
@@ -96,7 +102,7 @@ def _stale(root: Path) -> dict[str, list[str]]:
     return {name: s["reasons"] for name, s in stages.items() if not s["current"]}
 
 
-@pytest.mark.skipif(DVC is None, reason="dvc is not installed (pip install -e '.[pipeline]')")
+@NEEDS_DVC
 def test_a_config_change_makes_exactly_the_results_that_depend_on_it_stale(tmp_path):
     root = _checkout_copy(tmp_path / "clone")
     assert set(_stale(root)) >= {"cpu_part_table2_acgd", "cpu_table1"}  # nothing recorded yet
@@ -116,7 +122,7 @@ def test_a_config_change_makes_exactly_the_results_that_depend_on_it_stale(tmp_p
     assert not {"cpu_table1", "cpu_ec2"} & set(stale)  # they never read the policy config
 
 
-@pytest.mark.skipif(DVC is None, reason="dvc is not installed (pip install -e '.[pipeline]')")
+@NEEDS_DVC
 def test_a_code_change_stales_the_stages_that_run_it_and_everything_downstream(tmp_path):
     root = _checkout_copy(tmp_path / "clone")
     _record_every_cpu_stage(root)
