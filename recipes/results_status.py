@@ -77,8 +77,8 @@ def report(root: str | Path = REPO) -> dict:
         stages = {stage.name: stage for stage in repo.index.stages}
         producer = {out.def_path: name for name, stage in stages.items() for out in stage.outs}
         own = {name: own_reasons(stage, name in recorded) for name, stage in stages.items()}
-        upstream = {
-            name: sorted({producer[d.def_path] for d in stage.deps if d.def_path in producer})
+        upstream = {  # a dependency inside a stage's output (an encoder inside its run folder) is that stage's
+            name: sorted({maker for d in stage.deps for out, maker in producer.items() if _within(d.def_path, out)})
             for name, stage in stages.items()
         }
 

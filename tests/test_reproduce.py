@@ -129,6 +129,11 @@ def test_a_code_change_stales_the_stages_that_run_it_and_everything_downstream(t
     table1 = root / "recipes/table1.py"
     table1.write_text(table1.read_text() + "\nX = 1\n")
     assert set(_stale(root)) == {"cpu_table1"}
+    encoder = root / "recipes/train_encoder.py"  # the encoder a landscape reads lies inside its stage's run folder
+    encoder.write_text(encoder.read_text() + "\nX = 1\n")
+    stale = _stale(root)
+    assert "upstream cpu_encoder_generic_water is stale" in stale["cpu_landscape_water_generic"]
+    assert "upstream cpu_encoder_ucmr_sand is stale" in stale["cpu_part_table4_sand"]
     labeler = root / "ucmr_policy/audio/labeler.py"  # the datasets' labels: every result stands on them
     labeler.write_text(labeler.read_text() + "\nX = 1\n")
     stale = _stale(root)
