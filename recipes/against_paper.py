@@ -18,12 +18,17 @@ LEGEND = ("Each line is a comparison the paper's table makes (its best-success c
           'on our means; "within the spread": the means are closer than the larger sample std over seeds.')  # fmt: skip
 
 
+def new_cups_success(run: dict) -> float:
+    """A run's final success on the cups training never showed, averaged over them (the paper's generalization)."""
+    return float(np.mean([v["success_rate"] for v in run["test_other_cups"].values()]))
+
+
 def values(runs: list[dict], measure: str) -> np.ndarray:
     """Each run's `measure` in %."""
     if measure == FINAL:
         return np.array([r["test"]["success_rate"] for r in runs], float) * 100
     if measure == NEW_CUPS:
-        return np.array([np.mean([v["success_rate"] for v in r["test_other_cups"].values()]) for r in runs]) * 100
+        return np.array([new_cups_success(r) for r in runs]) * 100
     return np.array([r[measure] for r in runs], float) * 100
 
 

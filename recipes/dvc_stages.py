@@ -30,7 +30,7 @@ from recipes.parts import (
     dataset_dir,
     encoder_dir,
     encoder_run,
-    landscape_out,
+    landscape_path,
     work,
 )
 
@@ -124,7 +124,7 @@ def stages(scale: str) -> dict[str, dict]:
             persist=[encoder_run(scale, encoder, task)],
         )  # fmt: skip
     for name, part in _landscapes().items():
-        out, encoder, task = landscape_out(scale, name), part.encoder, part.task
+        out, encoder, task = str(landscape_path("results", scale, name).with_suffix("")), part.encoder, part.task
         s[f"{scale}_landscape_{name}"] = _stage(
             ["ucmr-reward-landscape", f"--encoder_path={encoder_dir(scale, encoder, task)}",
              f"--dataset_root={dataset_dir(scale, task)}", f"--train_config={config('policy', scale)}",
@@ -135,7 +135,7 @@ def stages(scale: str) -> dict[str, dict]:
     for part in PARTS.values():
         deps = [dataset_dir(scale, part.task), encoder_dir(scale, part.encoder, part.task)]
         if part.landscape:
-            deps.append(f"{landscape_out(scale, part.landscape)}.json")
+            deps.append(str(part.landscape_report("results", scale)))
         s[f"{scale}_part_{part.name}"] = _stage(
             ["ucmr-reproduce", f"--scale={scale}", f"--part={part.name}"],
             ("recipes.reproduce", "recipes.train_policy", "recipes.eval_policy"),
@@ -157,7 +157,7 @@ def stages(scale: str) -> dict[str, dict]:
     from recipes.tables import TABLES, table_path
 
     part_json = [str(p.out("results", scale).with_suffix(".json")) for p in PARTS.values()]
-    landscapes = sorted({f"{landscape_out(scale, p.landscape)}.json" for p in PARTS.values() if p.landscape})
+    landscapes = sorted({str(p.landscape_report("results", scale)) for p in PARTS.values() if p.landscape})
     s[f"{scale}_tables"] = _stage(
         ["ucmr-render-tables", f"--scale={scale}"], ("recipes.tables",), deps=[*part_json, *landscapes],
         outs=[str(table_path("results", name, scale)) for name in TABLES],

@@ -48,7 +48,7 @@ from tqdm.auto import tqdm
 
 from data_tools import cli
 from data_tools.cli import parse_config
-from recipes.stats import compare, mean_std, seeds_label
+from recipes.stats import compare, format_pm, mean_std, seeds_label
 from ucmr_policy.encoders.base import images_from_hwc
 
 # The appendix's Table 1 (Franka Kitchen): success % by (demos, instruction) and method.
@@ -509,9 +509,8 @@ def summarize(runs: list[dict]) -> dict:
 
 
 def _pm(pair: list) -> str:
-    """A summary's [mean, sample std] as the tables print it: the mean alone for one seed (no std)."""
-    mean, std = pair
-    return f"{mean:.1f}" if std is None else f"{mean:.1f} ± {std:.1f}"
+    """A summary's stored [mean, sample std], printed as every table prints one."""
+    return format_pm(*pair)
 
 
 def order(first: list, second: list) -> str:

@@ -34,12 +34,8 @@ def encoder_dir(scale: str, encoder: str, task: str) -> str:
     return f"{encoder_run(scale, encoder, task)}/encoder"
 
 
-def landscape_out(scale: str, name: str) -> str:
-    return f"results/reward_landscape_{scale}_{name}"
-
-
 def config(kind: str, scale: str) -> str:
-    return f"{'recipes/configs'}/{kind}_{scale}.yaml"
+    return f"recipes/configs/{kind}_{scale}.yaml"
 
 
 def landscape_path(results_dir: str | Path, scale: str, name: str = "water") -> Path:

@@ -23,9 +23,11 @@ def mean_std(values: Iterable[float | None]) -> tuple[float, float | None]:
 def pm(values: Iterable[float | None], scale: float = 100.0, digits: int = 1) -> str:
     """The values times `scale` as "mean ± sample std"; the mean alone for one value; "n/a" for none."""
     v = finite(values) * scale
-    if not len(v):
-        return "n/a"
-    mean, std = mean_std(v)
+    return format_pm(*mean_std(v), digits) if len(v) else "n/a"
+
+
+def format_pm(mean: float, std: float | None, digits: int = 1) -> str:
+    """A (mean, sample std) as tables print it: the mean alone where there is no std (one seed)."""
     return f"{mean:.{digits}f}" if std is None else f"{mean:.{digits}f} ± {std:.{digits}f}"
 
 

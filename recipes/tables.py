@@ -100,7 +100,7 @@ def table2_markdown(results_dir: str, scale: str) -> str:
     for c in TABLE2_COLUMNS:
         got = runs["ucmr"].get(c)
         if got and all("test_other_cups" in r for r in got):
-            row.append(_cell(got, lambda r: np.mean([v["success_rate"] for v in r["test_other_cups"].values()])))
+            row.append(_cell(got, against_paper.new_cups_success))
         else:
             row.append("-" if not policy_results.has_self_bc(c) else "not run")
     paper_general = [str(policy_results.PAPER_GENERALIZATION.get(c, "-")) for c in TABLE2_COLUMNS]
