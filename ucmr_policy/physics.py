@@ -38,3 +38,17 @@ def air_column_resonances(air_column: float, radius_m: float, n_modes: int = 3) 
     k = np.arange(1, n_modes + 1)
     effective_length = max(air_column, 0.0) + END_CORRECTION * radius_m
     return (2 * k - 1) * SPEED_OF_SOUND / (4.0 * effective_length)
+
+
+def fill_ml_from_resonance(first_mode_hz, radius_m: float, height_m: float):
+    """The volume an upright cylinder holds when its air column's first mode sounds at `first_mode_hz`.
+
+    The inverse of `air_column_resonances` (k = 1) through `air_column_m`: L = c / (4 f) - 0.6 a, and the
+    liquid fills the rest of the height; clipped to [0, capacity] (a mode below the empty cup's means
+    empty, above the full cup's means full). Works elementwise on arrays; f <= 0 (no mode heard) gives NaN.
+    """
+    f = np.asarray(first_mode_hz, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        air = SPEED_OF_SOUND / (4.0 * f) - END_CORRECTION * radius_m
+    liquid = np.clip(height_m - air, 0.0, height_m)
+    return np.where(f > 0, np.pi * radius_m**2 * liquid * ML_PER_M3, np.nan)

@@ -1,0 +1,316 @@
+"""The listener: how full the cup sounds, and whether the stream is missing it, from the microphone alone.
+
+Pouring into a vessel shortens its air column, so the column's first mode f = c / 4(L + 0.6a) rises
+as it fills (`physics.air_column_resonances`). On real pours that resonance is weak: impulsive
+splash and bubble transients, broadband and short, dominate any one 50 ms window, and a per-window
+peak picker lands on them. Three things pull the ridge out, all causal (a window's numbers depend
+on it and earlier windows only, so the robot can use them online and a dataset stores the same):
+
+1. **the median of the last `context_windows` band power spectra** (250 ms): a transient lifts one or two
+   windows, the resonance sounds in all of them; the per-bin median over time is the "harmonic" half
+   of harmonic-percussive separation (Fitzgerald 2010; librosa's `decompose.hpss` uses a centred median
+   filter, which would need future windows, so it is done here causally);
+2. **whitening on a log-frequency grid** (`bands_per_octave`): the level above a running median over
+   `envelope_octaves` around each band, so room colour, the splash's slope and gain cancel; the
+   salience of a band is its whitened level plus `third_mode_weight` of the band an octave and a
+   half above (a closed-open pipe's next mode is 3 f: it confirms the first, and stops the tracker
+   from locking onto the third mode);
+3. **a forward-only ridge path** (the Viterbi recursion without traceback): at each window the band
+   ending the best path, which may rise `max_rise_bands` or fall `max_fall_bands` per window at
+   `move_penalty_db` per band, or jump anywhere for `jump_penalty_db`; a filling vessel's mode moves
+   slowly, a splash peak does not persist.
+
+Per window the listener reports `resonance_hz` (the ridge's frequency, parabolically refined, or 0
+where its salience is under `min_salience_db`: nothing stands out, no resonance is heard),
+`salience_db` and `level_db` (the window's power in dB above the quietest stretch heard so far,
+`floor_windows` windows long). From those: `fill_estimate` (ml, with its standard deviation) given
+the container, through `physics.fill_ml_from_resonance`; `pour_out_heard` (loud water sound with no
+cavity resonance: the stream is hitting the table).
+
+`ResonanceListener` runs window by window (the robot's loop); `listen` runs a whole recording and
+gives the same numbers (tested). Nothing here reads the simulator's truth.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from ucmr_policy.physics import cylinder_capacity_ml, fill_ml_from_resonance
+
+_TINY = 1e-30
+SILENCE_DB = -100.0  # window levels (dBFS) are floored here: digital silence must not set the noise floor
+
+
+@dataclass(frozen=True)
+class ListenerConfig:
+    """Analysis settings (see the module docstring); chosen on the annotated real clip and simulated
+    development episodes, then frozen before the held-out measurements."""
+
+    min_hz: float = 250.0  # lowest first mode tracked (a 30 cm column); hum and rumble lie below
+    max_hz: float = 6000.0  # highest (a nearly full 200 ml cup sounds near 4 kHz)
+    fft_resolution_hz: float = 6.0  # zero-padded FFT bin spacing (8192 points at 48 kHz)
+    context_windows: int = 5  # median over this many windows (250 ms)
+    bands_per_octave: int = 48
+    envelope_octaves: float = 1.0  # whitening: the median over this span around each band
+    third_mode_weight: float = 0.5
+    max_rise_bands: int = 3  # per 50 ms window: 1/16 octave, faster than any filling vessel ...
+    max_fall_bands: int = 1  # ... and a little slack downwards for estimation noise
+    move_penalty_db: float = 0.5
+    jump_penalty_db: float = 20.0
+    min_salience_db: float = 8.0  # a ridge this far above its surroundings is a resonance ...
+    min_level_db: float = 10.0  # ... in a window this far above the floor (a motor's whine is quieter)
+    floor_windows: int = 3  # level_db: above the quietest stretch of this many windows heard so far
+    loud_db: float = 15.0  # pour-out: at least this far above the floor ...
+    fill_windows: int = 20  # fill estimate: a line through the last this many resonant windows (1 s) ...
+    min_heard_run: int = 3  # ... each within a run of this many heard windows (a clatter is one window)
+
+    def problems(self) -> list[str]:
+        out = []
+        if not 0 < self.min_hz < self.max_hz:
+            out.append(f"need 0 < min_hz < max_hz, got {self.min_hz}, {self.max_hz}")
+        for name in ("fft_resolution_hz", "envelope_octaves"):
+            if not getattr(self, name) > 0:
+                out.append(f"{name} must be positive, got {getattr(self, name)}")
+        for name in ("context_windows", "bands_per_octave", "floor_windows", "fill_windows"):
+            if getattr(self, name) < 1:
+                out.append(f"{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("max_rise_bands", "max_fall_bands", "move_penalty_db", "jump_penalty_db", "third_mode_weight"):
+            if getattr(self, name) < 0:
+                out.append(f"{name} must be >= 0, got {getattr(self, name)}")
+        return out
+
+    def __post_init__(self) -> None:
+        problems = self.problems()
+        if problems:
+            raise ValueError("bad listener config: " + "; ".join(problems))
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class ListenedTrack:
+    """Per-window numbers of one recording; arrays of shape (T,), float32."""
+
+    resonance_hz: np.ndarray  # 0 where no resonance is heard
+    salience_db: np.ndarray
+    level_db: np.ndarray
+    ridge_hz: np.ndarray  # the ridge's frequency whether or not it stands out
+
+    @property
+    def heard(self) -> np.ndarray:
+        return self.resonance_hz > 0
+
+
+class _Analysis:
+    """The per-sample-rate constants: FFT size, taper, log grid and the bins each band integrates."""
+
+    def __init__(self, window: int, sample_rate: int, config: ListenerConfig):
+        self.config = config
+        self.n_fft = max(int(2 ** np.ceil(np.log2(sample_rate / config.fft_resolution_hz))), window)
+        self.taper = np.hanning(window + 2)[1:-1]
+        bin_hz = sample_rate / self.n_fft
+        top = min(3.0 * config.max_hz * 2 ** (1 / config.bands_per_octave), 0.95 * sample_rate / 2)
+        if top <= config.min_hz * 2:
+            raise ValueError(f"sample rate {sample_rate} Hz leaves no band above {config.min_hz} Hz")
+        bpo = config.bands_per_octave
+        n_bands = int(np.floor(np.log2(top / config.min_hz) * bpo))
+        edges = config.min_hz * 2.0 ** ((np.arange(n_bands + 1) - 0.5) / bpo)
+        self.centres = config.min_hz * 2.0 ** (np.arange(n_bands) / bpo)
+        self.edge_pos = edges / bin_hz + 0.5  # in cumulative-bin units: bin k covers [k - 1/2, k + 1/2)
+        self.edge_width = np.diff(self.edge_pos)
+        self.n_track = int(np.sum(self.centres <= config.max_hz))  # bands a first mode may sit in
+        self.third = int(round(np.log2(3.0) * bpo))
+        self.half_env = max(1, int(round(config.envelope_octaves * bpo / 2)))
+
+    def band_power(self, windows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(T, n) windows -> (T, bands) mean power density per log band, and (T,) each window's power.
+
+        Each band integrates the periodogram between its edges (linear inside a bin), so a band
+        narrower than one FFT bin still gets its share."""
+        power = np.abs(np.fft.rfft(windows * self.taper, self.n_fft, axis=-1)) ** 2
+        cumulative = np.concatenate((np.zeros((len(power), 1)), np.cumsum(power, axis=1)), axis=1)
+        index = np.clip(np.floor(self.edge_pos).astype(int), 0, cumulative.shape[1] - 2)
+        frac = self.edge_pos - index
+        at_edges = cumulative[:, index] + frac * (cumulative[:, index + 1] - cumulative[:, index])
+        total = cumulative[:, -1] / (self.n_fft * np.sum(self.taper**2))
+        return np.diff(at_edges, axis=1) / self.edge_width, total
+
+    def salience(self, band: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(T, bands) context-median band power -> (T, n_track) path score and whitened level."""
+        log_band = 10.0 * np.log10(np.maximum(band, _TINY))
+        white = log_band - _moving_median(log_band, self.half_env)
+        n, k = self.n_track, self.third
+        upper = np.zeros((len(white), n))
+        avail = max(0, min(n, white.shape[1] - k))
+        upper[:, :avail] = np.maximum(white[:, k : k + avail], 0.0)
+        return white[:, :n] + self.config.third_mode_weight * upper, white[:, :n]
+
+
+def _moving_median(x: np.ndarray, half: int) -> np.ndarray:
+    """Median over +-half bands (edges repeated), per row."""
+    padded = np.pad(x, ((0, 0), (half, half)), mode="edge")
+    return np.median(np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1, axis=1), axis=-1)
+
+
+class ResonanceListener:
+    """Window-by-window listener (the robot's loop); `listen` gives the same numbers for a recording."""
+
+    def __init__(self, sample_rate: int, window: int, config: ListenerConfig | None = None):
+        self.config = config or ListenerConfig()
+        self.sample_rate, self.window = int(sample_rate), int(window)
+        self._a = _Analysis(self.window, self.sample_rate, self.config)
+        c = self.config
+        self._moves = np.arange(-c.max_fall_bands, c.max_rise_bands + 1)
+        self._move_cost = np.abs(self._moves) * c.move_penalty_db
+        self.reset()
+
+    def reset(self) -> None:
+        self._recent = np.zeros((0, len(self._a.centres)))  # the last context_windows - 1 band powers
+        self._levels: list[float] = []  # the last floor_windows levels
+        self._floor = np.inf
+        self._score: np.ndarray | None = None
+
+    def listen(self, window: np.ndarray) -> tuple[float, float, float, float]:
+        """One window -> (resonance_hz, salience_db, level_db, ridge_hz)."""
+        return tuple(float(v[0]) for v in self._step(np.asarray(window, np.float64)[None]))
+
+    def _step(self, windows: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Run consecutive (T, n) windows through the state; per-window arrays out."""
+        c, a = self.config, self._a
+        bands, power = a.band_power(windows)
+        history = np.concatenate([self._recent, bands]) if len(self._recent) else bands
+        start, k = len(self._recent), c.context_windows
+        if start + len(bands) >= k:  # every window with a full context: one batched median
+            full = np.median(np.lib.stride_tricks.sliding_window_view(history, k, axis=0), axis=-1)
+        first_full = k - 1 - start  # windows before this one see a shorter context (a recording's start)
+        median = np.empty_like(bands)
+        for t in range(len(bands)):
+            if t < first_full:
+                median[t] = np.median(history[: start + t + 1], axis=0)
+            else:
+                median[t] = full[start + t - (k - 1)]
+        self._recent = history[-(k - 1) :] if k > 1 else history[:0]
+        path_score, white = a.salience(median)
+
+        level = 10.0 * np.log10(np.maximum(power, 10.0 ** (SILENCE_DB / 10.0)))
+        out_level = np.empty(len(windows))
+        for t, lv in enumerate(level):
+            self._levels = [*self._levels[-(c.floor_windows - 1) :], float(lv)] if c.floor_windows > 1 else [float(lv)]
+            if len(self._levels) == c.floor_windows:
+                self._floor = min(self._floor, float(np.median(self._levels)))
+            floor = self._floor if np.isfinite(self._floor) else float(np.median(self._levels))
+            out_level[t] = lv - floor
+
+        n = a.n_track
+        bands = np.arange(n)
+        sources = bands[None, :] - self._moves[:, None]
+        valid = (sources >= 0) & (sources < n)
+        sources = np.clip(sources, 0, n - 1)
+        best_band = np.empty(len(windows), dtype=np.int64)
+        for t in range(len(windows)):
+            if self._score is None:
+                score = path_score[t].copy()
+            else:
+                moved = np.where(valid, self._score[sources] - self._move_cost[:, None], -np.inf).max(axis=0)
+                score = np.maximum(moved, self._score.max() - c.jump_penalty_db) + path_score[t]
+            self._score = score - score.max()
+            best_band[t] = int(np.argmax(score))
+
+        rows = np.arange(len(windows))
+        salience = white[rows, best_band]
+        ridge = a.centres[best_band] * 2.0 ** (_parabolic_offset(white, best_band) / c.bands_per_octave)
+        resonance = np.where((salience >= c.min_salience_db) & (out_level >= c.min_level_db), ridge, 0.0)
+        return resonance, salience, out_level, ridge
+
+
+def _parabolic_offset(white: np.ndarray, band: np.ndarray) -> np.ndarray:
+    """Sub-band offset (in bands, within +-0.5) of the peak at `band` from its two neighbours."""
+    rows = np.arange(len(band))
+    lo = white[rows, np.maximum(band - 1, 0)]
+    mid = white[rows, band]
+    hi = white[rows, np.minimum(band + 1, white.shape[1] - 1)]
+    denom = lo - 2 * mid + hi
+    with np.errstate(divide="ignore", invalid="ignore"):
+        offset = np.where(denom < 0, 0.5 * (lo - hi) / denom, 0.0)
+    return np.clip(offset, -0.5, 0.5)
+
+
+def listen(windows: np.ndarray, sample_rate: int, config: ListenerConfig | None = None) -> ListenedTrack:
+    """A whole recording's (T, n) consecutive windows -> its `ListenedTrack` (the same numbers as feeding
+    `ResonanceListener` one window at a time)."""
+    windows = np.asarray(windows, np.float64)
+    if windows.ndim != 2 or len(windows) == 0:
+        raise ValueError(f"windows must be (T, n_samples) with T >= 1, got shape {windows.shape}")
+    if not np.all(np.isfinite(windows)):
+        raise ValueError("audio contains NaN or inf samples")
+    listener = ResonanceListener(sample_rate, windows.shape[1], config)
+    resonance, salience, level, ridge = listener._step(windows)
+    return ListenedTrack(*(np.asarray(v, np.float32) for v in (resonance, salience, level, ridge)))
+
+
+def resonance_hz_feature(windows: np.ndarray, sample_rate: int, config: ListenerConfig | None = None) -> np.ndarray:
+    """(T, 1) float32: the dataset feature `observation.resonance_hz` of one episode's windows."""
+    return listen(windows, sample_rate, config).resonance_hz[:, None].astype(np.float32)
+
+
+@dataclass(frozen=True)
+class FillEstimate:
+    """Per window: the volume the cup sounds to hold (ml) and its standard deviation (ml)."""
+
+    ml: np.ndarray
+    std_ml: np.ndarray
+
+
+def fill_estimate(
+    resonance_hz: np.ndarray, radius_m: float, height_m: float, config: ListenerConfig | None = None
+) -> FillEstimate:
+    """Causal fill estimate from a recording's `resonance_hz` and its container (see the module docstring).
+
+    At each window: a least-squares line through the per-window fills of the last `fill_windows`
+    windows where a resonance was heard (in a run of `min_heard_run`: one loud clatter is no pour),
+    read at the newest of them plus the context median's lag (a line, not a mean: the fill rises
+    through the span, and a mean would lag it); held when no resonance is heard (the pour stopped, the
+    cup keeps what it holds). Before any resonance the cup is as it started: empty (0 ml). The std
+    combines the line's residual scatter with the grid's resolution at that fill.
+    """
+    config = config or ListenerConfig()
+    hz = np.asarray(resonance_hz, np.float64).reshape(-1)
+    per_window = fill_ml_from_resonance(hz, radius_m, height_m)
+    run = np.zeros(len(hz), dtype=np.int64)
+    for t in range(len(hz)):
+        run[t] = (run[t - 1] + 1 if t else 1) if hz[t] > 0 else 0
+    trusted = run >= config.min_heard_run
+    lag = (config.context_windows - 1) / 2.0  # the context median reports the fill of this many windows ago
+    step = 2.0 ** (1.0 / config.bands_per_octave)
+    resolution = np.abs(fill_ml_from_resonance(hz * np.sqrt(step), radius_m, height_m) - per_window)
+    capacity = cylinder_capacity_ml(radius_m, height_m)
+    ml, std = np.zeros(len(hz)), np.full(len(hz), capacity / np.sqrt(12.0))  # unheard: uniform on the cup
+    heard_t: list[int] = []
+    for t in range(len(hz)):
+        if trusted[t]:
+            heard_t = [*heard_t[-(config.fill_windows - 1) :], t]
+        if not heard_t:
+            continue
+        if not trusted[t]:
+            ml[t], std[t] = ml[t - 1], std[t - 1]
+            continue
+        times, fills = np.asarray(heard_t, float), per_window[heard_t]
+        if len(times) >= 3:
+            slope, intercept = np.polyfit(times - times[-1], fills, 1)
+            residual = fills - (intercept + slope * (times - times[-1]))
+            scatter = float(np.sqrt(np.sum(residual**2) / (len(times) - 2) / len(times)))
+            intercept += max(slope, 0.0) * lag
+        else:
+            intercept, scatter = float(np.mean(fills)), float(np.std(fills))
+        ml[t] = float(np.clip(intercept, 0.0, capacity))
+        std[t] = float(np.hypot(scatter, resolution[t]))
+    return FillEstimate(ml.astype(np.float32), std.astype(np.float32))
+
+
+def pour_out_heard(track: ListenedTrack, config: ListenerConfig | None = None) -> np.ndarray:
+    """(T,) bool: loud water sound with no cavity resonance (the stream hits the table, not the cup)."""
+    config = config or ListenerConfig()
+    return (track.level_db >= config.loud_db) & ~track.heard
