@@ -60,6 +60,7 @@ OBS_AGENT_POS = "agent_pos"
 IMAGE_KEY = "observation.image"
 AUDIO_KEY = "observation.audio"
 FORMANTS_KEY = "observation.formants"
+RESONANCE_KEY = "observation.resonance_hz"  # the listener's air-column resonance per window (0: none heard)
 LABEL_KEY = "observation.audio_label"
 PERFORMER_KEY = "observation.performer"
 STATE_KEY = "observation.state"
