@@ -9,7 +9,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from data_tools.schema import NO_GROUND_TRUTH, read_dataset_meta
+from data_tools.media import BLANK_IMAGES, CAMERA_IMAGES, IMAGE_SOURCE_FIELD, IMAGE_SOURCES_FIELD, STILL_IMAGES
+from data_tools.schema import NO_GROUND_TRUTH, read_dataset_meta, read_episode_records
 from ucmr_policy.audio.formants import FORMANT_FEATURE_NAMES
 from ucmr_policy.audio.labeler import LABELER_VERSION
 from ucmr_policy.constants import (
@@ -68,6 +69,7 @@ def card_description(root: str | Path, license: str = DEFAULT_LICENSE) -> str:
         "## Contents",
         "",
         *_contents_lines(meta, info),
+        *_placeholder_image_lines(root),
         "",
         "## Audio labels",
         "",
@@ -105,10 +107,16 @@ def _provenance_lines(meta: dict) -> list[str]:
             f"performer; seed {cfg.get('seed')} (episode k of a kind always has the same seed).",
         ]
     if source == "recordings":
+        sources = meta.get("sources", [])
+        images = meta.get(IMAGE_SOURCES_FIELD) or [CAMERA_IMAGES] * len(sources)
+        placeholder = {
+            STILL_IMAGES: f" (audio only: every image is the still `{meta.get('still')}`, not a camera frame)",
+            BLANK_IMAGES: " (audio only: every image is black, not a camera frame)",
+        }
         return [
             "Converted with `ucmr-convert` from real recordings (performer: human, no actions):",
             "",
-            *(f"- `{s}`" for s in meta.get("sources", [])),
+            *(f"- `{s}`{placeholder.get(kind, '')}" for s, kind in zip(sources, images, strict=True)),
         ]
     if source == "merge":
         return ["Merged with `ucmr-merge` from:", "", *(f"- `{s}`" for s in meta.get("sources", []))]
@@ -123,6 +131,19 @@ def _contents_lines(meta: dict, info: dict) -> list[str]:
         f"({meta.get('image_storage')})",
         *(f"- {k}: {v}" for k, v in (meta.get("counts") or {}).items()),
         *(f"- frames labelled {k}: {v}" for k, v in (meta.get("label_counts") or {}).items()),
+    ]
+
+
+def _placeholder_image_lines(root: Path) -> list[str]:
+    """A warning where some episodes' images are not camera frames (audio-only recordings, merged or not)."""
+    records = read_episode_records(root)
+    episodes = [r.episode_index for r in records if r.extra.get(IMAGE_SOURCE_FIELD, CAMERA_IMAGES) != CAMERA_IMAGES]
+    if not episodes:
+        return []
+    return [
+        f"- **not for image training:** episodes {', '.join(map(str, episodes))} come from audio-only recordings; "
+        f"their images are placeholders (episode record `extra.{IMAGE_SOURCE_FIELD}`: `{STILL_IMAGES}` or "
+        f"`{BLANK_IMAGES}`), for labelling and inspection only",
     ]
 
 

@@ -3,6 +3,8 @@
 Phones record H.264 (or HEVC) video with AAC audio in mp4/mov; a separate microphone gives WAV.
 Both go through the same FFmpeg demuxer/decoder, so a file is read one way whatever its container.
 Timing comes from the decoder's timestamps (which honour mp4 edit lists), not from frame counts.
+An audio-only recording (wav, flac, or m4a/mp3/ogg without a video stream; cover art is not video)
+has no frames: the converter gives its dataset a still image or blank frames, and says so.
 """
 
 from __future__ import annotations
@@ -17,6 +19,22 @@ from data_tools.schema import DataToolsError
 
 class MediaError(DataToolsError):
     """A recording that cannot be converted; the message names the file and the problem."""
+
+
+# What a converted episode's images are. Only CAMERA_IMAGES show the scene; the other two are placeholders
+# for audio-only recordings, recorded per episode (record.extra) and per input (dataset meta) so that
+# nobody trains an image encoder on them by accident.
+IMAGE_SOURCE_FIELD = "image_source"  # key in an episode record's `extra`
+IMAGE_SOURCES_FIELD = "image_sources"  # key in the dataset meta: one entry per input, in `sources` order
+CAMERA_IMAGES, STILL_IMAGES, BLANK_IMAGES = "camera", "still", "blank"
+
+
+@dataclass(frozen=True)
+class Streams:
+    """Which kinds of track a media file holds (attached cover art does not count as video)."""
+
+    video: bool
+    audio: bool
 
 
 @dataclass
@@ -36,17 +54,48 @@ class VideoTrack:
     duration_s: float
 
 
-def _open(path: Path):
+def _open(path: Path, what: str = "media"):
     import av
 
     if not path.exists():
         raise MediaError(f"{path}: no such file")
     if path.stat().st_size == 0:
-        raise MediaError(f"{path}: empty video file (0 bytes)")
+        raise MediaError(f"{path}: empty {what} file (0 bytes)")
     try:
         return av.open(str(path))
     except (av.error.FFmpegError, OSError, ValueError) as err:
         raise MediaError(f"{path}: unreadable media file ({err})") from err
+
+
+def _camera_streams(container) -> list:
+    """Video streams that are moving pictures: an mp3/m4a's cover art is an `attached_pic` video stream."""
+    import av
+
+    return [s for s in container.streams.video if not s.disposition & av.stream.Disposition.attached_pic]
+
+
+def probe_streams(path: str | Path, what: str = "media") -> Streams:
+    """Open `path` (one clear MediaError if it cannot be) and say whether it has video and audio."""
+    path = Path(path)
+    with _open(path, what) as c:
+        return Streams(video=bool(_camera_streams(c)), audio=bool(c.streams.audio))
+
+
+def read_still(path: str | Path, image_size: int) -> np.ndarray:
+    """An image file as one (S, S, 3) uint8 frame: EXIF rotation applied, centre-cropped and resized like video."""
+    from PIL import Image, ImageOps, UnidentifiedImageError
+
+    path = Path(path)
+    if not path.is_file():
+        raise MediaError(f"{path}: no such still image")
+    try:
+        with Image.open(path) as img:
+            rgb = np.asarray(ImageOps.exif_transpose(img).convert("RGB"))
+    except UnidentifiedImageError as err:  # its message repeats the path
+        raise MediaError(f"{path}: unreadable still image (not an image format Pillow can decode)") from err
+    except OSError as err:
+        raise MediaError(f"{path}: unreadable still image ({err})") from err
+    return _square(rgb, image_size)
 
 
 def _to_mono_float(frame) -> np.ndarray:
@@ -65,7 +114,7 @@ def read_audio(path: str | Path, sample_rate: int) -> AudioTrack:
     from scipy.signal import resample_poly
 
     path = Path(path)
-    with _open(path) as c:
+    with _open(path, "audio") as c:
         if not c.streams.audio:
             raise MediaError(f"{path}: no audio track (record with sound, or pass the microphone's WAV with --audio)")
         stream = c.streams.audio[0]
@@ -123,10 +172,11 @@ def read_video(path: str | Path, times_s: np.ndarray | None, image_size: int) ->
     import av
 
     path = Path(path)
-    with _open(path) as c:
-        if not c.streams.video:
+    with _open(path, "video") as c:
+        streams = _camera_streams(c)
+        if not streams:
             raise MediaError(f"{path}: no video track")
-        stream = c.streams.video[0]
+        stream = streams[0]
         stream.thread_type = "AUTO"
         rate = float(stream.average_rate or stream.guessed_rate or 30)
         frames, times = [], []
