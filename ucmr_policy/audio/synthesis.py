@@ -13,6 +13,12 @@ audible and measurable, because each category comes from a different physical so
   is no air column, so nothing rises with the fill.
 * always: a quiet room-noise loop plus motor hum and gear whine that grow with joint speed.
 
+`AudioConfig.pour_model="events"` replaces both water sounds: discrete broadband impacts and Minnaert
+bubbles at Poisson rates driven by the flow and a slow turbulence (an Ornstein-Uhlenbeck log-rate), over
+a faint stream hiss, band-limited as real pours are; in the cup the same events also drive the air
+column, at a low mix, so the ridge is visible but weak (as on real pours, `ucmr-audio-realism`); on
+the table the same events with no column. Sand keeps the stationary model.
+
 Filter states, bubble tails, grain tails and oscillator phases carry over between ticks, so
 consecutive renders join without clicks; one `np.random.Generator` drives everything, so the
 same seed and tick sequence give bit-identical audio. Work per tick is a few dozen numpy calls
@@ -45,6 +51,7 @@ BUBBLE_DAMPING_POWER = 0.0072
 CALIBRATION_RATE_HZ = DEFAULT_SAMPLE_RATE  # the levels in AudioConfig were calibrated at this rate
 _UNIFORM_TO_UNIT_VARIANCE = math.sqrt(12.0)  # uniform on [-0.5, 0.5) has variance 1/12
 _SILENT = 1e-10  # a filter state below this (about -200 dBFS) is treated as rung out
+POUR_MODELS = ("stationary", "events")
 
 
 @dataclass(frozen=True)
@@ -58,6 +65,9 @@ class AudioConfig:
     """
 
     sample_rate: int = DEFAULT_SAMPLE_RATE
+    # How water sounds while it pours (`POUR_MODELS`): "stationary" is filtered noise + bubbles through a
+    # strong air column; "events" is discrete impacts + bubbles at a turbulent rate, the column weak under them.
+    pour_model: str = "stationary"
 
     # Background: the "noise" class.
     room_noise_level: float = 1e-3  # RMS, -60 dBFS: a quiet lab
@@ -108,6 +118,21 @@ class AudioConfig:
     sand_hiss_level: float = 0.033  # grain amplitude scale (exponential) at reference speed
     sand_hiss_highpass_hz: float = 6000.0  # grains on a hard table: a bright hiss
 
+    # Water, pour_model="events" (module docstring). Rates follow the flow and a slow turbulence: the
+    # log of every event rate wanders (Ornstein-Uhlenbeck) with this depth and time constant.
+    event_impacts_per_ml: float = 0.6  # broadband impact transients per ml (12/s at 20 ml/s)
+    event_impact_level: float = 0.5  # peak of a median impact at reference speed
+    event_impact_spread: float = 0.4  # impact peaks are log-normal with this sigma (natural log)
+    event_impact_decay_range_s: tuple[float, float] = (0.0015, 0.008)  # e-folding time of an impact
+    event_impact_band_hz: tuple[float, float] = (400.0, 4000.0)  # impact noise centres span this
+    event_bubble_level: float = 0.25  # peak amplitude of a bubble at reference speed
+    event_bed_level: float = 0.06  # continuous stream hiss under the events, RMS at reference flow
+    event_turbulence_depth: float = 0.6
+    event_turbulence_time_s: float = 0.4
+    event_cavity_mix: float = 0.35  # the air column's share: resonated / direct excitation
+    event_band_hz: tuple[float, float] = (200.0, 900.0)  # first-order band of the events: little below (a
+    # splash has no rumble), ~6 dB/octave roll-off above (real pours fall 1-9 dB/octave from 200 Hz to 8 kHz)
+
     # Mechanics of the synthesiser.
     # The air column is re-tuned this often within a tick. Near full at 20 ml/s f1 moves ~1% per
     # tick while the resonance is f1/Q ~ 7% wide, so two steps are already inaudible.
@@ -124,15 +149,18 @@ class AudioConfig:
             "bubbles_per_ml", "max_bubble_rate_hz", "bubble_bank_size", "bubble_tail_level",
             "bubble_amplitude_levels",
             "sand_grains_per_ml", "sand_hiss_highpass_hz", "resonator_updates_per_tick",
-            "gain_ramp_s", "fill_compensation_hz", "max_resonance_fraction",
+            "gain_ramp_s", "fill_compensation_hz", "max_resonance_fraction", "event_turbulence_time_s",
+
         )  # fmt: skip
+        if self.pour_model not in POUR_MODELS:
+            raise ValueError(f"AudioConfig.pour_model must be one of {POUR_MODELS}, got {self.pour_model!r}")
         for name in positive:
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0:
                 raise ValueError(f"AudioConfig.{name} must be positive and finite, got {value!r}")
         for item in fields(self):
-            if item.name.endswith("_exponent"):
-                continue  # exponents may be negative
+            if item.name.endswith("_exponent") or item.name == "pour_model":
+                continue  # exponents may be negative; the model is a name
             value = getattr(self, item.name)
             values = value if isinstance(value, tuple) else (value,)
             if any(not np.isfinite(v) or v < 0 for v in values):
@@ -143,7 +171,8 @@ class AudioConfig:
             raise ValueError("AudioConfig resonance Q values must exceed 0.5 (a resonance)")
         ranges = (
             "bubble_radius_range_m", "bubble_amplitude_spread", "grain_duration_range_s",
-            "water_splash_band_hz",
+            "water_splash_band_hz", "event_impact_decay_range_s", "event_impact_band_hz",
+            "event_band_hz",
         )  # fmt: skip
         for name in ranges:
             low, high = getattr(self, name)
@@ -280,6 +309,61 @@ class _BubbleBank:
         buffer[: self._tail.size] += self._tail
         self._tail = buffer[n:end]
         return buffer[:n]
+
+
+class _ImpactBank:
+    """Broadband impact transients (a drop or the stream's head hitting the surface): pre-rendered
+    exponentially decaying noise bursts, one of `_IMPACT_VARIANTS` per event, each event with its own
+    log-normal peak. Like `_BubbleBank`, a tick slices its events into a buffer and carries the tail."""
+
+    def __init__(self, config: AudioConfig) -> None:
+        fs = config.sample_rate
+        rng = np.random.default_rng(config.room_noise_seed + 1)  # fixed per config, like the room loop
+        decays = rng.permutation(np.geomspace(*config.event_impact_decay_range_s, _IMPACT_VARIANTS))
+        # Each variant's noise is band-limited around its own centre (an octave and a half wide): a
+        # splash is broadband overall but coloured event by event, as the real clips' streaks are.
+        low, high = config.event_impact_band_hz
+        centres = np.geomspace(low, min(high, 0.3 * fs), _IMPACT_VARIANTS)
+        lengths = np.ceil(-math.log(config.bubble_tail_level) * decays * fs).astype(int)
+        self.waveforms = []
+        for decay, centre, length in zip(decays.tolist(), centres.tolist(), lengths.tolist(), strict=True):
+            t = np.arange(length) / fs
+            b, a = scipy.signal.butter(1, (centre / 1.7, min(centre * 1.7, 0.45 * fs)), "bandpass", fs=fs)
+            burst = scipy.signal.lfilter(b, a, rng.uniform(-1.0, 1.0, length)) * np.exp(-t / decay)
+            self.waveforms.append(burst / np.max(np.abs(burst)))
+        self._lengths = lengths.tolist()
+        self._spread = config.event_impact_spread
+        self.reset()
+
+    def reset(self) -> None:
+        self._tail = np.zeros(0)
+
+    @property
+    def ringing(self) -> bool:
+        return self._tail.size > 0
+
+    def render(self, rng: np.random.Generator, n: int, count: int, gain: float) -> np.ndarray | None:
+        if count == 0 and not self.ringing:
+            return None
+        events = []  # (start, stop, waveform index, peak)
+        end = self._tail.size
+        if count:
+            draws = rng.random((2, count)).tolist()
+            peaks = np.exp(self._spread * rng.standard_normal(count)).tolist()
+            for onset, which, peak in zip(*draws, peaks, strict=True):
+                index = int(which * _IMPACT_VARIANTS)
+                start = int(onset * n)
+                events.append((start, start + self._lengths[index], index, peak * gain))
+            end = max(end, max(stop for _, stop, _, _ in events))
+        buffer = np.zeros(max(end, n))
+        for start, stop, index, peak in events:
+            buffer[start:stop] += peak * self.waveforms[index]
+        buffer[: self._tail.size] += self._tail
+        self._tail = buffer[n:end]
+        return buffer[:n]
+
+
+_IMPACT_VARIANTS = 16
 
 
 class _GrainTrain:
@@ -431,6 +515,12 @@ class PouringSynth:
         self._grains_in = _GrainTrain(config)
         self._grains_out = _GrainTrain(config)
         self._resonator = _AirColumnResonator(config)
+        if config.pour_model == "events":  # in and out of the cup are separate streams of events
+            self._impacts_in, self._impacts_out = _ImpactBank(config), _ImpactBank(config)
+            self._bubbles_out = _BubbleBank(config)
+            band = (min(config.event_band_hz[0], 0.2 * fs), min(config.event_band_hz[1], 0.45 * fs))
+            events_band = scipy.signal.butter(1, band, "bandpass", fs=fs)
+            self._band_in, self._band_out = _FixedFilter(*events_band), _FixedFilter(*events_band)
         # At low sample rates (the env allows 8 kHz) the table filters move below Nyquist.
         splash_low, splash_high = config.water_splash_band_hz
         splash_band = (min(splash_low, 0.45 * fs), min(splash_high, 0.9 * fs / 2))
@@ -459,6 +549,14 @@ class PouringSynth:
         self._joint_speed = 0.0
         self._impact_noise_gain = 0.0
         self._splash_gain = 0.0
+        self._bed_in_gain = self._bed_out_gain = 0.0
+        self._turbulence = 0.0  # log rate multiplier of the events model
+        if self.config.pour_model == "events":
+            self._impacts_in.reset()
+            self._impacts_out.reset()
+            self._bubbles_out.reset()
+            self._band_in.reset()
+            self._band_out.reset()
 
     def render(self, tick: TickAcoustics) -> np.ndarray:
         """Audio for one tick: float32, round(duration_s * sample_rate) samples, |x| <= 1."""
@@ -467,8 +565,11 @@ class PouringSynth:
         if n == 0:
             return out.astype(np.float32)
         self._add_motor(out, tick.joint_speed_rad_s)
-        self._add_pour_in(out, tick)
-        self._add_pour_out(out, tick)
+        if self.config.pour_model == "events" and tick.material == "water":
+            self._add_water_events(out, tick)
+        else:
+            self._add_pour_in(out, tick)
+            self._add_pour_out(out, tick)
         np.minimum(out, 1.0, out=out)  # clip, without np.clip's Python-level dispatch
         np.maximum(out, -1.0, out=out)
         return out.astype(np.float32)
@@ -607,6 +708,74 @@ class PouringSynth:
             excitation = np.zeros(n)
         q = config.water_resonance_q if water else config.sand_resonance_q
         out += self._resonator.process(excitation, modes_start, modes_end, q)
+
+    def _turbulent_rate(self, duration_s: float) -> float:
+        """This tick's multiplier of the event rates: exp of an Ornstein-Uhlenbeck process (unit mean).
+
+        One normal draw per pouring tick; the stationary std of the log is `event_turbulence_depth`.
+        """
+        config = self.config
+        rho = math.exp(-duration_s / config.event_turbulence_time_s)
+        depth = config.event_turbulence_depth
+        self._turbulence = rho * self._turbulence + math.sqrt(1 - rho * rho) * depth * float(
+            self._rng.standard_normal()
+        )
+        return math.exp(self._turbulence - 0.5 * depth * depth)
+
+    def _water_events(
+        self, n: int, tick: TickAcoustics, flow: float, rate_gain: float, impacts: _ImpactBank,
+        bubbles: _BubbleBank, bed_gain_attr: str,
+    ) -> np.ndarray | None:  # fmt: skip
+        """Impacts + bubbles + a faint bed of stream hiss for one stream (in the cup or on the table)."""
+        config, rng = self.config, self._rng
+        gain = self._speed_gain(tick)
+        rate = flow * rate_gain * tick.duration_s
+        count = int(rng.poisson(config.event_impacts_per_ml * rate)) if rate > 0 else 0
+        excitation = impacts.render(rng, n, count, config.event_impact_level * gain)
+        bubble_mean = min(config.bubbles_per_ml * rate, config.max_bubble_rate_hz * tick.duration_s)
+        count = int(rng.poisson(bubble_mean)) if rate > 0 else 0
+        layer = bubbles.render(rng, n, count, config.event_bubble_level * gain)
+        if layer is not None:
+            excitation = layer if excitation is None else excitation + layer
+        previous = getattr(self, bed_gain_attr)
+        bed_gain = config.event_bed_level * math.sqrt(flow * rate_gain / config.reference_flow_ml_s) * gain
+        setattr(self, bed_gain_attr, bed_gain)
+        if bed_gain > 0 or previous > 0:
+            bed = self._white(n)
+            _apply_ramp(bed, previous, bed_gain, self._ramp_shape)
+            excitation = bed if excitation is None else excitation + bed
+        return excitation
+
+    def _add_water_events(self, out: np.ndarray, tick: TickAcoustics) -> None:
+        """pour_model="events": each stream is discrete impacts and bubbles at a turbulent rate that
+        follows its flow; in the cup the same excitation also drives the air column, weakly
+        (`event_cavity_mix`), so the column colours the sound without dominating it; on the table
+        there is no column."""
+        n, flow_in, flow_out = out.size, tick.flow_in_ml_s, tick.flow_out_ml_s
+        rate_gain = self._turbulent_rate(tick.duration_s) if flow_in > 0 or flow_out > 0 else 1.0
+        direct = None
+        if flow_in > 0 or self._impacts_in.ringing or self._bubbles.ringing or self._bed_in_gain > 0:
+            direct = self._water_events(n, tick, flow_in, rate_gain, self._impacts_in, self._bubbles, "_bed_in_gain")
+        if direct is not None or self._band_in.ringing:
+            direct = self._band_in.process(np.zeros(n) if direct is None else direct)
+        if direct is not None or self._resonator.ringing:
+            modes_start = self._air_column_modes(tick.air_column_start_m, tick.cup_radius_m)
+            modes_end = self._air_column_modes(tick.air_column_end_m, tick.cup_radius_m)
+            fill_gain = math.sqrt(2 * self.config.fill_compensation_hz / (modes_start[0] + modes_end[0]))
+            excitation = np.zeros(n) if direct is None else direct
+            column = self._resonator.process(excitation, modes_start, modes_end, self.config.water_resonance_q)
+            column *= self.config.event_cavity_mix * fill_gain
+            out += column
+            if direct is not None:
+                out += direct
+        if flow_out > 0 or self._impacts_out.ringing or self._bubbles_out.ringing or self._bed_out_gain > 0:
+            splash = self._water_events(
+                n, tick, flow_out, rate_gain, self._impacts_out, self._bubbles_out, "_bed_out_gain"
+            )
+        else:
+            splash = None
+        if splash is not None or self._band_out.ringing:
+            out += self._band_out.process(np.zeros(n) if splash is None else splash)
 
     def _air_column_modes(self, air_column_m: float, cup_radius_m: float) -> np.ndarray:
         """`air_column_resonances`, reusing the last result: a tick's column starts where the last one ended."""
