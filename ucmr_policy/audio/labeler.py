@@ -36,9 +36,9 @@ import numpy as np
 from ucmr_policy.audio.resonance import ResonanceConfig, ResonanceTrack, track_resonance
 from ucmr_policy.constants import LABEL_NAMES, NOISE, POUR_IN, POUR_OUT
 
-LABELER_VERSION = 2
+LABELER_VERSION = 3
 EMISSION_FEATURES = ("level_db", "salience_db", "share_db")  # what each class's Gaussian is over
-KIND_FEATURES = (2,)  # the columns that tell kinds of loud sound apart: the share
+KIND_FEATURES = (1, 2)  # the columns that tell kinds of loud sound apart: ridge salience and share
 QUIETEST_LEVEL_DB = 10.0  # features: levels below the recording's floor are clamped to -this
 MIN_STDS = (0.5, 0.5, 0.5)  # no class model narrower than this in any feature
 _LOG_2PI = float(np.log(2 * np.pi))
@@ -55,14 +55,15 @@ class LabelerConfig:
 
     resonance: ResonanceConfig = field(default_factory=ResonanceConfig)
     min_loud_gap_db: float = 6.0  # quiet and loud modes must be at least this far apart
+    max_quiet_db: float = 15.0  # and no window this far above its recording's floor is the room's
     min_loud_windows: int = 10
     max_loud_kinds: int = 2
     min_kind_separation: float = 2.0  # Ashman's D between two share modes to call them two kinds
     min_kind_share: float = 0.05  # ... and the smaller must hold this share of the loud windows
-    climb_threshold: float = 0.5  # mean Spearman(resonance Hz, time) of a pour-in kind ...
+    climb_threshold: float = 0.5  # mean Spearman(densest frequency, time) of a pour-in kind ...
     climb_min_z: float = 3.0  # ... and its evidence: combined z of the per-episode correlations
-    min_ridge_salience_db: float = 7.0  # a climbing ridge names a kind pour-in only if it stands out
-    same_kind_climb_ratio: float = 0.8  # two climbing kinds are one if the lesser climbs this steadily
+    ridge_climb_threshold: float = 0.25  # or the listener's ridge rises at least this steadily ...
+    min_ridge_salience_db: float = 6.0  # ... and stands out this far (median over the kind's windows)
     min_windows_per_episode: int = 5  # an episode must show this many windows of a kind to judge it
     min_segment_frames: int = 3  # no label segment shorter than this (150 ms at 20 Hz)
     switch_penalty: float = 4.0  # nats per label change
@@ -179,7 +180,7 @@ class AudioLabeler:
             means[k][0], stds[k][0] = x[loud, 0].mean(), _std(x[loud])[0]
         labeler = cls(
             sample_rate=int(sample_rate),
-            resonance=asdict(config.resonance),
+            resonance=config.resonance.to_dict(),
             classes=[NOISE, *names],
             means=[m.tolist() for m in means],
             stds=[s.tolist() for s in stds],
@@ -354,7 +355,7 @@ class ClimbEvidence:
 
     def climbs(self, config: LabelerConfig) -> bool:
         densest = self.climb_score >= config.climb_threshold and self.climb_z >= config.climb_min_z
-        ridge = self.ridge_climb_score >= config.climb_threshold and self.ridge_climb_z >= config.climb_min_z
+        ridge = self.ridge_climb_score >= config.ridge_climb_threshold and self.ridge_climb_z >= config.climb_min_z
         return densest or (ridge and self.ridge_salience_db >= config.min_ridge_salience_db)
 
     @property
@@ -368,9 +369,8 @@ def _name_kinds(kinds: list[_Kind], loud: WindowTracks, config: LabelerConfig):
     A resonance climbs if the frequency where each window's sound is densest rises within episodes,
     or, when splash hides it there, if the tracked ridge rises and stands out (median salience >=
     `min_ridge_salience_db`: a ridge kept continuous through a featureless splash can drift upwards,
-    but it does not stand out). When both of two kinds climb but one far less steadily (below
-    `same_kind_climb_ratio` of the other), only the steadier is pour-in; two equally steady climbs
-    are one kind split in two, and `fit` merges them.
+    but it does not stand out). Two kinds that both climb are one kind split in two (a stream on a
+    table has no column to climb), and `fit` merges them.
     """
     evidence = []
     for kind in kinds:
@@ -382,10 +382,6 @@ def _name_kinds(kinds: list[_Kind], loud: WindowTracks, config: LabelerConfig):
     if all(ev.episodes_judged == 0 for ev in evidence):
         raise LabelerError(f"cannot name the loud sounds: no episode has {config.min_windows_per_episode} loud windows")
     climbs = [ev.climbs(config) for ev in evidence]
-    if len(kinds) == 2 and all(climbs):
-        scores = [ev.score for ev in evidence]
-        if min(scores) < config.same_kind_climb_ratio * max(scores):
-            climbs = [k == int(np.argmax(scores)) for k in range(2)]
     return [POUR_IN if c else POUR_OUT for c in climbs], evidence
 
 
@@ -429,7 +425,7 @@ def _split_quiet_loud(level: np.ndarray, config: LabelerConfig) -> tuple[float, 
     """Step 1: the level (dB above each recording's floor) above which a window is loud, and the gap."""
     if len(level) < 2 * config.min_loud_windows:
         raise LabelerError(f"too few windows to fit a labeler ({len(level)})")
-    threshold = _otsu(level)
+    threshold = min(_otsu(level), config.max_quiet_db)
     quiet, loud = level[level <= threshold], level[level > threshold]
     gap = float(np.median(loud) - np.median(quiet)) if len(loud) and len(quiet) else 0.0
     if len(loud) < config.min_loud_windows or gap < config.min_loud_gap_db:

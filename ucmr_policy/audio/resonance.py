@@ -1,4 +1,4 @@
-"""The cavity resonance of a recording, tracked across windows, in units that ignore the recording gain.
+"""Per-window numbers of one recording for the labeler, in units that ignore the recording gain.
 
 Pouring into a vessel shortens its air column, so the column's resonance climbs as it fills; a stream
 on a table has no column. The labeler (`labeler.py`) decides from these per-window numbers, all
@@ -9,23 +9,15 @@ computed from one recording (one episode) at a time:
                  lone quiet window, such as a recording's first, does not set it, and a recording
                  that is nearly all pour still finds its short quiet ends): a phone's gain or
                  distance moves every window by the same number of dB and cancels here.
-    salience_db  how far the tracked ridge stands above the spectrum around it in that window, after
-                 the recording's stationary colour (per band, its median over time) and the window's
-                 broadband loudness (per window, its median over bands) are taken out: hum, room
-                 colour and a steady splash flatten to 0 dB, a moving resonance does not.
+    salience_db  how far the listener's resonance ridge (`listener.py`: the air column's first mode,
+                 tracked through splash) stands above the spectrum around it, as a median over
+                 `salience_frames` windows around each (the labeler may look ahead; the listener does not).
     share_db     the largest share of the window's power in any span of 2 * `ridge_half_width_bands`
                  + 1 bands (5 of 16 per octave, a third of an octave), in dB: a cavity resonance
                  carries much of a pour-in window's sound, a broad splash or hiss spreads it; it needs
                  no whitening, so it does not depend on what else the recording holds.
-    ridge_hz     the tracked ridge's frequency.
+    ridge_hz     the listener's ridge frequency (whether or not it stands out).
     peak_hz      the centre of the span that gives share_db: where the window's sound is densest.
-
-The ridge is one continuous path through the whitened log-band spectrogram (Viterbi: the path of
-greatest summed salience whose frequency moves by at most `max_rise_bands` up / `max_fall_bands`
-down per window, each move paying `move_penalty_db`, or jumps anywhere for `jump_penalty_db` when
-one ridge ends and another begins), so it follows a rising resonance through
-broadband splash noise that hides it in any single window. Per window, salience is the median along
-the path over `salience_frames` windows around it: one lucky noise peak is not a resonance.
 
 Everything is in dB relative to the recording itself, with a floor relative to its loudest band, so
 multiplying the samples by any gain leaves every number unchanged (tested at +-30 dB).
@@ -33,34 +25,35 @@ multiplying the samples by any gain leaves every number unchanged (tested at +-3
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
+
+from ucmr_policy.audio.listener import ListenerConfig, listen
 
 _FLOOR_BELOW_PEAK_DB = 120.0  # band powers are floored this far below the recording's loudest band
 
 
 @dataclass(frozen=True)
 class ResonanceConfig:
-    """Analysis band, resolution and ridge-path constraints (see the module docstring)."""
+    """Analysis band and resolution of level and share, and the listener that tracks the ridge."""
 
     min_hz: float = 200.0  # below: mains hum and room rumble, no cup resonance
     max_hz: float = 16000.0  # resonances lie below ~5 kHz; splash and hiss reach far above
     bands_per_octave: int = 16
-    neighbourhood_octaves: float = 1.5  # salience = level above the mean over this span around it
-    max_rise_bands: int = 2  # per 50 ms window: 1/8 octave, faster than any filling vessel ...
-    max_fall_bands: int = 1  # ... and a little slack downwards for estimation noise
-    move_penalty_db: float = 1.0  # per band moved: a still ridge is preferred over a wandering one
-    jump_penalty_db: float = 20.0  # to leave one ridge for another anywhere (a resonance ends, a tone starts)
     ridge_half_width_bands: int = 2  # share_db: the span is 2 * this + 1 bands
-    salience_frames: int = 9  # per-window salience: median along the path over this many windows
+    salience_frames: int = 9  # per-window salience: median along the ridge over this many windows
     floor_frames: int = 3  # the noise floor: the median level over this many consecutive windows ...
     floor_percentile: float = 0.0  # ... taken at this percentile of those medians (0: the quietest stretch)
+    listener: ListenerConfig = field(default_factory=ListenerConfig)
 
     @classmethod
     def from_dict(cls, d: dict) -> ResonanceConfig:
-        """A saved config; one saved before `floor_frames` existed took its floor over single windows."""
-        return cls(**{"floor_frames": 1, **d})
+        """A saved config (its listener saved as a dict)."""
+        return cls(**{**d, "listener": ListenerConfig(**d.get("listener", {}))})
+
+    def to_dict(self) -> dict:
+        return asdict(self)
 
     def problems(self) -> list[str]:
         out = []
@@ -68,8 +61,6 @@ class ResonanceConfig:
             out.append(f"need 0 < min_hz < max_hz, got {self.min_hz}, {self.max_hz}")
         if self.bands_per_octave < 2:
             out.append(f"bands_per_octave must be >= 2, got {self.bands_per_octave}")
-        if self.max_rise_bands < 0 or self.max_fall_bands < 0:
-            out.append("max_rise_bands and max_fall_bands must be >= 0")
         if self.ridge_half_width_bands < 0:
             out.append(f"ridge_half_width_bands must be >= 0, got {self.ridge_half_width_bands}")
         if self.salience_frames < 1 or self.salience_frames % 2 == 0:
@@ -78,8 +69,6 @@ class ResonanceConfig:
             out.append(f"floor_frames must be >= 1, got {self.floor_frames}")
         if not 0 <= self.floor_percentile < 50:
             out.append(f"floor_percentile must be in [0, 50), got {self.floor_percentile}")
-        if not self.neighbourhood_octaves > 0:
-            out.append(f"neighbourhood_octaves must be positive, got {self.neighbourhood_octaves}")
         return out
 
 
@@ -132,7 +121,6 @@ def track_resonance(windows: np.ndarray, sample_rate: int, config: ResonanceConf
     centres = np.sqrt(edges[:-1] * edges[1:])
     power = band_power(windows, sample_rate, edges)
     floor = max(float(power.max()), 1e-300) * 10.0 ** (-_FLOOR_BELOW_PEAK_DB / 10.0)
-    log_power = 10.0 * np.log10(np.maximum(power, floor))
     level = 10.0 * np.log10(np.maximum(power.mean(axis=1), floor))
     audible = level > 10.0 * np.log10(floor) + 1e-6
     if audible.any():
@@ -145,14 +133,8 @@ def track_resonance(windows: np.ndarray, sample_rate: int, config: ResonanceConf
     else:
         reference = level.min()
 
-    white = log_power - np.median(log_power, axis=0, keepdims=True)  # the recording's stationary colour
-    white -= np.median(white, axis=1, keepdims=True)  # each window's broadband loudness
-    salience_map = white - _moving_mean(
-        white, max(1, int(round(config.neighbourhood_octaves * config.bands_per_octave / 2)))
-    )
-    salience_map[~audible] = 0.0
-    path = _ridge_path(salience_map, config)
-    along = salience_map[np.arange(len(path)), path]
+    ridge = listen(windows, sample_rate, config.listener)
+    along = np.where(audible, ridge.salience_db, 0.0)
     band_energy = np.maximum(power, floor) * np.diff(edges)
     cumulative = np.concatenate((np.zeros((len(band_energy), 1)), np.cumsum(band_energy, axis=1)), axis=1)
     k = config.ridge_half_width_bands
@@ -163,46 +145,12 @@ def track_resonance(windows: np.ndarray, sample_rate: int, config: ResonanceConf
         level_db=(level - reference).astype(np.float32),
         salience_db=_moving_median(along, config.salience_frames).astype(np.float32),
         share_db=_moving_median(share, config.salience_frames).astype(np.float32),
-        ridge_hz=centres[path].astype(np.float32),
+        ridge_hz=ridge.ridge_hz.astype(np.float32),
         peak_hz=centres[np.minimum(densest + k, len(centres) - 1)].astype(np.float32),
     )
-
-
-def _moving_mean(x: np.ndarray, half: int) -> np.ndarray:
-    """Mean over +-half bands (edges repeated), per row."""
-    padded = np.pad(x, ((0, 0), (half, half)), mode="edge")
-    cumulative = np.concatenate((np.zeros((len(x), 1)), np.cumsum(padded, axis=1)), axis=1)
-    return (cumulative[:, 2 * half + 1 :] - cumulative[:, : -2 * half - 1]) / (2 * half + 1)
 
 
 def _moving_median(x: np.ndarray, width: int) -> np.ndarray:
     half = width // 2
     padded = np.pad(x, half, mode="edge")
     return np.median(np.lib.stride_tricks.sliding_window_view(padded, width), axis=1)
-
-
-def _ridge_path(salience: np.ndarray, config: ResonanceConfig) -> np.ndarray:
-    """Band index per window of the best continuous path (Viterbi over bands, see the module docstring)."""
-    n_windows, n_bands = salience.shape
-    moves = np.arange(-config.max_fall_bands, config.max_rise_bands + 1)
-    cost = np.abs(moves) * config.move_penalty_db
-    bands = np.arange(n_bands)
-    sources = bands[None, :] - moves[:, None]  # (moves, bands): where a path arriving here came from
-    valid = (sources >= 0) & (sources < n_bands)
-    sources = np.clip(sources, 0, n_bands - 1)
-    score = salience[0].copy()
-    came_from = np.zeros((n_windows, n_bands), dtype=np.int64)
-    for t in range(1, n_windows):
-        candidates = np.where(valid, score[sources] - cost[:, None], -np.inf)
-        best = np.argmax(candidates, axis=0)
-        came_from[t] = sources[best, bands]
-        arrived = candidates[best, bands]
-        leap = int(np.argmax(score))
-        jumps = score[leap] - config.jump_penalty_db > arrived
-        came_from[t, jumps] = leap
-        score = np.where(jumps, score[leap] - config.jump_penalty_db, arrived) + salience[t]
-    path = np.empty(n_windows, dtype=np.int64)
-    path[-1] = int(np.argmax(score))
-    for t in range(n_windows - 1, 0, -1):
-        path[t - 1] = came_from[t, path[t]]
-    return path

@@ -67,7 +67,7 @@ class AudioConfig:
     sample_rate: int = DEFAULT_SAMPLE_RATE
     # How water sounds while it pours (`POUR_MODELS`): "stationary" is filtered noise + bubbles through a
     # strong air column; "events" is discrete impacts + bubbles at a turbulent rate, the column weak under them.
-    pour_model: str = "stationary"
+    pour_model: str = "events"
 
     # Background: the "noise" class.
     room_noise_level: float = 1e-3  # RMS, -60 dBFS: a quiet lab
