@@ -18,6 +18,12 @@ on and another set, of other seeds, is scored against the truth:
 - sweeps: accuracy against background SNR and against reverberation time (the figure).
 
 Targets (issue): >= 95 % clean and >= 90 % with every nuisance combined ("phone"), per source.
+
+Real pours (`data_tools.real_pours`: the annotated phone clip, trimmed to the pour, and eight ESC-50
+pouring clips) are their own source, `real`: they carry no window truth, so what is scored is what
+must hold on them: the trimmed phone clip >= `target_real_pour_in` pour-in, and no clip more than
+`max_real_pour_out` pour-out (none of them is water poured on a table), for a labeler fitted on the
+nine clips themselves and for each simulated source's clean labeler applied to them.
 """
 
 from __future__ import annotations
@@ -60,6 +66,9 @@ class RobustnessConfig:
     labeler: LabelerConfig = field(default_factory=LabelerConfig)
     target_clean: float = 0.95
     target_combined: float = 0.90
+    real_clips: bool = True  # score the real pours (skipped, and said so, where they are absent)
+    target_real_pour_in: float = 0.90
+    max_real_pour_out: float = 0.05
     out: str = "results/labeler_robustness.json"
     figure: str = "results/figures/labeler_robustness.png"
 
@@ -176,8 +185,9 @@ def score(labeler: AudioLabeler | LabelerError, held_audio, held: Recordings, cf
     return {"accuracy": table["accuracy"], "recall": table["recall"], "kinds_found": labeler.report["kinds_found"]}
 
 
-def score_source(source: str, cfg: RobustnessConfig, bar) -> dict:
-    """Presets, cross-preset cases and both sweeps for one source; each labeler is fitted once."""
+def score_source(source: str, cfg: RobustnessConfig, bar, clean_labelers: dict | None = None) -> dict:
+    """Presets, cross-preset cases and both sweeps for one source; each labeler is fitted once (the
+    clean one is kept in `clean_labelers[source]` for the real pours)."""
     fit, held = recordings(source, cfg, held=False), recordings(source, cfg, held=True)
     held_audio: dict = {}  # preset -> the held-out set through it
     fitted: dict = {}  # preset -> the labeler fitted on the fit set through it
@@ -215,14 +225,58 @@ def score_source(source: str, cfg: RobustnessConfig, bar) -> dict:
     bar.update()
     r["snr"] = sweep({str(snr): AudioRealism(noise_snr_db=snr) for snr in cfg.snr_db}, (3, 4))
     r["rt60"] = sweep({str(t): AudioRealism(mic_distance_m=1.0, reverb_rt60_s=t) for t in cfg.rt60_s}, (5, 6))
+    if clean_labelers is not None:
+        clean_labelers[source] = fitted_on("clean")
     return r
+
+
+def score_real(cfg: RobustnessConfig, clean_labelers: dict) -> dict:
+    """Label shares per real clip, fitted on the clips themselves and each source's clean labeler applied."""
+    from data_tools.real_pours import as_windows, load_real_pours, real_pours_dir
+    from ucmr_policy.constants import NOISE, POUR_IN, POUR_OUT, window_samples
+
+    if real_pours_dir() is None:
+        return {"skipped": "no real pour recordings (tests/data/real_pours/ or $UCMR_REAL_POURS)"}
+    pours = load_real_pours(cfg.sample_rate)
+    windows = [as_windows(p.samples, window_samples(cfg.sample_rate)) for p in pours]
+    episode = np.concatenate([np.full(len(w), i) for i, w in enumerate(windows)])
+    frame = np.concatenate([np.arange(len(w)) for w in windows])
+    tracks = track_windows(np.concatenate(windows), episode, frame, cfg.sample_rate, cfg.labeler.resonance)
+
+    def shares(labeler: AudioLabeler | LabelerError) -> dict:
+        if isinstance(labeler, LabelerError):
+            return {"refused": str(labeler)}
+        labels = labeler.predict(tracks)
+        clips = {
+            p.name: {name: float((labels[episode == i] == code).mean())
+                     for name, code in (("noise", NOISE), ("pour_in", POUR_IN), ("pour_out", POUR_OUT))}
+            for i, p in enumerate(pours)
+        }  # fmt: skip
+        trimmed = [p.name for p in pours if p.trimmed]
+        return {
+            "clips": clips,
+            "trimmed_pour_in_met": all(clips[n]["pour_in"] >= cfg.target_real_pour_in for n in trimmed),
+            "pour_out_met": all(c["pour_out"] <= cfg.max_real_pour_out for c in clips.values()),
+        }
+
+    try:
+        own = AudioLabeler.fit(tracks, cfg.sample_rate, cfg.labeler)
+    except LabelerError as err:
+        own = err
+    return {
+        "windows": int(len(episode)),
+        "fitted_on_real": shares(own),
+        "applied_from": {source: shares(labeler) for source, labeler in clean_labelers.items()},
+    }
 
 
 def run(cfg: RobustnessConfig) -> dict:
     t0 = time.perf_counter()
     bar = tqdm(total=4 * len(cfg.sources), desc="labeler robustness", unit="step")
-    results = {source: score_source(source, cfg, bar) for source in cfg.sources}
+    clean_labelers: dict = {}
+    results = {source: score_source(source, cfg, bar, clean_labelers) for source in cfg.sources}
     bar.close()
+    real = score_real(cfg, clean_labelers) if cfg.real_clips else {"skipped": "real_clips=false"}
 
     def met(preset: str, target: float) -> dict:
         return {s: (results[s]["presets"].get(preset, {}).get("accuracy") or 0.0) >= target for s in results}
@@ -237,6 +291,7 @@ def run(cfg: RobustnessConfig) -> dict:
         "presets": {p: asdict(realism_preset(p)) for p in cfg.presets},
         "config": asdict(cfg),
         "sources": results,
+        "real": real,
     }
     out = cli.write_result(out, Path(cfg.out).with_suffix(""))
     plot(out, cfg.figure)

@@ -1,6 +1,7 @@
 """The robustness command end to end on a few first-principles recordings (the committed figures come
 from `ucmr-labeler-robustness` at its defaults)."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -30,3 +31,25 @@ def test_the_command_scores_held_out_recordings_and_writes_its_files(tmp_path):
     assert trimmed["presets"]["clean"]["accuracy"] >= 0.9
     assert set(trimmed["cross"]) == {"clean->phone"} and set(trimmed["snr"]) == {"20.0"}
     assert out["targets"]["clean"]["met"] == {"trimmed": trimmed["presets"]["clean"]["accuracy"] >= 0.95}
+
+
+def test_the_real_pours_are_their_own_source(tmp_path):
+    """The real clips carry no window truth: what is scored is the trimmed phone clip's pour-in share and
+    every clip's pour-out share, fitted on the clips and applied from each source's clean labeler."""
+    from data_tools.real_pours import real_pours_dir
+
+    if real_pours_dir() is None:
+        import pytest
+
+        pytest.skip("no real pour recordings (tests/data/real_pours/)")
+    cfg = rob.RobustnessConfig(
+        sources=["trimmed"], presets=["clean"], cross=[], snr_db=[], rt60_s=[], vessel_recordings=4,
+        out=str(tmp_path / "r.json"), figure=str(tmp_path / "r.png"),
+    )  # fmt: skip
+    real = rob.run(cfg)["real"]
+    assert set(real["applied_from"]) == {"trimmed"}
+    own = real["fitted_on_real"]
+    assert len(own["clips"]) == 9 and own["trimmed_pour_in_met"] and own["pour_out_met"]
+    phone = own["clips"]["sound_of_water_example.mp4"]
+    assert phone["pour_in"] >= 0.9 and abs(sum(phone.values()) - 1) < 1e-9
+    assert rob.run(dataclasses.replace(cfg, real_clips=False))["real"] == {"skipped": "real_clips=false"}
