@@ -148,6 +148,7 @@ def episode_errors(
         "estimated_final_std_ml": round(float(estimate.std_ml[-1]), 3),
         "final_error_ml": round(float(error[-1]), 3),
         "final_in_fill_range": bool(low <= true_final <= high),
+        "pour_in_mean_abs_error_ml": round(float(np.mean(np.abs(error[pour_in]))), 3) if pour_in.any() else None,
         "pour_in_errors_ml": [round(float(e), 3) for e in error[pour_in]],
         "pour_in_in_range_errors_ml": [round(float(e), 3) for e in error[in_range]],
     }
@@ -222,8 +223,9 @@ def measure(cfg: FillEstimateConfig, estimator: Callable = listened_fill) -> dic
                     per_preset[preset].append(episode_errors(pour, estimate, capacity, cfg.fill_range, tolerance))
             key = target_key(task, fraction)
             for preset, episodes in per_preset.items():
+                stored = [{k: v for k, v in e.items() if not k.endswith("_errors_ml")} for e in episodes]  # pooled
                 results[model][preset][key] = {"target_ml": round(env.target_ml, 3),
-                                               **summarise(episodes, tolerance), "episodes": episodes}  # fmt: skip
+                                               **summarise(episodes, tolerance), "episodes": stored}  # fmt: skip
             env.close()
             means = ", ".join(f"{p} {results[model][p][key]['final_error_mean_ml']:+.2f} ml" for p in cfg.presets)
             print(f"{model} {key}: mean final error {means}", flush=True)
