@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from data_tools.dataset import iter_episode_frames, read_columns, resolve_root, validate_dataset
+from data_tools.media import CAMERA_IMAGES, IMAGE_SOURCE_FIELD
 from data_tools.schema import read_episode_records
 from ucmr_policy.constants import LABEL_KEY, PERFORMER_KEY
 from ucmr_policy.encoders.data import EncoderTrainingSet
@@ -35,7 +36,16 @@ def load_encoder_arrays(
     offset = 0
     for root in paths:
         validate_dataset(root, min_label_classes=1)
-        kinds = {r.episode_index: r.kind for r in read_episode_records(root)}
+        records = read_episode_records(root)
+        placeholders = [
+            r.episode_index for r in records if r.extra.get(IMAGE_SOURCE_FIELD) not in (None, CAMERA_IMAGES)
+        ]
+        if placeholders:
+            raise ValueError(
+                f"{root}: episodes {placeholders} have placeholder images (converted from audio-only recordings: "
+                "a still or black frames), which an image encoder cannot learn from: train on camera frames"
+            )
+        kinds = {r.episode_index: r.kind for r in records}
         cols = read_columns(root, ["episode_index", "frame_index", LABEL_KEY, PERFORMER_KEY])
         n_eps = 0
         for ep, frames in iter_episode_frames(root, image_size):

@@ -75,6 +75,11 @@ def test_an_esc50_clip_converts_with_black_frames_and_its_own_samples(tmp_path):
     assert meta[IMAGE_SOURCES_FIELD] == [BLANK_IMAGES] and meta["still"] is None
     assert IMAGE_SOURCE_FIELD in (root / "README.md").read_text()  # the card points at the field
 
+    from data_tools.encoder_data import load_encoder_arrays
+
+    with pytest.raises(ValueError, match="placeholder images"):  # and no encoder trains on the black frames
+        load_encoder_arrays([root])
+
 
 def _write_audio(path: Path, samples: np.ndarray, rate: int, *, cover_art: bool = False) -> None:
     """AAC in an mp4 container with no video stream (a phone's voice recorder), or an mp3 with cover art.
