@@ -160,6 +160,7 @@ def summarise(episodes: list[dict], tolerance_ml: float) -> dict:
     from recipes.stats import mean_std
 
     final = np.asarray([e["final_error_ml"] for e in episodes], float)
+    stated_std = np.asarray([e["estimated_final_std_ml"] for e in episodes], float)
     mean, std = mean_std(final)
     ranged = [e for e in episodes if e["final_in_fill_range"]]
 
@@ -178,6 +179,8 @@ def summarise(episodes: list[dict], tolerance_ml: float) -> dict:
         "final_error_std_ml": None if std is None else round(std, 3),
         "final_max_abs_error_ml": round(float(np.max(np.abs(final))), 3),
         "final_within_tolerance": round(float(np.mean(np.abs(final) <= tolerance_ml)), 4),
+        # Is the listener's stated uncertainty honest? The share of final errors within twice its std.
+        "final_within_2_std": round(float(np.mean(np.abs(final) <= 2 * stated_std)), 4),
         "n_in_fill_range": len(ranged),
         "in_range_all_within_tolerance": bool(ranged) and all(abs(e["final_error_ml"]) <= tolerance_ml for e in ranged),
         "pour_in": windows("pour_in_errors_ml"),
@@ -276,15 +279,16 @@ def markdown(report: dict) -> str:
         "",
         f"Scripted successful pours ({report['performer']} performer), held-out reset seeds {s['first']}-{s['last']} "
         f"per row; cup {cup['name']} ({cup['capacity_ml']:.0f} ml). Final error: the listener's fill estimate at the "
-        f"episode's last window minus the ml in the cup, {seeds_label(counts)} (one episode per seed). In range: "
+        f"episode's last window minus the ml in the cup, {seeds_label(counts)} (one episode per seed); "
+        "stated std: the estimate's own standard deviation (`FillEstimate.std_ml`). In range: "
         f"episodes whose true final fill is {100 * low:.0f}-{100 * high:.0f} % of the cup's capacity (±{tol:g} ml); "
         f"target: every one of them within ±{tol:g} ml. Pour-in windows (selected by the ground-truth label), "
         "pooled over the row's episodes: those with the true fill in range.",
         "",
         "| pour model | chain | target | episodes (successes) | final error ml | max \\|final error\\| ml "
-        f"| final within ±{tol:g} ml | in range: n, all within | pour-in windows: n, mean \\|error\\| ml, "
-        f"within ±{tol:g} ml |",
-        "|---|---|---|--:|--:|--:|--:|---|---|",
+        f"| final within ±{tol:g} ml | final within 2 stated std | in range: n, all within "
+        f"| pour-in windows: n, mean \\|error\\| ml, within ±{tol:g} ml |",
+        "|---|---|---|--:|--:|--:|--:|--:|---|---|",
     ]  # fmt: skip
     for model, presets in report["results"].items():
         for preset, rows in presets.items():
@@ -298,6 +302,7 @@ def markdown(report: dict) -> str:
                     f"| {model} | {preset} | {key} | {r['n_episodes']} ({r['n_success']}) "
                     f"| {format_pm(r['final_error_mean_ml'], r['final_error_std_ml'], 2)} "
                     f"| {r['final_max_abs_error_ml']:.2f} | {100 * r['final_within_tolerance']:.0f} % "
+                    f"| {100 * r['final_within_2_std']:.0f} % "
                     f"| {in_range} | {window_cell} |"
                 )
     lines += ["", "Target met (every in-range episode within tolerance, every target):", ""]

@@ -44,6 +44,7 @@ def test_a_listener_hearing_the_truth_scores_zero_and_an_offset_scores_the_offse
     row = exact["results"]["stationary"]["clean"]["quantitative_50"]
     assert row["n_episodes"] == 2 and row["final_error_mean_ml"] == 0 and row["final_max_abs_error_ml"] == 0
     assert row["final_within_tolerance"] == 1 and row["in_range_all_within_tolerance"]
+    assert row["final_within_2_std"] == 1  # the fake states a std of 1 ml
     assert row["pour_in"]["n_windows"] > 0 and row["pour_in"]["max_abs_error_ml"] == 0
     assert exact["target_met"] == {"stationary": {"clean": True}}
 
@@ -51,6 +52,7 @@ def test_a_listener_hearing_the_truth_scores_zero_and_an_offset_scores_the_offse
     row = off["results"]["stationary"]["clean"]["quantitative_50"]
     assert row["final_error_mean_ml"] == pytest.approx(6.0) and row["final_error_std_ml"] == pytest.approx(0.0)
     assert row["final_within_tolerance"] == 0 and not row["in_range_all_within_tolerance"]
+    assert row["final_within_2_std"] == 0
     assert row["pour_in"]["within_tolerance"] == 0 and row["pour_in"]["mean_abs_error_ml"] == pytest.approx(6.0)
     assert off["target_met"] == {"stationary": {"clean": False}}
 
@@ -94,12 +96,12 @@ def test_episode_errors_are_the_estimate_minus_the_truth_on_the_pour_in_windows(
 def test_the_target_counts_only_episodes_whose_final_fill_is_in_range():
     def episode(error, in_range):
         return {"final_error_ml": error, "final_in_fill_range": in_range, "success": True,
-                "pour_in_errors_ml": [], "pour_in_in_range_errors_ml": []}  # fmt: skip
+                "estimated_final_std_ml": 2.0, "pour_in_errors_ml": [], "pour_in_in_range_errors_ml": []}  # fmt: skip
 
     summary = fe.summarise([episode(1.0, True), episode(-3.0, True), episode(40.0, False)], tolerance_ml=5.0)
     assert summary["in_range_all_within_tolerance"] and summary["n_in_fill_range"] == 2
     assert summary["final_within_tolerance"] == pytest.approx(2 / 3, abs=1e-4)
-    assert summary["final_max_abs_error_ml"] == 40
+    assert summary["final_max_abs_error_ml"] == 40 and summary["final_within_2_std"] == pytest.approx(2 / 3, abs=1e-4)
     assert summary["pour_in"] == {"n_windows": 0}
     assert not fe.summarise([episode(1.0, True), episode(-5.5, True)], 5.0)["in_range_all_within_tolerance"]
 
