@@ -3,7 +3,9 @@
 Which demos count as successful comes from the outcome recorded with each episode (`success` in
 `meta/ucmr_episodes.jsonl`: what the simulator judged when a demo was collected, or what the person
 said with `ucmr-convert --success` for a real recording), never from volumes at reward time. Each demo
-contributes its frames, encoded once by the caller's encoder, and the formants stored per frame.
+contributes its frames, encoded once by the caller's encoder, the formants stored per frame, and for
+the listening audio term the listener's resonance per frame (the `observation.resonance_hz` feature)
+and the cup the episode record names (the default cup where it names none we know).
 """
 
 from __future__ import annotations
@@ -15,7 +17,9 @@ import numpy as np
 
 from data_tools.dataset import iter_episode_frames, read_columns, resolve_root, validate_dataset
 from data_tools.schema import SchemaError, read_episode_records, sample_rate_of
-from ucmr_policy.constants import FORMANTS_KEY
+from ucmr_policy.constants import DEFAULT_CUP, FORMANTS_KEY, RESONANCE_KEY
+from ucmr_policy.envs.specs import CUPS
+from ucmr_policy.rewards.listening import CupGeometry
 from ucmr_policy.rewards.multimodal import DemoBank
 
 
@@ -36,6 +40,11 @@ def successful_demos(root: str | Path, target_fraction: float | None = None) -> 
 def successful_demo_indices(root: str | Path, target_fraction: float | None = None) -> list[int]:
     """Episode indices of `successful_demos`."""
     return [r.episode_index for r in successful_demos(root, target_fraction)]
+
+
+def demo_cup(record) -> CupGeometry:
+    """The cup a demo was poured into: the one its episode record names, else the default cup."""
+    return CupGeometry.of(record.cup if record.cup in CUPS else DEFAULT_CUP)
 
 
 def load_demo_start_states(
@@ -68,8 +77,10 @@ def load_demo_bank(
     image_size: int | None = None,
     sample_rate: int | None = None,
     target_fraction: float | None = None,
+    with_resonance: bool = False,
 ) -> DemoBank:
-    """The `DemoBank` of a dataset's successful human demos; `encode` maps (T, H, W, 3) uint8 -> (T, D)."""
+    """The `DemoBank` of a dataset's successful human demos; `encode` maps (T, H, W, 3) uint8 -> (T, D).
+    `with_resonance`: also each demo's resonance per frame and its cup (the listening audio term)."""
     path = resolve_root(root) if root is not None else resolve_root(repo_id=repo_id)
     info = validate_dataset(path, min_label_classes=1)
     from lerobot.datasets import LeRobotDatasetMetadata
@@ -83,7 +94,10 @@ def load_demo_bank(
             f"{path} was recorded at {sample_rate_of(features)} Hz but the robot hears {sample_rate} Hz: "
             "formants of different rates are not comparable"
         )
-    wanted = successful_demo_indices(path, target_fraction)
+    if with_resonance and RESONANCE_KEY not in features:
+        problems.append(f"{path} has no {RESONANCE_KEY!r} feature: the listening term needs the demos' resonance")
+    records = {r.episode_index: r for r in successful_demos(path, target_fraction)}
+    wanted = sorted(records)
     if not wanted:
         problems.append(
             f"{path} has no human demonstration recorded as successful"
@@ -93,8 +107,8 @@ def load_demo_bank(
         )
     if problems:
         raise SchemaError("; ".join(problems))
-    cols = read_columns(path, ["episode_index", "frame_index", FORMANTS_KEY])
-    image_features, formants = [], []
+    cols = read_columns(path, ["episode_index", "frame_index", FORMANTS_KEY, *([RESONANCE_KEY] * with_resonance)])
+    image_features, formants, resonance, cups = [], [], [], []
     for ep, frames in iter_episode_frames(path, image_size):
         if ep not in wanted:
             continue
@@ -102,4 +116,9 @@ def load_demo_bank(
         order = sel[np.argsort(cols["frame_index"][sel])]
         image_features.append(np.asarray(encode(frames), np.float32))
         formants.append(np.asarray(cols[FORMANTS_KEY][order], np.float32))
-    return DemoBank(image_features=image_features, formants=formants)
+        if with_resonance:
+            resonance.append(np.asarray(cols[RESONANCE_KEY][order], np.float32).reshape(-1))
+            cups.append(demo_cup(records[ep]))
+    if not with_resonance:
+        return DemoBank(image_features=image_features, formants=formants)
+    return DemoBank(image_features=image_features, formants=formants, resonance_hz=resonance, cups=cups)

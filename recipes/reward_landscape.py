@@ -5,15 +5,20 @@
 
 Plays fixed macro-action sequences (a small grammar: k tilts, h holds, then untilts), tilt-biased and
 uniformly random sequences once, on *validation* start seeds (from 500,000; the test split's seeds
-are never looked at), keeping each step's encoder features and formants and each episode's success
-(simulator truth, for this analysis only). Then scores every candidate reward setting (alignment,
-window, feature centring, demo combination, audio weight) on the same episodes: how many of the 10
-best-rewarded episodes are successes (what RL climbs towards), the AUC (the chance that a random
-success out-scores a random failure) and the mean summed reward of each. The policy config's reward
-is chosen from this table. With `--policies '[<run>, ...]'` it also plays each trained run's greedy
-policy on the validation seeds and reports what it does, whether it succeeds and what the configured
-reward pays for it beside the best-paid success and failure: whether a stalled run sits on a reward
-maximum (the reward is wrong) or below a better-paid success it did not find (the search is).
+are never looked at), keeping each step's encoder features and formants, what the listener heard in
+it (the fill of the task's cup at the step's end and the share of its windows where pour-out was
+heard) and each episode's success (simulator truth, for this analysis only). Then scores every
+candidate reward setting (alignment, window, feature centring, demo combination, audio weight) on the
+same episodes: how many of the 10 best-rewarded episodes are successes (what RL climbs towards), the
+AUC (the chance that a random success out-scores a random failure) and the mean summed reward of each.
+The policy config's reward is chosen from this table. A second table scores the terms one by one and
+together on the same episodes: the image term alone, Eq. 4's formant term alone and with the image
+term, and the listening term (`reward.audio_term=listening`: each of its targets, alignments and
+pour-out penalties) alone and with the image term. With `--policies '[<run>, ...]'` it also plays
+each trained run's greedy policy on the validation seeds and reports what it does, whether it
+succeeds and what the configured reward pays for it beside the best-paid success and failure:
+whether a stalled run sits on a reward maximum (the reward is wrong) or below a better-paid success
+it did not find (the search is).
 Writes `<out>.json` and `<out>.md`.
 """
 
@@ -33,7 +38,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ucmr_policy.constants import EPISODE_MACRO_STEPS, MACRO_ACTIONS
+from ucmr_policy.constants import DEFAULT_CUP, EPISODE_MACRO_STEPS, MACRO_ACTIONS
 from ucmr_policy.encoders.checkpoint import saved_weights_fingerprint
 
 TILT, UNTILT, UP, DOWN = (MACRO_ACTIONS.index(a) for a in ("+tilt", "-tilt", "+z", "-z"))
@@ -83,10 +88,14 @@ def candidate_rewards(base) -> list:
     ]
 
 
-def play(envs, policy, sample_rate: int, seeds: list[int], sequences=None, actor=None) -> list[dict]:
+def play(
+    envs, policy, sample_rate: int, seeds: list[int], sequences=None, actor=None, cup: str = DEFAULT_CUP
+) -> list[dict]:
     """Each episode from its seed, driven by its fixed macro-action sequence or by `actor(obs)` (env
     actions, e.g. a trained policy's greedy ones): the sequence, per-step features (T, D) and formants
-    (T, W, F) through `policy`'s encoder, and the outcome."""
+    (T, W, F) through `policy`'s encoder, what the listener heard per step in `cup` (the envs' cup: the
+    fill fraction at the step's end and the pour-out share of its windows, (T,) each), and the outcome."""
+    from ucmr_policy.rewards.listening import CupGeometry, EpisodeHearing
     from ucmr_policy.rewards.multimodal import step_formants
     from ucmr_policy.rl.rollout import final_view
 
@@ -100,7 +109,8 @@ def play(envs, policy, sample_rate: int, seeds: list[int], sequences=None, actor
         seqs = None if sequences is None else sequences[start : start + n] + [sequences[start + count - 1]] * pad
         obs, _ = envs.reset(seed=sds)
         alive, fin = np.ones(n, bool), [None] * n
-        feats, forms, taken, lengths = [], [], [], np.zeros(n, int)
+        hearing = EpisodeHearing(n, sample_rate, CupGeometry.of(cup))
+        feats, forms, taken, lengths, fills, pour_outs = [], [], [], np.zeros(n, int), [], []
         for t in range(EPISODE_MACRO_STEPS):
             action = np.array([s[t] for s in seqs]) if seqs is not None else actor(obs)
             taken.append(action.argmax(-1) if action.ndim == 2 else action)
@@ -109,6 +119,9 @@ def play(envs, policy, sample_rate: int, seeds: list[int], sequences=None, actor
             images, audio = final_view(obs, info, done)
             feats.append(policy.features(images))
             forms.append(step_formants(audio, sample_rate))
+            heard = hearing.hear(audio)
+            fills.append(heard.fill_fraction)
+            pour_outs.append(heard.pour_out_share)
             lengths += alive
             for i in np.flatnonzero(done & alive):
                 fi = info["final_info"]
@@ -117,11 +130,13 @@ def play(envs, policy, sample_rate: int, seeds: list[int], sequences=None, actor
             if not alive.any():
                 break
         feats, forms, taken = torch.stack(feats, 1), np.stack(forms, 1), np.stack(taken, 1)
+        fills, pour_outs = np.stack(fills, 1), np.stack(pour_outs, 1)
         for i in range(count):
             sequence = seqs[i] if seqs is not None else [int(a) for a in taken[i, : lengths[i]]]
             out.append({"sequence": sequence, "seed": sds[i], "success": fin[i][0], "in_target_ml": fin[i][1],
                         "spilled_ml": fin[i][2], "features": feats[i, : lengths[i]],
-                        "formants": forms[i, : lengths[i]]})  # fmt: skip
+                        "formants": forms[i, : lengths[i]], "heard_fill": fills[i, : lengths[i]],
+                        "pour_out_share": pour_outs[i, : lengths[i]]})  # fmt: skip
     return out
 
 
@@ -162,7 +177,7 @@ def policy_rows(tcfg, bank, policy, envs, cfg: RewardLandscapeConfig, everything
     seeds = [VALIDATION_SEED_START + i for i in range(cfg.policy_episodes)]
     rows = []
     for run_dir in cfg.policies:
-        played = play(envs, policy, tcfg.env.sample_rate, seeds, actor=greedy_actor(envs, run_dir))
+        played = play(envs, policy, tcfg.env.sample_rate, seeds, actor=greedy_actor(envs, run_dir), cup=tcfg.env.cup)
         sequences = [e["sequence"] for e in played]
         totals = episode_rewards(reward, played)
         common = collections.Counter(tuple(s) for s in sequences).most_common(1)[0]
@@ -176,6 +191,17 @@ def policy_rows(tcfg, bank, policy, envs, cfg: RewardLandscapeConfig, everything
     return rows
 
 
+def step_hearing(episodes: list[dict], idx: list[int], t: int):
+    """What the listener heard in step t of the episodes `idx` (None for episodes played without it)."""
+    from ucmr_policy.rewards.listening import StepHearing
+
+    if any("heard_fill" not in episodes[i] for i in idx):
+        return None
+    return StepHearing(
+        np.array([episodes[i]["heard_fill"][t] for i in idx]), np.array([episodes[i]["pour_out_share"][t] for i in idx])
+    )
+
+
 def episode_rewards(reward, episodes: list[dict]) -> np.ndarray:
     """Summed reward of every played episode under one reward setting."""
     totals = np.zeros(len(episodes))
@@ -185,7 +211,7 @@ def episode_rewards(reward, episodes: list[dict]) -> np.ndarray:
             break
         feats = torch.stack([episodes[i]["features"][t] for i in idx])
         forms = np.stack([episodes[i]["formants"][t] for i in idx])
-        r, _ = reward(feats, forms, np.full(len(idx), t + 1))
+        r, _ = reward(feats, forms, np.full(len(idx), t + 1), heard=step_hearing(episodes, idx, t))
         totals[idx] += r.numpy()
     return totals
 
@@ -234,11 +260,67 @@ def score_variants(tcfg, bank, episodes: list[dict]) -> dict:
     return out
 
 
+AUDIO_TERM_ROWS = (  # (terms, variant, audio_term): each term alone and with the image term
+    ("image", "image", "formants"),
+    ("formants", "audio", "formants"),
+    ("formants + image", "multimodal", "formants"),
+    ("listening", "audio", "listening"),
+    ("listening + image", "multimodal", "listening"),
+)
+LISTENING_GRID = (("aligned", "final"), ("progress", "time"), (0.0, 1.0))  # target, alignment, pour-out penalty
+
+
+def audio_term_settings(base) -> list:
+    """The configured reward with each term alone and together; the listening rows over its grid."""
+    out = []
+    for terms, variant, audio_term in AUDIO_TERM_ROWS:
+        if audio_term == "formants":
+            out.append((terms, dataclasses.replace(base, variant=variant, audio_term=audio_term)))
+            continue
+        for target, alignment, penalty in itertools.product(*LISTENING_GRID):
+            out.append((terms, dataclasses.replace(
+                base, variant=variant, audio_term=audio_term, listening_target=target, alignment=alignment,
+                pour_out_penalty=penalty)))  # fmt: skip
+    return out
+
+
+def score_audio_terms(tcfg, bank, episodes: list[dict]) -> list[dict]:
+    """Each term alone and with the image term (`audio_term_settings`) on the same episodes: AUC, mean
+    summed reward of successes and failures, successes among the 10 best-paid."""
+    from ucmr_policy.rewards.multimodal import MultimodalReward
+
+    success = np.array([e["success"] for e in episodes])
+    rows = []
+    for terms, cand in audio_term_settings(tcfg.reward):
+        totals = episode_rewards(MultimodalReward(bank, cand), episodes)
+        listening = cand.audio_term == "listening"
+        rows.append({
+            "terms": terms, "audio_term": cand.audio_term if cand.variant != "image" else None,
+            "listening_target": cand.listening_target if listening else None, "alignment": cand.alignment,
+            "pour_out_penalty": cand.pour_out_penalty if listening else None,
+            "gamma_audio": cand.weights[0], "gamma_image": cand.weights[1], "auc": auc(totals, success),
+            "mean_reward_success": _mean(totals[success]), "mean_reward_failure": _mean(totals[~success]),
+            "successes_among_top_10": int(success[np.argsort(-totals)[:10]].sum()),
+        })  # fmt: skip
+    return rows
+
+
+def heard_fill_error(episodes: list[dict], cup: str) -> dict:
+    """How far the listener's last-step fill (ml in `cup`) was from the simulator's in-cup volume over
+    these episodes (truth, for this analysis only): median and 90th percentile of the absolute error."""
+    from ucmr_policy.rewards.listening import CupGeometry
+
+    capacity = CupGeometry.of(cup).capacity_ml
+    error = np.abs(np.array([e["heard_fill"][-1] * capacity - e["in_target_ml"] for e in episodes]))
+    return {"median_abs_error_ml": _round(np.median(error)), "p90_abs_error_ml": _round(np.quantile(error, 0.9)),
+            "episodes": len(error)}  # fmt: skip
+
+
 def last_image_similarity(tcfg, bank, episodes: list[dict]) -> np.ndarray:
     """Each episode's last-step image similarity to the demos under the configured reward's image term."""
     from ucmr_policy.rewards.multimodal import MultimodalReward
 
-    reward = MultimodalReward(bank, dataclasses.replace(tcfg.reward, variant="image"))
+    reward = MultimodalReward(bank, dataclasses.replace(tcfg.reward, variant="image", audio_term="formants"))
     feats = torch.stack([e["features"][-1] for e in episodes])
     forms = np.stack([e["formants"][-1] for e in episodes])
     _, parts = reward(feats, forms, np.array([len(e["features"]) for e in episodes]))
@@ -297,11 +379,13 @@ def run(cfg: RewardLandscapeConfig, argv: list[str] | None = None) -> dict:
         searched, searched_seeds = [], []
         if cfg.solvability:  # read first: a wrong report fails before any episode is played
             searched, searched_seeds = searched_successes(cfg.solvability, tcfg.env.task, target_ml)
-        fixed_eps = play(envs, policy, tcfg.env.sample_rate, fixed_seeds, sequences=fixed)
-        random_eps = play(envs, policy, tcfg.env.sample_rate, rand_seeds, sequences=rand)
-        searched_eps = play(envs, policy, tcfg.env.sample_rate, searched_seeds, sequences=searched) if searched else []
+        sr, cup = tcfg.env.sample_rate, tcfg.env.cup
+        fixed_eps = play(envs, policy, sr, fixed_seeds, sequences=fixed, cup=cup)
+        random_eps = play(envs, policy, sr, rand_seeds, sequences=rand, cup=cup)
+        searched_eps = play(envs, policy, sr, searched_seeds, sequences=searched, cup=cup) if searched else []
         everything = fixed_eps + random_eps + searched_eps
-        bank = build_demo_bank(tcfg, policy.features)  # the demos' features through this encoder, once
+        # The demos' features through this encoder, once, and their resonance (the listening rows)
+        bank = build_demo_bank(tcfg, policy.features, with_resonance=True)
         trained = policy_rows(tcfg, bank, policy, envs, cfg, everything) if cfg.policies else []
     finally:
         envs.close()
@@ -324,6 +408,8 @@ def run(cfg: RewardLandscapeConfig, argv: list[str] | None = None) -> dict:
         "trained_policies": trained,
         "own_success_signal": own_success_signal(tcfg, bank, everything),
         "variants": score_variants(tcfg, bank, everything),
+        "audio_terms": score_audio_terms(tcfg, bank, everything),
+        "heard_fill_error": heard_fill_error(everything, tcfg.env.cup),
         "episodes": [
             {k: e[k] for k in ("sequence", "seed", "success", "in_target_ml", "spilled_ml")} for e in everything
         ],
@@ -368,6 +454,24 @@ def markdown(summary: dict) -> str:
             *[f"| {v} | {r['auc']} | {r['mean_reward_success']} | {r['mean_reward_failure']} | "
               f"{r['successes_among_top_10']} |" for v, r in summary["variants"].items()],
         ]  # fmt: skip
+    if summary.get("audio_terms"):
+        lines += [
+            "", "Each term alone and with the image term (the policy config's reward otherwise), same episodes; the",
+            "listening term (`reward.audio_term=listening`) over its target, alignment and pour-out penalty:", "",
+            "| terms | listening target | alignment | pour-out penalty | AUC | mean reward success | failure "
+            "| successes in top 10 |", "|---|---|---|--:|--:|--:|--:|--:|",
+            *[f"| {r['terms']} | {r['listening_target'] or '-'} | {r['alignment']} | "
+              f"{'-' if r['pour_out_penalty'] is None else r['pour_out_penalty']} | {r['auc']} | "
+              f"{r['mean_reward_success']} | {r['mean_reward_failure']} | {r['successes_among_top_10']} |"
+              for r in summary["audio_terms"]],
+        ]  # fmt: skip
+    if summary.get("heard_fill_error"):
+        h = summary["heard_fill_error"]
+        lines += [
+            "", "The listener's fill at each episode's last step against the simulator's in-cup volume "
+            f"({h['episodes']} episodes): median absolute error {h['median_abs_error_ml']} ml, "
+            f"90th percentile {h['p90_abs_error_ml']} ml.",
+        ]  # fmt: skip
     if summary.get("own_success_signal"):
         o = summary["own_success_signal"]
         lines += [
@@ -406,6 +510,10 @@ def _searched_lines(searched: list[dict] | None) -> list[str]:
 
 def _mean(values) -> float | None:
     return round(float(np.mean(values)), 3) if len(values) else None
+
+
+def _round(value) -> float:
+    return round(float(value), 2)
 
 
 def _max(values) -> float | None:

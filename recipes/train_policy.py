@@ -117,10 +117,14 @@ def encode_frames(encode_images, batch_size: int = 256):
     return encode
 
 
-def build_demo_bank(cfg: PolicyTrainConfig, encode_images) -> DemoBank:
+def build_demo_bank(cfg: PolicyTrainConfig, encode_images, with_resonance: bool | None = None) -> DemoBank:
     """Features and formants of the dataset's successful human demos, through `encode_images` (a
-    frozen policy's `features`, or the reward encoder of an end-to-end policy)."""
+    frozen policy's `features`, or the reward encoder of an end-to-end policy); their resonance and
+    cups too where the listening audio term is configured (or `with_resonance` asks)."""
     from data_tools.policy_data import load_demo_bank
+
+    if with_resonance is None:
+        with_resonance = cfg.reward.audio_term == "listening"
 
     bank = load_demo_bank(
         cfg.dataset.root,
@@ -129,6 +133,7 @@ def build_demo_bank(cfg: PolicyTrainConfig, encode_images) -> DemoBank:
         image_size=cfg.env.image_size,
         sample_rate=cfg.env.sample_rate,
         target_fraction=cfg.env.target_fraction,
+        with_resonance=with_resonance,
     )
     logger.info("reward against %d successful human demos", len(bank.image_features))
     return bank

@@ -22,8 +22,13 @@ precomputes one target per robot macro step k = 1..K and demo:
     what every frame of the scene shares (raw post-ReLU features all have cosines near 1).
   * several demos are combined per step by "max" (the nearest demo, default: a robot that follows
     any one demo is rewarded fully) or "mean".
-Variants "image" and "audio" keep one term (the single-modality ablation of Table III). The reward
-reads only what a robot perceives (its camera frame and microphone); never the simulator's truth.
+Variants "image" and "audio" keep one term (the single-modality ablation of Table III).
+
+`audio_term` picks the audio term: "formants" (default: Eq. 4's cosine above, what the paper-faithful
+rows use) or "listening" (`ucmr_policy.rewards.listening`: how full the robot's cup sounds against how
+full the demos' cups sounded at the aligned moment, less a penalty where pour-out is heard; the
+robot's side comes in as a `StepHearing`, the demos' from their per-window resonance and cups).
+The reward reads only what a robot perceives (its camera frame and microphone); never the simulator's truth.
 """
 
 from __future__ import annotations
@@ -35,11 +40,15 @@ import torch
 import torch.nn.functional as F
 
 from ucmr_policy.audio.formants import FORMANT_FEATURE_NAMES, formant_features_batch
+from ucmr_policy.audio.listener import ListenerConfig
 from ucmr_policy.constants import EPISODE_MACRO_STEPS, FPS, MACRO_DURATION_S, window_samples
+from ucmr_policy.rewards.listening import CupGeometry, StepHearing, fill_fractions
 
 REWARD_VARIANTS = ("multimodal", "image", "audio")
 ALIGNMENTS = ("progress", "time")
 COMBINES = ("max", "mean")
+AUDIO_TERMS = ("formants", "listening")
+LISTENING_TARGETS = ("aligned", "final")
 
 
 @dataclass
@@ -51,15 +60,24 @@ class MultimodalRewardConfig:
     combine: str = "max"
     window: float = 0.0  # +- robot steps around each step's demo point searched for the image target
     center_image: bool = False  # subtract the mean demo feature before the image cosine
+    audio_term: str = "formants"  # "listening": the listener's fill against the demos' (module docstring)
+    listening_target: str = "aligned"  # listening: the demo's fill at the aligned moment, or "final": at its end
+    pour_out_penalty: float = 1.0  # listening: subtracted per share of the step's windows where pour-out is heard
     episode_steps: int = EPISODE_MACRO_STEPS
     macro_duration_s: float = MACRO_DURATION_S
 
     def problems(self) -> list[str]:
         out = []
-        for name, allowed in (("variant", REWARD_VARIANTS), ("alignment", ALIGNMENTS), ("combine", COMBINES)):
+        for name, allowed in (
+            ("variant", REWARD_VARIANTS),
+            ("alignment", ALIGNMENTS),
+            ("combine", COMBINES),
+            ("audio_term", AUDIO_TERMS),
+            ("listening_target", LISTENING_TARGETS),
+        ):
             if getattr(self, name) not in allowed:
                 out.append(f"reward.{name} must be one of {allowed}, got {getattr(self, name)!r}")
-        for name in ("gamma_audio", "gamma_image"):
+        for name in ("gamma_audio", "gamma_image", "pour_out_penalty"):
             if getattr(self, name) < 0:
                 out.append(f"reward.{name} must be >= 0, got {getattr(self, name)}")
         if self.window < 0:
@@ -86,10 +104,13 @@ class RewardError(ValueError):
 
 @dataclass
 class DemoBank:
-    """Per successful demo: frame features (T_i, D) and window formants (T_i, F), frame-aligned."""
+    """Per successful demo: frame features (T_i, D) and window formants (T_i, F), frame-aligned; for the
+    listening term also the listener's resonance per window (T_i,) (0: none heard) and the demo's cup."""
 
     image_features: list[np.ndarray]
     formants: list[np.ndarray]
+    resonance_hz: list[np.ndarray] | None = None
+    cups: list[CupGeometry] | None = None
 
     def __post_init__(self) -> None:
         problems = []
@@ -102,6 +123,17 @@ class DemoBank:
                 problems.append(f"demo {i}: features {f.shape} and formants {a.shape} must be (T, D), (T, F), T >= 2")
             elif a.shape[1] != len(FORMANT_FEATURE_NAMES):
                 problems.append(f"demo {i}: {a.shape[1]} formant features, expected {len(FORMANT_FEATURE_NAMES)}")
+        if (self.resonance_hz is None) != (self.cups is None):
+            problems.append("the demos' resonance and their cups come together (the listening term needs both)")
+        elif self.resonance_hz is not None:
+            if not len(self.resonance_hz) == len(self.cups) == len(self.image_features):
+                problems.append(
+                    f"{len(self.image_features)} demos but {len(self.resonance_hz)} resonance tracks "
+                    f"and {len(self.cups)} cups"
+                )
+            for i, (f, hz) in enumerate(zip(self.image_features, self.resonance_hz, strict=False)):
+                if np.asarray(hz).reshape(-1).shape != (len(f),):
+                    problems.append(f"demo {i}: resonance {np.asarray(hz).shape} must hold one value per frame")
         if problems:
             raise RewardError("; ".join(problems))
 
@@ -112,6 +144,12 @@ class DemoBank:
     def formant_stats(self) -> tuple[np.ndarray, np.ndarray]:
         allf = np.concatenate(self.formants).astype(np.float64)
         return allf.mean(0), np.maximum(allf.std(0), 1e-6)
+
+    def fill_fractions(self, config: ListenerConfig | None = None) -> list[np.ndarray]:
+        """Per demo, (T_i,) the fill its cup sounds to hold at each frame, as a fraction of that cup."""
+        if self.resonance_hz is None:
+            raise RewardError("the listening audio term needs the demos' resonance (observation.resonance_hz)")
+        return [fill_fractions(hz, cup, config) for hz, cup in zip(self.resonance_hz, self.cups, strict=True)]
 
 
 WINDOW_SAMPLES_PER_STEP = 4  # image targets searched per robot step of window (a rectangular tensor)
@@ -161,6 +199,14 @@ class MultimodalReward:
         self.image_center = torch.as_tensor(center, dtype=torch.float32)
         self.audio_targets = torch.as_tensor(np.stack(audio_targets, 1), dtype=torch.float32)
         self.feature_dim = bank.feature_dim
+        self.fill_targets = None  # (K, M): listening term, each demo's fill fraction robot step k is compared with
+        if cfg.audio_term == "listening":
+            fills = bank.fill_fractions()
+            if cfg.listening_target == "final":
+                per_demo = [np.full(cfg.episode_steps, f[-1]) for f in fills]
+            else:
+                per_demo = [f[_step_points(len(f), cfg)[1:]] for f in fills]
+            self.fill_targets = torch.as_tensor(np.stack(per_demo, 1), dtype=torch.float32)
 
     @property
     def num_demos(self) -> int:
@@ -170,25 +216,40 @@ class MultimodalReward:
         return (np.asarray(formants, np.float64) - self.mean) / self.std
 
     def __call__(
-        self, image_features: torch.Tensor, step_formants: np.ndarray, step: np.ndarray
+        self,
+        image_features: torch.Tensor,
+        step_formants: np.ndarray | None,
+        step: np.ndarray,
+        heard: StepHearing | None = None,
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """Rewards (B,) for robot features (B, D), formants of each step's windows (B, W, F), steps in 1..K."""
+        """Rewards (B,) for robot features (B, D), formants of each step's windows (B, W, F) (the formant
+        term) or what the robot heard in each step (`heard`, the listening term), steps in 1..K."""
         step = np.asarray(step, dtype=int)
         if image_features.ndim != 2 or image_features.shape[1] != self.feature_dim:
             raise RewardError(f"robot features must be (B, {self.feature_dim}), got {tuple(image_features.shape)}")
         if step.min() < 1 or step.max() > self.cfg.episode_steps:
             raise RewardError(f"step numbers must be in 1..{self.cfg.episode_steps}, got {step.tolist()}")
         k = torch.as_tensor(step - 1)
-        robot_audio = torch.as_tensor(self.standardise(step_formants).mean(1), dtype=torch.float32)  # (B, F)
         robot_image = (image_features.float() - self.image_center)[:, None, None, :]
         image_sim = F.cosine_similarity(robot_image, self.image_targets[k], dim=-1).max(-1).values  # (B, M)
-        audio_sim = F.cosine_similarity(robot_audio[:, None, :], self.audio_targets[k], dim=-1)
+        extra = {}
+        if self.fill_targets is not None:
+            if heard is None or len(heard) != len(step):
+                raise RewardError(f"the listening audio term needs what the robot heard in each of {len(step)} steps")
+            fill = torch.as_tensor(heard.fill_fraction, dtype=torch.float32)
+            pour_out = torch.as_tensor(heard.pour_out_share, dtype=torch.float32)
+            penalty = self.cfg.pour_out_penalty * pour_out[:, None]
+            audio_sim = 1.0 - (fill[:, None] - self.fill_targets[k]).abs() - penalty  # (B, M)
+            extra = {"heard_fill": fill, "pour_out_share": pour_out}
+        else:
+            robot_audio = torch.as_tensor(self.standardise(step_formants).mean(1), dtype=torch.float32)  # (B, F)
+            audio_sim = F.cosine_similarity(robot_audio[:, None, :], self.audio_targets[k], dim=-1)
         w_audio, w_image = self.cfg.weights
         total = w_audio * audio_sim + w_image * image_sim  # (B, M)
         reward = total.max(1).values if self.cfg.combine == "max" else total.mean(1)
         best = total.argmax(1)
         rows = torch.arange(len(best))
-        return reward, {"audio_sim": audio_sim[rows, best], "image_sim": image_sim[rows, best]}
+        return reward, {"audio_sim": audio_sim[rows, best], "image_sim": image_sim[rows, best], **extra}
 
 
 def step_formants(audio_chunks: np.ndarray, sample_rate: int) -> np.ndarray:

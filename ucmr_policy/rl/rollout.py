@@ -14,7 +14,10 @@ robot perceives. The env's own reward and its truth keys (volumes, labels, succe
 
 The next action needs only the encoder's features, so each step's reward (formants of its audio and
 the similarities) is computed on a worker thread while the envs simulate the next step; rewards are
-gathered when the rollout ends. `reward_fn` must therefore be a pure function of its arguments.
+gathered when the rollout ends. `reward_fn` must therefore be a function of its arguments and of its
+own earlier calls in this rollout only (it is called once per step, in step order, on one worker:
+the listening reward's listeners keep their state across an episode's steps that way), never of
+state the main thread changes.
 """
 
 from __future__ import annotations

@@ -41,6 +41,7 @@ from ucmr_policy.envs.pouring_env import PouringConfig
 from ucmr_policy.envs.specs import MATERIALS, resolve_task
 from ucmr_policy.envs.start_states import set_start_states
 from ucmr_policy.rewards.gaifo import GAIfOConfig, GAIfOReward
+from ucmr_policy.rewards.listening import CupGeometry, EpisodeHearing
 from ucmr_policy.rewards.multimodal import MultimodalReward, MultimodalRewardConfig, step_formants
 from ucmr_policy.rl import checkpoint as ckpt
 from ucmr_policy.rl.acgd import Curriculum, CurriculumConfig
@@ -64,6 +65,8 @@ RESUME_FREE_FIELDS = ("progress", "tensorboard", "stop_after_iterations", "outpu
 POLICY_ENCODERS = ("frozen", "simple_cnn")
 # A method's own section, recorded (and compared on resume) only for runs of that method.
 METHOD_SECTIONS = {"gaifo": "gaifo", "acgd": "curriculum"}
+# The reward's fields of the listening audio term, recorded only for runs that use it.
+LISTENING_FIELDS = ("audio_term", "listening_target", "pour_out_penalty")
 
 
 @dataclass
@@ -181,6 +184,9 @@ class PolicyTrainConfig:
         for method, section in METHOD_SECTIONS.items():
             if self.method != method:
                 d.pop(section)
+        if self.reward.audio_term == "formants":  # Eq. 4's runs record (and resume on) what they always did
+            for name in LISTENING_FIELDS:
+                d["reward"].pop(name)
         return d
 
 
@@ -302,7 +308,7 @@ class PolicyTrainer:
                 collect_episodes(
                     envs,
                     self.policy,
-                    self._reward,
+                    self._rollout_reward(),
                     seeds,
                     cfg.max_steps,
                     self.generator,
@@ -421,6 +427,20 @@ class PolicyTrainer:
 
     def _reward(self, features: torch.Tensor, audio: np.ndarray, step: np.ndarray):
         return self.reward(features, step_formants(audio, self.cfg.env.sample_rate), step)
+
+    def _rollout_reward(self):
+        """The reward function of one rollout. With the listening audio term: a fresh listener per env,
+        which hears that env's episode step by step (each env plays one episode per rollout, and the
+        rollout calls the reward in step order on one worker), with the cup the task names."""
+        if self.cfg.reward.audio_term != "listening":
+            return self._reward
+        env = self.cfg.env
+        hearing = EpisodeHearing(env.num_envs, env.sample_rate, CupGeometry.of(env.cup))
+
+        def reward(features: torch.Tensor, audio: np.ndarray, step: np.ndarray):
+            return self.reward(features, None, step, heard=hearing.hear(audio))
+
+        return reward
 
     def validate(self, envs) -> dict:
         seeds = list(range(self.cfg.eval.seed_start, self.cfg.eval.seed_start + self.cfg.eval.episodes))
