@@ -1,7 +1,8 @@
 """Behaviour of the pouring audio: physics shows up in the signal, and the features see it.
 
-Each test measures the rendered audio (Welch PSD, centroid, RMS, formants) rather than
-internals, so a synthesiser that merely ran without error would still fail.
+Each test measures the rendered audio (the listener's resonance, Welch PSD, centroid, RMS, formants)
+rather than internals, so a synthesiser that merely ran without error would still fail. Water sounds
+come from the default pour model ("events") unless a test names the property of one model.
 """
 
 from __future__ import annotations
@@ -22,7 +23,8 @@ from ucmr_policy.audio.formants import (
     formant_features_batch,
 )
 from ucmr_policy.audio.labels import label_from_flows
-from ucmr_policy.audio.synthesis import AudioConfig, PouringSynth, TickAcoustics
+from ucmr_policy.audio.listener import listen, pour_out_heard
+from ucmr_policy.audio.synthesis import POUR_MODELS, AudioConfig, PouringSynth, TickAcoustics
 from ucmr_policy.constants import MATERIAL_NAMES, NOISE, POUR_IN, POUR_OUT, TICK_S, window_samples
 
 FS = AudioConfig().sample_rate
@@ -34,6 +36,7 @@ POUR_FLOW_ML_S = 20.0
 MATERIALS = MATERIAL_NAMES
 SPEED_OF_SOUND_M_S = 343.0  # air at 20 degC
 FLOWS_BY_LABEL = {NOISE: (0.0, 0.0), POUR_IN: (POUR_FLOW_ML_S, 0.0), POUR_OUT: (0.0, POUR_FLOW_ML_S)}
+STATIONARY = AudioConfig(pour_model="stationary")
 
 
 def air_column_at(fill: float) -> float:
@@ -84,9 +87,23 @@ def render(ticks, seed: int = 0, config: AudioConfig | None = None) -> np.ndarra
     return np.concatenate([synth.render(tick) for tick in ticks])
 
 
-def render_steady(tick: TickAcoustics, n_ticks: int = 20, seed: int = 0) -> np.ndarray:
+def render_steady(
+    tick: TickAcoustics, n_ticks: int = 20, seed: int = 0, config: AudioConfig | None = None
+) -> np.ndarray:
     """A steady sound, without the first tick (where levels ramp up from silence)."""
-    return render([tick] * n_ticks, seed)[TICK_N:].astype(np.float64)
+    return render([tick] * n_ticks, seed, config)[TICK_N:].astype(np.float64)
+
+
+QUIET_TICKS = 10  # a listened render starts with this much room noise: the listener's floor
+
+
+def listened(tick: TickAcoustics, n_ticks: int = 40, seed: int = 0, config: AudioConfig | None = None):
+    """The listener's track of a steady sound after `QUIET_TICKS` of room noise (its level floor), without
+    the first sounding tick (ramp-up): what a robot's microphone pipeline would hear."""
+    quiet = dataclasses.replace(tick, flow_in_ml_s=0.0, flow_out_ml_s=0.0)
+    windows = render([quiet] * QUIET_TICKS + [tick] * n_ticks, seed, config).reshape(-1, TICK_N)
+    track = listen(windows, FS)
+    return dataclasses.replace(track, **{k: v[QUIET_TICKS + 1 :] for k, v in dataclasses.asdict(track).items()})
 
 
 def welch_peak_hz(x: np.ndarray, low: float = 500.0, high: float = 5000.0) -> float:
@@ -109,8 +126,26 @@ def rms_db(x: np.ndarray) -> float:
 
 @pytest.mark.parametrize("material", MATERIALS)
 def test_pour_in_pitch_rises_as_the_cup_fills(material):
+    """As a listener hears it: the median of `listen`'s resonance_hz over a steady pour (0 in a window
+    where no resonance is heard, so a pitch heard in under half the windows fails too).
+
+    Not the raw spectrum's peak: the events model's impacts and bubbles peak in their own band on purpose
+    (real pours do), with the column weak under them; the listener pulls the column's ridge out.
+    """
     fills = (0.1, 0.5, 0.9)
-    peaks = [welch_peak_hz(render_steady(label_tick(material, POUR_IN, fill))) for fill in fills]
+    pitches = [float(np.median(listened(label_tick(material, POUR_IN, fill)).resonance_hz)) for fill in fills]
+    assert pitches[0] < pitches[1] < pitches[2], pitches
+    for fill, pitch in zip(fills, pitches, strict=True):
+        expected = first_resonance_hz(fill)
+        assert abs(pitch / expected - 1) < 0.15, (material, fill, pitch, expected)
+
+
+@pytest.mark.parametrize("material", MATERIALS)
+def test_stationary_pour_in_spectrum_peaks_at_the_air_column(material):
+    """The stationary model's property (its column dominates the spectrum): the raw Welch peak is the
+    first mode. The events model's is not, by design (`test_pour_in_pitch_rises_as_the_cup_fills`)."""
+    fills = (0.1, 0.5, 0.9)
+    peaks = [welch_peak_hz(render_steady(label_tick(material, POUR_IN, fill), config=STATIONARY)) for fill in fills]
     assert peaks[0] < peaks[1] < peaks[2], peaks
     for fill, peak in zip(fills, peaks, strict=True):
         expected = first_resonance_hz(fill)
@@ -143,10 +178,25 @@ def test_noise_is_far_quieter_than_either_pour(material):
 
 
 @pytest.mark.parametrize("fill", (0.1, 0.5, 0.9))
-def test_water_splash_on_the_table_is_duller_than_pour_in(fill):
-    pour_in = centroid_hz(render_steady(label_tick("water", POUR_IN, fill)))
-    pour_out = centroid_hz(render_steady(label_tick("water", POUR_OUT, fill)))
+def test_stationary_water_splash_on_the_table_is_duller_than_pour_in(fill):
+    """The stationary model's property: its table splash is a fixed low band, its pour-in is noise through
+    the air column. The events model makes both streams of the same impacts and bubbles (as a real stream
+    is the same water wherever it lands), so what tells them apart is the column alone: the test below."""
+    pour_in = centroid_hz(render_steady(label_tick("water", POUR_IN, fill), config=STATIONARY))
+    pour_out = centroid_hz(render_steady(label_tick("water", POUR_OUT, fill), config=STATIONARY))
     assert pour_out < 0.7 * pour_in, (pour_in, pour_out)
+
+
+@pytest.mark.parametrize("pour_model", POUR_MODELS)
+@pytest.mark.parametrize("fill", (0.1, 0.5, 0.9))
+def test_water_on_the_table_has_no_cavity_resonance_a_listener_hears(pour_model, fill):
+    """Pour-in: the listener hears the cup's resonance in most windows; pour-out (the same stream on the
+    table): in almost none, and calls it pour-out (loud water with no resonance)."""
+    config = AudioConfig(pour_model=pour_model)
+    into = listened(label_tick("water", POUR_IN, fill), config=config)
+    onto_table = listened(label_tick("water", POUR_OUT, fill), config=config)
+    assert into.heard.mean() > 0.6, (into.heard.mean(), fill)
+    assert onto_table.heard.mean() < 0.1 and pour_out_heard(onto_table).mean() > 0.9, (onto_table.heard.mean(), fill)
 
 
 @pytest.mark.parametrize("fill", (0.1, 0.5, 0.9))
@@ -170,10 +220,13 @@ def test_loudness_grows_with_flow_rate(material, label):
     levels = []
     for flow in (5.0, 20.0, 60.0):
         flow_in, flow_out = (flow, 0.0) if label == POUR_IN else (0.0, flow)
-        # 3 s per flow: at 5 ml/s only ~1.5 bubbles land per tick, so short renders are noisy.
-        levels.append(rms_db(render_steady(make_tick(material, flow_in, flow_out), n_ticks=60)))
-    # Power ~ flow: +6.0 dB from 5 to 20 ml/s and +4.8 dB from 20 to 60 ml/s (measured over 12
-    # seeds: means 5.7-6.2 and 4.6-4.8, worst 4.3 and 3.9).
+        # 20 s per flow (4 seeds x 5 s): at 5 ml/s only 3 impacts a second land, each of log-normal strength,
+        # and the events' turbulent rate wanders over 0.4 s, so a few seconds' level is noisy.
+        tick = make_tick(material, flow_in, flow_out)
+        power = np.mean([np.mean(render_steady(tick, n_ticks=100, seed=seed) ** 2) for seed in range(4)])
+        levels.append(float(10 * np.log10(power)))
+    # Power ~ flow: +6.0 dB from 5 to 20 ml/s and +4.8 dB from 20 to 60 ml/s (measured over 8 groups of 4
+    # seeds: water 5.1-8.4 and 4.2-5.6, sand 5.9-6.3 and 4.6-4.8).
     assert 3.0 < levels[1] - levels[0] < 9.0, levels
     assert 2.5 < levels[2] - levels[1] < 7.5, levels
 
@@ -387,10 +440,15 @@ def test_all_zero_window_has_no_formants():
 
 
 @pytest.mark.parametrize("material", MATERIALS)
-def test_lowest_formant_of_pour_in_rises_with_fill(material):
+def test_stationary_lowest_formant_of_pour_in_rises_with_fill(material):
+    """The stationary model's property: its air column dominates the spectrum, so the paper's Eq. 4
+    formants (LPC) find it. Under realistic splash (the events model, real pours) they are not expected
+    to (issue 29: the Eq. 4 features do not hear the fill); the listener does
+    (`test_pour_in_pitch_rises_as_the_cup_fills`)."""
     medians = []
     for fill in (0.1, 0.5, 0.9):
-        windows = render_steady(label_tick(material, POUR_IN, fill), n_ticks=21).reshape(-1, TICK_N)
+        tick = label_tick(material, POUR_IN, fill)
+        windows = render_steady(tick, n_ticks=21, config=STATIONARY).reshape(-1, TICK_N)
         medians.append(float(np.median(formant_features_batch(windows, FS)[:, 0])))
         assert abs(medians[-1] / first_resonance_hz(fill) - 1) < 0.15, (fill, medians)
     assert medians[0] < medians[1] < medians[2], medians

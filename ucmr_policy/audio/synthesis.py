@@ -23,9 +23,11 @@ Filter states, bubble tails, grain tails and oscillator phases carry over betwee
 consecutive renders join without clicks; one `np.random.Generator` drives everything, so the
 same seed and tick sequence give bit-identical audio. Work per tick is a few dozen numpy calls
 and no per-sample Python; silent sources cost nothing (no calls, no random draws). On the 2-core
-dev VM a 50 ms tick at 48 kHz costs ~0.04 ms with only the motor sounding, ~0.06 ms spilling and
-~0.15 ms while filling (the re-tuned resonator and the bubbles dominate): per-call costs, not
-samples, set the price, so the code keeps the number of numpy calls down.
+dev VM a 50 ms tick at 48 kHz costs ~0.04 ms with only the motor sounding; pouring water, the
+stationary model ~0.06-0.09 ms spilling and ~0.15-0.3 ms filling (the re-tuned resonator and the
+bubbles dominate), the events model about twice that spilling (~0.2 ms: impacts, bubbles, hiss and
+the band filter per stream) and ~1.2-1.5x filling (~0.4 ms), the ranges from a quiet and a shared,
+loaded VM: per-call costs, not samples, set the price, so the code keeps the number of numpy calls down.
 """
 
 from __future__ import annotations
@@ -59,9 +61,13 @@ class AudioConfig:
     """Every tunable of the synthesiser. Levels are linear RMS at full scale 1.0.
 
     The pour levels are calibrated so that a `reference_flow_ml_s` stream landing at
-    `reference_impact_speed_m_s` gives roughly -20 dBFS RMS for all four pour sounds (similar
-    loudness for pour-in and pour-out, as the paper reports), while the room noise sits near
-    -60 dBFS and the motor near -50 dBFS at 1 rad/s: noise is far quieter than any pour.
+    `reference_impact_speed_m_s` gives pour-in and pour-out of similar loudness (as the paper
+    reports): roughly -20 dBFS RMS for the stationary model's four pour sounds and -26 dBFS for the
+    events model's two water sounds (pour-in within ~2 dB of it from 10 to 90 % full). The events
+    model is 6 dB lower for headroom: its samples peak ~26 dB above its RMS, as real pours' do (17-31 dB
+    on the dev clips), and at -20 dBFS its impacts would clip (~0.1 % of samples) where a real recording's
+    do not. The room noise sits near -60 dBFS and the motor near -50 dBFS at 1 rad/s: noise is far
+    quieter than any pour.
     """
 
     sample_rate: int = DEFAULT_SAMPLE_RATE
@@ -121,15 +127,18 @@ class AudioConfig:
     # Water, pour_model="events" (module docstring). Rates follow the flow and a slow turbulence: the
     # log of every event rate wanders (Ornstein-Uhlenbeck) with this depth and time constant.
     event_impacts_per_ml: float = 0.6  # broadband impact transients per ml (12/s at 20 ml/s)
-    event_impact_level: float = 0.5  # peak of a median impact at reference speed
+    event_impact_level: float = 0.87  # peak of a median impact at reference speed
     event_impact_spread: float = 0.4  # impact peaks are log-normal with this sigma (natural log)
     event_impact_decay_range_s: tuple[float, float] = (0.0015, 0.008)  # e-folding time of an impact
     event_impact_band_hz: tuple[float, float] = (400.0, 4000.0)  # impact noise centres span this
-    event_bubble_level: float = 0.25  # peak amplitude of a bubble at reference speed
-    event_bed_level: float = 0.06  # continuous stream hiss under the events, RMS at reference flow
+    event_bubble_level: float = 0.435  # peak amplitude of a bubble at reference speed
+    event_bed_level: float = 0.104  # continuous stream hiss under the events, RMS at reference flow
     event_turbulence_depth: float = 0.6
     event_turbulence_time_s: float = 0.4
     event_cavity_mix: float = 0.35  # the air column's share: resonated / direct excitation
+    # The cup's stream (direct + column) is scaled by this: the column adds power the table's stream lacks,
+    # and pour-in and pour-out should be about equally loud (the paper; calibration in the class docstring).
+    event_in_cup_gain: float = 0.65
     event_band_hz: tuple[float, float] = (200.0, 900.0)  # first-order band of the events: little below (a
     # splash has no rumble), ~6 dB/octave roll-off above (real pours fall 1-9 dB/octave from 200 Hz to 8 kHz)
 
@@ -765,9 +774,10 @@ class PouringSynth:
             excitation = np.zeros(n) if direct is None else direct
             column = self._resonator.process(excitation, modes_start, modes_end, self.config.water_resonance_q)
             column *= self.config.event_cavity_mix * fill_gain
-            out += column
             if direct is not None:
-                out += direct
+                column += direct
+            column *= self.config.event_in_cup_gain
+            out += column
         if flow_out > 0 or self._impacts_out.ringing or self._bubbles_out.ringing or self._bed_out_gain > 0:
             splash = self._water_events(
                 n, tick, flow_out, rate_gain, self._impacts_out, self._bubbles_out, "_bed_out_gain"
