@@ -15,6 +15,7 @@ from pathlib import Path
 from data_tools.schema import DataToolsError
 from recipes import (
     ec2_fewshot,
+    fill_estimate,
     pilot_table,
     pipeline,
     policy_results,
@@ -32,6 +33,7 @@ FAMILIES = {
     "table1_*.json": table1.markdown,
     "reward_landscape_*.json": reward_landscape.markdown,
     "solvability_*.json": solvability.markdown,
+    "fill_estimate_*.json": fill_estimate.markdown,
     "start_sweep_*.json": start_sweep.markdown,
     "scene_probe_*.json": scene_probe.markdown,
     "pipeline_*.json": pipeline.markdown,
