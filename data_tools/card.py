@@ -13,6 +13,7 @@ from data_tools.media import BLANK_IMAGES, CAMERA_IMAGES, IMAGE_SOURCE_FIELD, IM
 from data_tools.schema import NO_GROUND_TRUTH, read_dataset_meta, read_episode_records
 from ucmr_policy.audio.formants import FORMANT_FEATURE_NAMES
 from ucmr_policy.audio.labeler import LABELER_VERSION
+from ucmr_policy.audio.listener import ListenerConfig
 from ucmr_policy.constants import (
     ACTION_KEY,
     AUDIO_KEY,
@@ -29,6 +30,7 @@ from ucmr_policy.constants import (
     MASK_KEY,
     PERFORMER_KEY,
     PERFORMER_NAMES,
+    RESONANCE_KEY,
     STATE_KEY,
     WINDOW_S,
 )
@@ -37,10 +39,18 @@ DEFAULT_LICENSE = "apache-2.0"
 PAPER = "Robot imitation from multimodal observation with unsupervised cross-modal representation (UCMR)"
 
 _WINDOW_MS = round(WINDOW_S * 1000)
+_CONTEXT = ListenerConfig().context_windows  # the windows each resonance_hz value is the median over
 _MEANING = {
     IMAGE_KEY: f"camera frame, {FPS} Hz (HWC uint8; AV1 video or PNG)",
     AUDIO_KEY: f"the {_WINDOW_MS} ms mono audio window that ends at the frame, float32 in [-1, 1]",
     FORMANTS_KEY: f"formant features of that window: {', '.join(FORMANT_FEATURE_NAMES)}",
+    RESONANCE_KEY: (
+        "the air-column resonance the listener (`ucmr_policy/audio/listener.py`) hears, in Hz; 0 where none is "
+        f"heard. Causal: from that window and earlier ones only (a median over it and the {_CONTEXT - 1} before, "
+        "a ridge path and a noise floor carried forward), as a robot hears it online. It rises as the vessel "
+        "fills; `ucmr_policy.physics.fill_ml_from_resonance` turns it into ml given the container's height and "
+        "radius"
+    ),
     LABEL_KEY: "audio class from the unsupervised labeler: " + ", ".join(f"{i} {n}" for i, n in enumerate(LABEL_NAMES)),
     PERFORMER_KEY: ", ".join(f"{code} {name}" for code, name in sorted(PERFORMER_NAMES.items())),
     STATE_KEY: "joint positions (UR5: 6 joints + gripper; human arm: 7 joints)",
@@ -59,8 +69,8 @@ def card_description(root: str | Path, license: str = DEFAULT_LICENSE) -> str:
     info = json.loads((root / "meta" / "info.json").read_text())
     lines = [
         f"Multimodal pouring demonstrations for reproducing *{PAPER}*: images and the {_WINDOW_MS} ms audio "
-        "window of every frame, formant features, and audio labels (noise / pour-in / pour-out) that come "
-        "from an unsupervised labeler, not from people.",
+        "window of every frame, formant features, the air-column resonance a listener hears in it, and audio "
+        "labels (noise / pour-in / pour-out) that come from an unsupervised labeler, not from people.",
         "",
         "## How it was made",
         "",

@@ -212,8 +212,10 @@ def task_string(task: str, kind: str, material: str, target_fraction: float | No
 def run_episode(env, spec: EpisodeSpec, realism: str = "clean") -> tuple[EpisodeArrays, EpisodeRecord]:
     """Simulate one whole episode in memory; frames pair each observation with the action then sent.
     The episode's sound goes through the `realism` preset's recording chain (seeded by the episode)
-    before its formants are taken; the simulator's labels stay those of the clean sound."""
+    before its formants and resonance are taken (what a microphone would give the listener); the
+    simulator's labels stay those of the clean sound."""
     from ucmr_policy.audio.formants import formant_features_batch
+    from ucmr_policy.audio.listener import resonance_hz_feature
     from ucmr_policy.audio.realism import realism_preset
 
     robot = PERFORMER_CODES[spec.performer] == ROBOT
@@ -236,6 +238,7 @@ def run_episode(env, spec: EpisodeSpec, realism: str = "clean") -> tuple[Episode
         image=np.stack(images),
         audio=audio_arr,
         formants=formant_features_batch(audio_arr, env.sample_rate),
+        resonance_hz=resonance_hz_feature(audio_arr, env.sample_rate),
         state=np.stack(state).astype(np.float32),
         action=np.stack(actions).astype(np.float32),
         action_mask=np.full(t, 1.0 if robot else 0.0, np.float32),

@@ -4,10 +4,11 @@
     ucmr-inspect --repo_id me/ucmr_water --episodes '[0,3]'
 
 Writes to --out (default `<root>_inspect/`, outside the dataset): `summary.json` and `summary.md`
-(per episode: kind, performer, outcome, length, label shares, labeler agreement with the simulator;
-per label: count and mean formant features), and one PNG per episode: a strip of frames over a
-spectrogram of the episode's sound, with bands showing the labeler's classes (and the simulator's
-ground truth when there is one) under it.
+(per episode: kind, performer, outcome, length, label shares, labeler agreement with the simulator,
+share of frames where the listener heard a resonance; per label: count and mean formant features), and
+one PNG per episode: a strip of frames over a spectrogram of the episode's sound with the listener's
+resonance (`observation.resonance_hz`) drawn on it, and bands showing the labeler's classes (and the
+simulator's ground truth when there is one) under it.
 """
 
 from __future__ import annotations
@@ -29,10 +30,12 @@ from ucmr_policy.constants import (
     IMAGE_KEY,
     LABEL_KEY,
     LABEL_NAMES,
+    RESONANCE_KEY,
     WINDOW_S,
 )
 
 LABEL_COLORS = ("#9e9e9e", "#1e88e5", "#e53935")  # noise grey, pour-in blue, pour-out red
+RESONANCE_COLOR = "#00e5ff"  # the listener's resonance over the spectrogram (cyan: apart from magma and the labels)
 
 
 @dataclass
@@ -50,12 +53,12 @@ class InspectConfig:
 def summarize(root: str | Path) -> dict:
     """Per-episode and per-label statistics from the parquet columns (no video decoding)."""
     root = Path(root)
-    cols = read_columns(root, ["episode_index", LABEL_KEY, GT_LABEL_KEY, FORMANTS_KEY])
+    cols = read_columns(root, ["episode_index", LABEL_KEY, GT_LABEL_KEY, FORMANTS_KEY, RESONANCE_KEY])
     records = {r.episode_index: r for r in read_episode_records(root)}
     episodes = []
     for ep in np.unique(cols["episode_index"]):
         sel = cols["episode_index"] == ep
-        lab, gt = cols[LABEL_KEY][sel], cols[GT_LABEL_KEY][sel]
+        lab, gt, hz = cols[LABEL_KEY][sel], cols[GT_LABEL_KEY][sel], cols[RESONANCE_KEY][sel].reshape(-1)
         r = records.get(int(ep))
         known = gt >= 0
         episodes.append(
@@ -72,6 +75,7 @@ def summarize(root: str | Path) -> dict:
                 "spilled_ml": r.spilled_ml if r else None,
                 "label_share": {LABEL_NAMES[c]: float(np.mean(lab == c)) for c in range(len(LABEL_NAMES))},
                 "labeler_agreement": float(np.mean(lab[known] == gt[known])) if known.any() else None,
+                "resonance_heard_share": float(np.mean(hz > 0)),
             }
         )
     labels = {}
@@ -102,8 +106,9 @@ def summary_markdown(summary: dict) -> str:
         f"{len(summary['episodes'])} episodes, {summary['frames']} frames; "
         f"labeler accuracy vs simulator: {summary['labeler_accuracy']}",
         "",
-        "| ep | kind | performer | outcome | success | frames | noise | pour-in | pour-out | agreement |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| ep | kind | performer | outcome | success | frames | noise | pour-in | pour-out | agreement "
+        "| resonance heard |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for e in summary["episodes"]:
         s = e["label_share"]
@@ -111,7 +116,7 @@ def summary_markdown(summary: dict) -> str:
         lines.append(
             f"| {e['episode_index']} | {e['kind']} | {e['performer']} | {e['outcome'] or '-'} | "
             f"{'-' if e['success'] is None else e['success']} | {e['frames']} | {s['noise']:.2f} | "
-            f"{s['pour_in']:.2f} | {s['pour_out']:.2f} | {agree} |"
+            f"{s['pour_in']:.2f} | {s['pour_out']:.2f} | {agree} | {e['resonance_heard_share']:.2f} |"
         )
     lines += [
         "",
@@ -134,14 +139,14 @@ def episode_png(
     dataset=None,
     sample_rate: int | None = None,
 ) -> Path:
-    """Frames strip + spectrogram with label bands for one episode."""
+    """Frames strip + spectrogram (with the listener's resonance) and label bands for one episode."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     root = Path(root)
-    cols = read_episode_columns(root, episode_index, [AUDIO_KEY, LABEL_KEY, GT_LABEL_KEY])
+    cols = read_episode_columns(root, episode_index, [AUDIO_KEY, LABEL_KEY, GT_LABEL_KEY, RESONANCE_KEY])
     t = len(cols["frame_index"])
     if t == 0:
         raise ValueError(f"episode {episode_index} has no frames")
@@ -161,12 +166,18 @@ def episode_png(
         ax.imshow(np.clip(img, 0, 1))
         ax.set_title(f"{i / FPS:.1f} s", fontsize=8)
         ax.axis("off")
-    _draw_spectrogram(fig.add_subplot(grid[1, :]), audio, sr, t)
+    spec_ax = fig.add_subplot(grid[1, :])
+    _draw_spectrogram(spec_ax, audio, sr, t)
+    heard = _draw_resonance(spec_ax, cols[RESONANCE_KEY].reshape(-1))
     bands = [("labeler", cols[LABEL_KEY])] + ([("simulator", cols[GT_LABEL_KEY])] if has_gt else [])
     for r, (name, labels) in enumerate(bands):
         _draw_label_band(fig.add_subplot(grid[2 + r, :]), name, labels, last=r == len(bands) - 1)
     handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c in LABEL_COLORS]
-    fig.legend(handles, LABEL_NAMES, loc="lower right", ncol=3, fontsize=8, frameon=False)
+    names = list(LABEL_NAMES)
+    if heard:
+        handles.append(plt.Line2D([], [], color=RESONANCE_COLOR, marker=".", linestyle=""))
+        names.append("resonance heard (listener)")
+    fig.legend(handles, names, loc="lower right", ncol=len(names), fontsize=8, frameon=False)
     fig.suptitle(_episode_title(root, episode_index), fontsize=11)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -192,6 +203,22 @@ def _draw_spectrogram(ax, audio: np.ndarray, sample_rate: int, n_frames: int) ->
     ax.set_ylabel("kHz")
     ax.set_xlim(0, n_frames * WINDOW_S)
     ax.set_xticklabels([])
+
+
+def resonance_points(resonance_hz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(times s, Hz) of the frames where a resonance was heard; frame k at the middle of its window,
+    which spans [k, k + 1) windows of the episode's tiled sound (zeros, none heard, are skipped)."""
+    hz = np.asarray(resonance_hz, np.float64).reshape(-1)
+    heard = np.flatnonzero(hz > 0)
+    return (heard + 0.5) * WINDOW_S, hz[heard]
+
+
+def _draw_resonance(ax, resonance_hz: np.ndarray) -> bool:
+    """The listener's resonance as points on the spectrogram (kHz axis); False where none was heard."""
+    times, hz = resonance_points(resonance_hz)
+    if len(times):
+        ax.plot(times, hz / 1000, ".", color=RESONANCE_COLOR, markersize=3)
+    return bool(len(times))
 
 
 def _draw_label_band(ax, name: str, labels: np.ndarray, *, last: bool) -> None:
@@ -269,7 +296,7 @@ def write_html(root: Path, out: Path, summary: dict, cfg: InspectConfig) -> list
     wanted = cfg.episodes if cfg.episodes is not None else list(by_index)
     pages = []
     for ep in tqdm(wanted[: cfg.max_pngs], desc="inspect html", unit="page"):
-        cols = read_episode_columns(root, ep, [AUDIO_KEY, LABEL_KEY, GT_LABEL_KEY])
+        cols = read_episode_columns(root, ep, [AUDIO_KEY, LABEL_KEY, GT_LABEL_KEY, RESONANCE_KEY])
         start = int(dataset.meta.episodes[ep]["dataset_from_index"])
         frames = np.stack([
             (dataset[start + i][IMAGE_KEY].permute(1, 2, 0).numpy() * 255).round().clip(0, 255).astype(np.uint8)
@@ -283,7 +310,7 @@ def write_html(root: Path, out: Path, summary: dict, cfg: InspectConfig) -> list
         metadata = {**by_index[ep], **recorded, "labeler version": labeler.get("version"),
                     "labeler kinds found": labeler.get("kinds_found")}  # fmt: skip
         pages.append(write_episode_page(out, by_index[ep], frames, cols[AUDIO_KEY].reshape(-1), sample_rate,
-                                        bands, metadata))  # fmt: skip
+                                        bands, metadata, resonance_hz=cols[RESONANCE_KEY].reshape(-1)))  # fmt: skip
     write_index(out, summary, pages)
     return pages
 

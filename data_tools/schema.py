@@ -46,6 +46,7 @@ from ucmr_policy.constants import (
     MASK_KEY,
     PERFORMER_KEY,
     PERFORMER_NAMES,
+    RESONANCE_KEY,
     STATE_DIM,
     STATE_KEY,
     STATE_NAMES,
@@ -53,9 +54,11 @@ from ucmr_policy.constants import (
     window_samples,
 )
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: observation.resonance_hz (a version-1 dataset lacks it: re-collect or re-convert)
 PLACEHOLDER_LABEL = -1  # label of a frame not yet seen by the labeler (never in a finalized dataset)
 NO_GROUND_TRUTH = -1  # gt_audio_label of real recordings
+
+RESONANCE_NAMES = ("resonance_hz",)  # `names` of RESONANCE_KEY: ucmr_policy.audio.listener.resonance_hz_feature
 
 TASK_STRINGS = {
     "explore": "explore at random while holding the container",
@@ -102,6 +105,12 @@ def make_features(
             "shape": (len(FORMANT_FEATURE_NAMES),),
             "names": list(FORMANT_FEATURE_NAMES),
         },
+        RESONANCE_KEY: {
+            "dtype": "float32",
+            "shape": (len(RESONANCE_NAMES),),
+            "names": list(RESONANCE_NAMES),
+            "info": {"unit": "Hz", "none_heard": 0.0, "source": "ucmr_policy.audio.listener"},
+        },
         LABEL_KEY: {
             "dtype": "int64",
             "shape": (1,),
@@ -145,7 +154,13 @@ def check_features(features: dict, *, sample_rate: int | None = None, image_size
     """Raise one SchemaError naming every missing or wrong feature (and a wrong sample rate)."""
     problems = []
     missing = [k for k in make_features() if k not in features]
-    if missing:
+    if missing == [RESONANCE_KEY]:  # everything else there: written before the schema had it
+        problems.append(
+            f"missing required feature '{RESONANCE_KEY}' (the listener's resonance per frame): the dataset was "
+            "written before the schema had it; re-collect it (ucmr-collect) or re-convert its recordings "
+            "(ucmr-convert)"
+        )
+    elif missing:
         problems.append(f"missing required feature(s) {missing}")
     declared_sr = None
     if AUDIO_KEY in features:
@@ -180,6 +195,10 @@ def check_features(features: dict, *, sample_rate: int | None = None, image_size
     if FORMANTS_KEY in features and list(features[FORMANTS_KEY].get("names") or []) != list(FORMANT_FEATURE_NAMES):
         problems.append(
             f"'{FORMANTS_KEY}' names {features[FORMANTS_KEY].get('names')} differ from {list(FORMANT_FEATURE_NAMES)}"
+        )
+    if RESONANCE_KEY in features and list(features[RESONANCE_KEY].get("names") or []) != list(RESONANCE_NAMES):
+        problems.append(
+            f"'{RESONANCE_KEY}' names {features[RESONANCE_KEY].get('names')} differ from {list(RESONANCE_NAMES)}"
         )
     if image_size is not None and size is not None and size != image_size:
         problems.append(f"image size is {size}, expected {image_size}")
@@ -280,7 +299,7 @@ def _jsonable(value):
 
 
 # The per-frame arrays of EpisodeArrays, as stored in a journal file.
-_NPZ_ARRAYS = ("image", "audio", "formants", "state", "action", "action_mask", "performer", "gt_label")
+_NPZ_ARRAYS = ("image", "audio", "formants", "resonance_hz", "state", "action", "action_mask", "performer", "gt_label")
 
 
 @dataclass
@@ -290,6 +309,7 @@ class EpisodeArrays:
     image: np.ndarray  # (T, S, S, 3) uint8
     audio: np.ndarray  # (T, n) float32
     formants: np.ndarray  # (T, F) float32
+    resonance_hz: np.ndarray  # (T, 1) float32: the listener's air-column resonance, 0 where none is heard
     state: np.ndarray  # (T, STATE_DIM) float32
     action: np.ndarray  # (T, CONTINUOUS_ACTION_DIM) float32
     action_mask: np.ndarray  # (T,) float32
@@ -310,6 +330,7 @@ class EpisodeArrays:
             "image": (t, *features[IMAGE_KEY]["shape"]),
             "audio": (t, *features[AUDIO_KEY]["shape"]),
             "formants": (t, len(FORMANT_FEATURE_NAMES)),
+            "resonance_hz": (t, len(RESONANCE_NAMES)),
             "state": (t, STATE_DIM),
             "action": (t, len(CONTINUOUS_ACTION_NAMES)),
             "action_mask": (t,),
@@ -324,6 +345,8 @@ class EpisodeArrays:
             raise SchemaError(f"images must be uint8, got {self.image.dtype}")
         if not np.all(np.isfinite(self.formants)):
             raise SchemaError("formant features contain NaN or inf")
+        if not np.all(np.isfinite(self.resonance_hz)) or np.any(self.resonance_hz < 0):
+            raise SchemaError("resonance_hz must be finite and >= 0 (0 where no resonance is heard)")
 
     def frames(self):
         """Per-frame dicts for `LeRobotDataset.add_frame`."""
@@ -333,6 +356,7 @@ class EpisodeArrays:
                 IMAGE_KEY: self.image[i],
                 AUDIO_KEY: self.audio[i].astype(np.float32, copy=False),
                 FORMANTS_KEY: self.formants[i].astype(np.float32, copy=False),
+                RESONANCE_KEY: self.resonance_hz[i].astype(np.float32, copy=False),
                 LABEL_KEY: np.array([labels[i]], dtype=np.int64),
                 PERFORMER_KEY: np.array([self.performer[i]], dtype=np.int64),
                 STATE_KEY: self.state[i].astype(np.float32, copy=False),

@@ -32,6 +32,7 @@ from ucmr_policy.constants import (
     LABELER_FILE,
     MASK_KEY,
     PERFORMER_KEY,
+    RESONANCE_KEY,
     STATE_KEY,
 )
 
@@ -125,6 +126,7 @@ def test_round_trip_every_feature_through_lerobot(water):
             assert item["episode_index"].item() == rec.episode_index and item["frame_index"].item() == j
             np.testing.assert_array_equal(item[AUDIO_KEY].numpy(), arrays.audio[j])
             np.testing.assert_array_equal(item[FORMANTS_KEY].numpy(), arrays.formants[j])
+            np.testing.assert_array_equal(item[RESONANCE_KEY].numpy(), arrays.resonance_hz[j])
             np.testing.assert_array_equal(item[STATE_KEY].numpy(), arrays.state[j])
             np.testing.assert_array_equal(item[ACTION_KEY].numpy(), arrays.action[j])
             assert item[MASK_KEY].item() == arrays.action_mask[j]
@@ -138,6 +140,55 @@ def test_round_trip_every_feature_through_lerobot(water):
         assert np.all(arrays.action_mask == (0.0 if human else 1.0))
         assert (not np.any(arrays.action)) == human  # humans carry no actions, the robot does
     assert np.all(np.isfinite(arrays.formants))
+
+
+def _episode_windows(root: Path, key: str) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """Per episode, (its audio windows, column `key`) in frame order, as stored."""
+    from data_tools.dataset import read_columns
+
+    cols = read_columns(root, ["episode_index", "frame_index", AUDIO_KEY, key])
+    out = {}
+    for ep in np.unique(cols["episode_index"]):
+        sel = np.flatnonzero(cols["episode_index"] == ep)
+        order = sel[np.argsort(cols["frame_index"][sel])]
+        out[int(ep)] = (cols[AUDIO_KEY][order], cols[key][order])
+    return out
+
+
+def test_a_collected_dataset_stores_the_listeners_resonance_of_its_own_sound(water):
+    """`observation.resonance_hz` is float32 (1,) per frame and, per episode, what the listener hears in
+    the stored windows (those of the recording chain's output); a demo's pour into the cup is heard."""
+    from lerobot.datasets import LeRobotDatasetMetadata
+
+    from ucmr_policy.audio.listener import resonance_hz_feature
+
+    spec = LeRobotDatasetMetadata("local/water", root=water).features[RESONANCE_KEY]
+    assert spec["dtype"] == "float32" and tuple(spec["shape"]) == (1,) and spec["names"] == ["resonance_hz"]
+    per_episode = _episode_windows(water, RESONANCE_KEY)
+    records = {r.episode_index: r for r in read_episode_records(water)}
+    for windows, resonance in per_episode.values():  # parquet keeps a (1,) feature as a scalar column
+        assert resonance.dtype == np.float32 and resonance.shape == (len(windows),)
+        np.testing.assert_array_equal(resonance[:, None], resonance_hz_feature(windows, DEFAULT_SAMPLE_RATE))
+    demos = [ep for ep, r in records.items() if r.kind == "demo"]
+    assert all(np.any(per_episode[ep][1] > 0) for ep in demos)  # a pour into the cup is heard
+
+
+def test_a_dataset_written_before_the_resonance_feature_gives_one_error_saying_what_to_do(water, tmp_path):
+    import shutil
+
+    from data_tools.dataset import validate_dataset
+    from data_tools.inspect_dataset import InspectConfig, inspect
+
+    old = tmp_path / "old"
+    shutil.copytree(water, old)
+    info = json.loads((old / "meta/info.json").read_text())
+    del info["features"][RESONANCE_KEY]
+    (old / "meta/info.json").write_text(json.dumps(info))
+    for read in (lambda: validate_dataset(old), lambda: inspect(InspectConfig(root=str(old), out=str(tmp_path / "x")))):
+        with pytest.raises(SchemaError, match=f"{RESONANCE_KEY}.*ucmr-collect.*ucmr-convert") as err:
+            read()
+        assert str(err.value).count(RESONANCE_KEY) == 1  # one problem, not a list of everything
+    assert not (tmp_path / "x").exists()
 
 
 def test_png_storage_is_exact_and_a_saved_labeler_can_be_applied(water, tmp_path):
@@ -336,6 +387,11 @@ def test_convert_mp4_with_aac_and_wav(water, tmp_path):
     assert cols[AUDIO_KEY].shape == (n, 2400) and not np.any(cols[AUDIO_KEY][0])  # 48 kHz, window ends at frame
     agree = np.mean(cols[LABEL_KEY] == labels[:n])  # frame k <-> simulator frame k
     assert agree >= 0.9, agree
+    from ucmr_policy.audio.listener import resonance_hz_feature
+
+    ((windows, resonance),) = _episode_windows(Path(report["root"]), RESONANCE_KEY).values()
+    assert resonance.dtype == np.float32 and resonance.shape == (n,) and np.any(resonance > 0)
+    np.testing.assert_array_equal(resonance[:, None], resonance_hz_feature(windows, DEFAULT_SAMPLE_RATE))
 
     # Video without sound + the microphone's WAV.
     _encode(tmp_path / "mute.mp4", frames, None)
@@ -453,6 +509,7 @@ def test_hub_dry_run_and_mocked_push(water, monkeypatch):
     assert {"meta/info.json", "meta/ucmr_episodes.jsonl", LABELER_FILE, "meta/ucmr_dataset.json"} <= paths
     assert not any(p.startswith("images/") for p in paths) and plan["private"] is True
     assert "Audio labels" in plan["card"] and "gt_audio_label" in plan["card"] and "license: apache-2.0" in plan["card"]
+    assert f"| `{RESONANCE_KEY}` | float32 | (1,) |" in plan["card"]  # the schema table describes the feature
 
     calls = []
 
