@@ -6,7 +6,9 @@ Why: the listener and the labeler must work on real sound, and are tested in sim
 something about real pours only where the simulated sound is statistically like them. For each statistic
 of `ucmr_policy.audio.statistics` this reports the nine real recordings (`data_tools.real_pours`) and
 simulated water pour-in of each synthesis model (`AudioConfig.pour_model`), clean and through the
-"phone" realism chain, and whether each simulated set lies inside the real clips' range.
+"phone" and "kitchen" realism chains (`audio.realism.REALISM_PRESETS`: "phone" combines every nuisance,
+its room 1 m away; "kitchen" is the annotated real phone clip's conditions, the phone 0.3 m away in a short
+decay), and whether each simulated set lies inside the real clips' range.
 
 Windows. The phone clip is trimmed to the pour: every window. An ESC-50 clip is pouring for part of its
 5 s: its loud windows, those above its quietest 0.5 s stretch by `margin_db` (`statistics.loud_windows`).
@@ -23,13 +25,13 @@ from data_tools.cli import run_cli
 # isort: split
 
 import sys
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 MODELS = ("stationary", "events")
-CHAINS = ("clean", "phone")
+CHAINS = ("clean", "phone", "kitchen")
 
 
 @dataclass
@@ -105,6 +107,7 @@ def run(cfg: AudioRealismConfig, argv: list[str]) -> dict:
             }
     report = {
         "command": cli.command_line("ucmr-audio-realism", argv),
+        "chains": {chain: asdict(realism_preset(chain)) for chain in CHAINS},
         "statistics": list(STATISTIC_NAMES),
         "seeds": cfg.seeds,
         "margin_db": cfg.margin_db,
@@ -192,6 +195,13 @@ def markdown(report: dict) -> str:
             s = report["simulated"][name]
             cells.append(f"{s['value'][stat]:.2f}{'' if s['inside_real_range'][stat] else ' ✗'}")
         lines.append(f"| {stat} | {low:.2f}..{high:.2f} | " + " | ".join(cells) + " |")
+    inside = [name for name in sets if all(report["simulated"][name]["inside_real_range"].values())]
+    lines += ["", "Inside the real range on every statistic: " + (", ".join(inside) if inside else "none") + "."]
+    if "chains" in report:
+        lines += ["", "| chain | " + " | ".join(f"`{c}`" for c in report["chains"]) + " |",
+                  "|---|" + "---|" * len(report["chains"])]  # fmt: skip
+        for stage in next(iter(report["chains"].values())):
+            lines.append(f"| {stage} | " + " | ".join(str(c[stage]) for c in report["chains"].values()) + " |")
     lines += ["", "| real recording | " + " | ".join(report["statistics"]) + " |",
               "|---|" + "--:|" * len(report["statistics"])]  # fmt: skip
     for name, stats in report["real"].items():

@@ -8,6 +8,7 @@ import scipy.signal
 
 from data_tools.real_pours import load_real_pours, real_pours_dir
 from ucmr_policy.audio import statistics
+from ucmr_policy.audio.realism import realism_preset
 from ucmr_policy.audio.statistics import ANALYSIS_RATE, STATISTIC_NAMES, recording_statistics
 from ucmr_policy.audio.synthesis import AudioConfig, PouringSynth, TickAcoustics
 from ucmr_policy.constants import TICK_S
@@ -97,10 +98,27 @@ def real_range():
 
 def test_events_pour_in_is_inside_the_real_range(real_range):
     stats = recording_statistics(_render(_fill_ticks())[FS:], FS)  # past the first second's ramp-up
-    outside = {
+    outside = _outside(stats, real_range)
+    assert not outside, outside
+
+
+def _outside(stats: dict, real_range: dict) -> dict:
+    """The statistics outside the real clips' range, with their values and the range."""
+    return {
         n: (stats[n], real_range[n]) for n in STATISTIC_NAMES if not real_range[n][0] <= stats[n] <= real_range[n][1]
     }
-    assert not outside, outside
+
+
+def test_events_pour_in_through_the_kitchen_chain_is_inside_the_real_range(real_range):
+    """The "kitchen" chain (the real phone clip's conditions: phone 0.3 m away, short decay, AAC) keeps the
+    events model inside the real clips' range on every statistic; the "phone" chain's 1 m room does not
+    (it smears the transients: crest factor, kurtosis and onset rate fall below every real clip's)."""
+    pour = _render(_fill_ticks())
+    heard = {name: realism_preset(name).apply(pour, FS, np.random.default_rng(0))[FS:] for name in ("kitchen", "phone")}
+    kitchen = _outside(recording_statistics(heard["kitchen"], FS), real_range)
+    assert not kitchen, kitchen
+    phone = _outside(recording_statistics(heard["phone"], FS), real_range)
+    assert {"crest_factor_db", "onset_rate_hz"} <= set(phone), phone
 
 
 def test_stationary_pour_in_has_too_few_onsets(real_range):

@@ -96,7 +96,11 @@ class AudioRealism:
 
 
 # Levels from what phone recordings of pours measured (loudest vs quietest 10 % of windows 23-76 dB
-# apart): the background sits 25-40 dB under the pour; "phone" combines every stage.
+# apart): the background sits 25-40 dB under the pour; "phone" combines every stage. "kitchen" is the
+# annotated real phone clip's conditions (tests/data/real_pours/: a quiet kitchen, no background noise noted,
+# AAC at 96 kbit/s): the phone a hand's breadth from the container, a short, furnished-kitchen decay,
+# mild background, no clatter, no clipping. The "room" and "phone" rooms (1-1.5 m, RT60 0.4-0.6 s) smear
+# the transients more than that clip shows (`ucmr-audio-realism`).
 REALISM_PRESETS: dict[str, AudioRealism] = {
     "clean": AudioRealism(),
     "gain": AudioRealism(gain_db=-30.0),
@@ -114,6 +118,14 @@ REALISM_PRESETS: dict[str, AudioRealism] = {
         burst_snr_db=10.0,
         clip_drive_db=3.0,
         aac_bitrate=128_000,
+    ),
+    "kitchen": AudioRealism(
+        gain_db=-20.0,
+        mic_distance_m=0.3,
+        reverb_rt60_s=0.2,
+        hum_db=50.0,
+        noise_snr_db=40.0,
+        aac_bitrate=96_000,
     ),
 }
 NUISANCES = ("gain", "noise", "room", "codec", "clipping")  # one stage each; "phone" combines them
