@@ -153,13 +153,15 @@ def figure(report: dict, examples: dict, path: Path) -> None:
         samples, rate = item if isinstance(item, tuple) else (item, ANALYSIS_RATE)
         signals[name] = analysis_signal(samples, rate)
     duration = min(len(x) for x in signals.values())
-    fig, axes = plt.subplots(1, len(signals) + 1, figsize=(5 * (len(signals) + 1), 4.5))
+    table_width = 0.5 + 0.3 * len(report["simulated"])  # in spectrogram widths: a column per simulated set
+    fig, axes = plt.subplots(1, len(signals) + 1, figsize=(5 * (len(signals) + table_width), 4.5),
+                             gridspec_kw={"width_ratios": [1.0] * len(signals) + [table_width]})  # fmt: skip
     for ax, (name, x) in zip(axes, signals.items(), strict=False):
         level = librosa.amplitude_to_db(np.abs(librosa.stft(x[:duration], n_fft=1024, hop_length=256)), ref=np.max)
         librosa.display.specshow(level, sr=ANALYSIS_RATE, hop_length=256, y_axis="log", x_axis="time", ax=ax,
                                  vmin=-70, vmax=0)  # fmt: skip
         ax.set_title(name, fontsize=9)
-    rows = [["statistic", "real min..max", *report["simulated"]]]
+    rows = [["statistic", "real min..max", *(name.replace("/", "\n") for name in report["simulated"])]]
     for stat in report["statistics"]:
         low, high = report["real_range"][stat]
         cells = [f"{s['value'][stat]:.2f}{'' if s['inside_real_range'][stat] else ' ✗'}"
@@ -168,7 +170,8 @@ def figure(report: dict, examples: dict, path: Path) -> None:
     axes[-1].axis("off")
     table = axes[-1].table(cellText=rows[1:], colLabels=rows[0], loc="center")
     table.auto_set_font_size(False)
-    table.set_fontsize(6)
+    table.set_fontsize(7)
+    table.scale(1.0, 1.6)  # room for the two-line column labels
     axes[-1].set_title("median statistic (✗: outside the real range)", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=80)
