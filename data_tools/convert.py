@@ -114,6 +114,7 @@ def recording_to_episode(
     `video_path` may be audio-only (no `audio_path` then): its frames are `still` ((S, S, 3) uint8) or black.
     """
     from ucmr_policy.audio.formants import formant_features_batch
+    from ucmr_policy.audio.listener import resonance_hz_feature
 
     video_path = Path(video_path)
     streams = probe_streams(video_path, "video" if audio_path else "media")
@@ -140,6 +141,7 @@ def recording_to_episode(
         image=frames,
         audio=windows,
         formants=formant_features_batch(windows, sample_rate),
+        resonance_hz=resonance_hz_feature(windows, sample_rate),
         state=np.zeros((n_frames, STATE_DIM), np.float32),
         action=np.zeros((n_frames, CONTINUOUS_ACTION_DIM), np.float32),
         action_mask=np.zeros(n_frames, np.float32),

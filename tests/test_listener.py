@@ -134,10 +134,15 @@ def test_fill_estimate_follows_the_heard_fill_holds_it_and_ignores_one_clatter()
     assert np.all(est.ml[:10] == 0)
     np.testing.assert_allclose(est.ml[20:70], truth[20:70], atol=1.0)
     np.testing.assert_allclose(est.ml[70:], truth[69], atol=1.0)  # the pour stopped: the cup keeps it
-    assert np.all(est.std_ml[20:] < 3.0)
+    assert np.all(est.std_ml[20:] < 5.0)  # inside the quantitative task's tolerance
     clatter = hz.copy()
     clatter[85] = 950.0  # one loud window after the pour: a clatter, not a pour into an empty cup
     np.testing.assert_allclose(fill_estimate(clatter, radius, height, cfg).ml[85:], est.ml[85:], atol=1e-4)
+    whine = hz.copy()  # after the pour, the arm's gear whine for half a second ...
+    whine[80:90] = 1050.0  # ... below the empty cup's mode: not this cup's column
+    np.testing.assert_allclose(fill_estimate(whine, radius, height, cfg).ml[80:], est.ml[80:], atol=1e-4)
+    whine[80:90] = modes[20]  # ... at a pitch of a much emptier cup: a cup does not empty itself
+    np.testing.assert_allclose(fill_estimate(whine, radius, height, cfg).ml[80:], est.ml[80:], atol=1e-4)
 
 
 def test_dataset_feature_shape_and_bad_input():

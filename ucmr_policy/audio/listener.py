@@ -37,7 +37,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ucmr_policy.physics import cylinder_capacity_ml, fill_ml_from_resonance
+from ucmr_policy.constants import WINDOW_S
+from ucmr_policy.physics import air_column_resonances, cylinder_capacity_ml, fill_ml_from_resonance
 
 _TINY = 1e-30
 SILENCE_DB = -100.0  # window levels (dBFS) are floored here: digital silence must not set the noise floor
@@ -52,10 +53,10 @@ class ListenerConfig:
     max_hz: float = 6000.0  # highest (a nearly full 200 ml cup sounds near 4 kHz)
     fft_resolution_hz: float = 6.0  # zero-padded FFT bin spacing (8192 points at 48 kHz)
     context_windows: int = 5  # median over this many windows (250 ms)
-    bands_per_octave: int = 48
+    bands_per_octave: int = 24  # a resonance is ~1/10 octave wide; finer grids cost more and track no better
     envelope_octaves: float = 1.0  # whitening: the median over this span around each band
     third_mode_weight: float = 0.5
-    max_rise_bands: int = 3  # per 50 ms window: 1/16 octave, faster than any filling vessel ...
+    max_rise_bands: int = 2  # per 50 ms window: 1/12 octave, faster than any filling vessel ...
     max_fall_bands: int = 1  # ... and a little slack downwards for estimation noise
     move_penalty_db: float = 0.5
     jump_penalty_db: float = 20.0
@@ -64,7 +65,10 @@ class ListenerConfig:
     floor_windows: int = 3  # level_db: above the quietest stretch of this many windows heard so far
     loud_db: float = 15.0  # pour-out: at least this far above the floor ...
     fill_windows: int = 20  # fill estimate: a line through the last this many resonant windows (1 s) ...
-    min_heard_run: int = 3  # ... each within a run of this many heard windows (a clatter is one window)
+    min_heard_run: int = 3  # ... each within a run of this many heard windows (a clatter is one window) ...
+    max_drop_fraction: float = 0.1  # ... and not this far (of the cup) below the estimate: a cup does not empty
+    mode_tolerance: float = 0.1  # ... and within this fraction of the cup's empty..full modes (else not its column)
+    max_fill_rate_ml_s: float = 60.0  # the line's slope is capped here (a pour faster than any stream is noise)
 
     def problems(self) -> list[str]:
         out = []
@@ -177,6 +181,14 @@ class ResonanceListener:
         """One window -> (resonance_hz, salience_db, level_db, ridge_hz)."""
         return tuple(float(v[0]) for v in self._step(np.asarray(window, np.float64)[None]))
 
+    def listen_chunk(self, windows: np.ndarray) -> ListenedTrack:
+        """Consecutive (T, n) windows, continuing from the last one heard (a step's audio) -> their track;
+        the same numbers as `listen` one by one, computed together."""
+        windows = np.asarray(windows, np.float64)
+        if windows.ndim != 2 or windows.shape[1] != self.window:
+            raise ValueError(f"windows must be (T, {self.window}) samples, got shape {windows.shape}")
+        return ListenedTrack(*(np.asarray(v, np.float32) for v in self._step(windows)))
+
     def _step(self, windows: np.ndarray) -> tuple[np.ndarray, ...]:
         """Run consecutive (T, n) windows through the state; per-window arrays out."""
         c, a = self.config, self._a
@@ -246,9 +258,7 @@ def listen(windows: np.ndarray, sample_rate: int, config: ListenerConfig | None 
         raise ValueError(f"windows must be (T, n_samples) with T >= 1, got shape {windows.shape}")
     if not np.all(np.isfinite(windows)):
         raise ValueError("audio contains NaN or inf samples")
-    listener = ResonanceListener(sample_rate, windows.shape[1], config)
-    resonance, salience, level, ridge = listener._step(windows)
-    return ListenedTrack(*(np.asarray(v, np.float32) for v in (resonance, salience, level, ridge)))
+    return ResonanceListener(sample_rate, windows.shape[1], config).listen_chunk(windows)
 
 
 def resonance_hz_feature(windows: np.ndarray, sample_rate: int, config: ListenerConfig | None = None) -> np.ndarray:
@@ -264,50 +274,79 @@ class FillEstimate:
     std_ml: np.ndarray
 
 
+class FillTracker:
+    """The causal fill estimate of one recording, window by window (see `fill_estimate`)."""
+
+    def __init__(self, radius_m: float, height_m: float, config: ListenerConfig | None = None):
+        self.radius_m, self.height_m, self.config = radius_m, height_m, config or ListenerConfig()
+        self.capacity_ml = cylinder_capacity_ml(radius_m, height_m)
+        self._step = 2.0 ** (1.0 / self.config.bands_per_octave)
+        self._lag = (self.config.context_windows - 1) / 2.0  # the context median hears this many windows late
+        tol = self.config.mode_tolerance
+        self._lowest_hz = air_column_resonances(height_m, radius_m, 1)[0] * (1 - tol)  # the empty cup's mode
+        self._highest_hz = air_column_resonances(0.0, radius_m, 1)[0] * (1 + tol)  # the full cup's
+        self._max_slope_ml = self.config.max_fill_rate_ml_s * WINDOW_S
+        self.reset()
+
+    def reset(self) -> None:
+        self._t = 0
+        self._run = 0  # consecutive heard windows up to the last one
+        self._times: list[int] = []
+        self._fills: list[float] = []
+        self._ml, self._std = 0.0, self.capacity_ml / np.sqrt(12.0)  # unheard: empty, uniform on the cup
+
+    def update(self, resonance_hz: np.ndarray) -> FillEstimate:
+        """The next windows' `resonance_hz` -> the estimate at each of them."""
+        c = self.config
+        hz = np.asarray(resonance_hz, np.float64).reshape(-1)
+        per_window = fill_ml_from_resonance(hz, self.radius_m, self.height_m)
+        resolution = np.abs(fill_ml_from_resonance(hz * np.sqrt(self._step), self.radius_m, self.height_m) - per_window)
+        ml, std = np.empty(len(hz)), np.empty(len(hz))
+        for i in range(len(hz)):
+            self._run = self._run + 1 if hz[i] > 0 else 0
+            drop = self._fills and per_window[i] < self._ml - c.max_drop_fraction * self.capacity_ml
+            this_cup = self._lowest_hz <= hz[i] <= self._highest_hz
+            if self._run >= c.min_heard_run and this_cup and not drop:
+                self._times = [*self._times[-(c.fill_windows - 1) :], self._t]
+                self._fills = [*self._fills[-(c.fill_windows - 1) :], float(per_window[i])]
+                self._ml, self._std = self._line(float(resolution[i]))
+            ml[i], std[i] = self._ml, self._std
+            self._t += 1
+        return FillEstimate(ml.astype(np.float32), std.astype(np.float32))
+
+    def _line(self, resolution: float) -> tuple[float, float]:
+        times, fills = np.asarray(self._times, float) - self._times[-1], np.asarray(self._fills)
+        if len(times) >= 3:
+            slope, intercept = np.polyfit(times, fills, 1)
+            residual = fills - (intercept + slope * times)
+            inliers = np.abs(residual) <= 3.0 * 1.4826 * max(float(np.median(np.abs(residual))), 1e-6)  # 3 robust sigma
+            if inliers.sum() >= 3 and not inliers.all():  # once more without the outliers (a jump to a splash)
+                slope, intercept = np.polyfit(times[inliers], fills[inliers], 1)
+                residual = fills[inliers] - (intercept + slope * times[inliers])
+            scatter = float(np.sqrt(np.sum(residual**2) / max(len(residual) - 2, 1) / len(residual)))
+            intercept += min(max(slope, 0.0), self._max_slope_ml) * self._lag
+        else:
+            intercept, scatter = float(np.mean(fills)), float(np.std(fills))
+        return float(np.clip(intercept, 0.0, self.capacity_ml)), float(np.hypot(scatter, resolution))
+
+
 def fill_estimate(
     resonance_hz: np.ndarray, radius_m: float, height_m: float, config: ListenerConfig | None = None
 ) -> FillEstimate:
     """Causal fill estimate from a recording's `resonance_hz` and its container (see the module docstring).
 
     At each window: a least-squares line through the per-window fills of the last `fill_windows`
-    windows where a resonance was heard (in a run of `min_heard_run`: one loud clatter is no pour),
+    windows where a resonance was heard (in a run of `min_heard_run`: one loud clatter is no pour; and
+    not more than `max_drop_fraction` of the cup below the estimate: liquid does not leave an upright
+    cup, so a lower "resonance" is a tone, such as the arm's gear whine after the pour; and between the
+    empty and the full cup's modes, `mode_tolerance` either side: another pitch is not this cup's column),
     read at the newest of them plus the context median's lag (a line, not a mean: the fill rises
     through the span, and a mean would lag it); held when no resonance is heard (the pour stopped, the
     cup keeps what it holds). Before any resonance the cup is as it started: empty (0 ml). The std
-    combines the line's residual scatter with the grid's resolution at that fill.
+    combines the line's residual scatter with the grid's resolution at that fill. `FillTracker` gives
+    the same window by window.
     """
-    config = config or ListenerConfig()
-    hz = np.asarray(resonance_hz, np.float64).reshape(-1)
-    per_window = fill_ml_from_resonance(hz, radius_m, height_m)
-    run = np.zeros(len(hz), dtype=np.int64)
-    for t in range(len(hz)):
-        run[t] = (run[t - 1] + 1 if t else 1) if hz[t] > 0 else 0
-    trusted = run >= config.min_heard_run
-    lag = (config.context_windows - 1) / 2.0  # the context median reports the fill of this many windows ago
-    step = 2.0 ** (1.0 / config.bands_per_octave)
-    resolution = np.abs(fill_ml_from_resonance(hz * np.sqrt(step), radius_m, height_m) - per_window)
-    capacity = cylinder_capacity_ml(radius_m, height_m)
-    ml, std = np.zeros(len(hz)), np.full(len(hz), capacity / np.sqrt(12.0))  # unheard: uniform on the cup
-    heard_t: list[int] = []
-    for t in range(len(hz)):
-        if trusted[t]:
-            heard_t = [*heard_t[-(config.fill_windows - 1) :], t]
-        if not heard_t:
-            continue
-        if not trusted[t]:
-            ml[t], std[t] = ml[t - 1], std[t - 1]
-            continue
-        times, fills = np.asarray(heard_t, float), per_window[heard_t]
-        if len(times) >= 3:
-            slope, intercept = np.polyfit(times - times[-1], fills, 1)
-            residual = fills - (intercept + slope * (times - times[-1]))
-            scatter = float(np.sqrt(np.sum(residual**2) / (len(times) - 2) / len(times)))
-            intercept += max(slope, 0.0) * lag
-        else:
-            intercept, scatter = float(np.mean(fills)), float(np.std(fills))
-        ml[t] = float(np.clip(intercept, 0.0, capacity))
-        std[t] = float(np.hypot(scatter, resolution[t]))
-    return FillEstimate(ml.astype(np.float32), std.astype(np.float32))
+    return FillTracker(radius_m, height_m, config).update(resonance_hz)
 
 
 def pour_out_heard(track: ListenedTrack, config: ListenerConfig | None = None) -> np.ndarray:

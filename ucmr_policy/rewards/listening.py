@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ucmr_policy.audio.listener import ListenedTrack, ListenerConfig, ResonanceListener, fill_estimate, pour_out_heard
+from ucmr_policy.audio.listener import FillTracker, ListenerConfig, ResonanceListener, fill_estimate, pour_out_heard
 from ucmr_policy.constants import window_samples
 from ucmr_policy.envs.specs import resolve_cup
 from ucmr_policy.physics import cylinder_capacity_ml
@@ -72,7 +72,7 @@ class EpisodeHearing:
         self.sample_rate, self.cup, self.config = int(sample_rate), cup, config or ListenerConfig()
         self.window = window_samples(self.sample_rate)
         self._listeners = [ResonanceListener(self.sample_rate, self.window, self.config) for _ in range(num_envs)]
-        self._resonance: list[list[float]] = [[] for _ in range(num_envs)]
+        self._fills = [FillTracker(cup.radius_m, cup.height_m, self.config) for _ in range(num_envs)]
 
     def hear(self, audio_chunks: np.ndarray) -> StepHearing:
         """(B, W * window) audio of one step per env -> its `StepHearing`."""
@@ -81,10 +81,8 @@ class EpisodeHearing:
         if audio_chunks.ndim != 2 or len(audio_chunks) != b or audio_chunks.shape[1] % self.window:
             raise ValueError(f"audio chunks must be ({b}, W * {self.window}) samples, got {audio_chunks.shape}")
         fill, pour_out = np.zeros(b), np.zeros(b)
-        for i, (listener, chunk) in enumerate(zip(self._listeners, audio_chunks, strict=True)):
-            heard = np.array([listener.listen(w) for w in chunk.reshape(-1, self.window)], np.float32)
-            track = ListenedTrack(*heard.T)
-            self._resonance[i].extend(track.resonance_hz.tolist())
-            fill[i] = fill_fractions(np.asarray(self._resonance[i]), self.cup, self.config)[-1]
+        for i, (listener, tracker, chunk) in enumerate(zip(self._listeners, self._fills, audio_chunks, strict=True)):
+            track = listener.listen_chunk(chunk.reshape(-1, self.window))
+            fill[i] = tracker.update(track.resonance_hz).ml[-1] / self.cup.capacity_ml
             pour_out[i] = float(pour_out_heard(track, self.config).mean())
         return StepHearing(fill, pour_out)
