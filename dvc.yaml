@@ -9,6 +9,7 @@ stages:
     - data_tools/collect.py
     - data_tools/dataset.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/schema.py
     - data_tools/store.py
     - ucmr_policy/__init__.py
@@ -16,6 +17,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -46,6 +48,7 @@ stages:
     - data_tools/collect.py
     - data_tools/dataset.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/schema.py
     - data_tools/store.py
     - ucmr_policy/__init__.py
@@ -53,6 +56,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -83,6 +87,7 @@ stages:
     - data_tools/collect.py
     - data_tools/dataset.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/schema.py
     - data_tools/store.py
     - ucmr_policy/__init__.py
@@ -90,6 +95,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -119,6 +125,7 @@ stages:
     - data_tools/cli.py
     - data_tools/dataset.py
     - data_tools/encoder_data.py
+    - data_tools/media.py
     - data_tools/schema.py
     - recipes/train_encoder.py
     - ucmr_policy/__init__.py
@@ -126,6 +133,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
     - ucmr_policy/constants.py
@@ -163,6 +171,7 @@ stages:
     - data_tools/cli.py
     - data_tools/dataset.py
     - data_tools/encoder_data.py
+    - data_tools/media.py
     - data_tools/schema.py
     - recipes/train_encoder.py
     - ucmr_policy/__init__.py
@@ -170,6 +179,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
     - ucmr_policy/constants.py
@@ -207,6 +217,7 @@ stages:
     - data_tools/cli.py
     - data_tools/dataset.py
     - data_tools/encoder_data.py
+    - data_tools/media.py
     - data_tools/schema.py
     - recipes/train_encoder.py
     - ucmr_policy/__init__.py
@@ -214,6 +225,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
     - ucmr_policy/constants.py
@@ -251,6 +263,7 @@ stages:
     - data_tools/cli.py
     - data_tools/dataset.py
     - data_tools/encoder_data.py
+    - data_tools/media.py
     - data_tools/schema.py
     - recipes/train_encoder.py
     - ucmr_policy/__init__.py
@@ -258,6 +271,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
     - ucmr_policy/constants.py
@@ -297,6 +311,7 @@ stages:
     - data_tools/collect.py
     - data_tools/dataset.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -307,6 +322,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -341,6 +357,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -369,6 +386,7 @@ stages:
     - data_tools/collect.py
     - data_tools/dataset.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -379,6 +397,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -413,6 +432,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -441,6 +461,7 @@ stages:
     - data_tools/collect.py
     - data_tools/dataset.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -451,6 +472,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -485,6 +507,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -503,6 +526,237 @@ stages:
         cache: false
     - results/reward_landscape_cpu_sand.md:
         cache: false
+  cpu_landscape_quantitative_10:
+    cmd: ucmr-reward-landscape --encoder_path=outputs/reproduce/cpu/encoder_ucmr_quantitative/encoder --dataset_root=outputs/reproduce/cpu/datasets/quantitative
+      --train_config=recipes/configs/policy_cpu.yaml '--train_overrides=[--env.task=quantitative, --env.target_fraction=0.1]'
+      --random_episodes=80 --uniform_episodes=40 --solvability=results/solvability_cpu_quantitative_10.json --out=results/reward_landscape_cpu_quantitative_10
+    deps:
+    - data_tools/__init__.py
+    - data_tools/card.py
+    - data_tools/cli.py
+    - data_tools/collect.py
+    - data_tools/dataset.py
+    - data_tools/finalize.py
+    - data_tools/media.py
+    - data_tools/policy_data.py
+    - data_tools/schema.py
+    - data_tools/store.py
+    - recipes/reward_landscape.py
+    - recipes/train_policy.py
+    - ucmr_policy/__init__.py
+    - ucmr_policy/audio/__init__.py
+    - ucmr_policy/audio/formants.py
+    - ucmr_policy/audio/labeler.py
+    - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
+    - ucmr_policy/audio/realism.py
+    - ucmr_policy/audio/resonance.py
+    - ucmr_policy/audio/synthesis.py
+    - ucmr_policy/constants.py
+    - ucmr_policy/encoders/__init__.py
+    - ucmr_policy/encoders/backbones.py
+    - ucmr_policy/encoders/base.py
+    - ucmr_policy/encoders/baselines.py
+    - ucmr_policy/encoders/checkpoint.py
+    - ucmr_policy/encoders/data.py
+    - ucmr_policy/encoders/factory.py
+    - ucmr_policy/encoders/mixup.py
+    - ucmr_policy/encoders/pretrained.py
+    - ucmr_policy/encoders/simsiam.py
+    - ucmr_policy/encoders/ucmr.py
+    - ucmr_policy/envs/__init__.py
+    - ucmr_policy/envs/demonstrator.py
+    - ucmr_policy/envs/flow.py
+    - ucmr_policy/envs/kinematics.py
+    - ucmr_policy/envs/pouring_env.py
+    - ucmr_policy/envs/render.py
+    - ucmr_policy/envs/scene.py
+    - ucmr_policy/envs/specs.py
+    - ucmr_policy/envs/start_states.py
+    - ucmr_policy/envs/variation.py
+    - ucmr_policy/fewshot/__init__.py
+    - ucmr_policy/physics.py
+    - ucmr_policy/policies/__init__.py
+    - ucmr_policy/policies/ucmr/__init__.py
+    - ucmr_policy/policies/ucmr/configuration_ucmr.py
+    - ucmr_policy/policies/ucmr/modeling_ucmr.py
+    - ucmr_policy/policies/ucmr/processor_ucmr.py
+    - ucmr_policy/rewards/__init__.py
+    - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
+    - ucmr_policy/rewards/multimodal.py
+    - ucmr_policy/rl/__init__.py
+    - ucmr_policy/rl/acgd.py
+    - ucmr_policy/rl/checkpoint.py
+    - ucmr_policy/rl/evaluate.py
+    - ucmr_policy/rl/ppo.py
+    - ucmr_policy/rl/rollout.py
+    - ucmr_policy/rl/self_bc.py
+    - ucmr_policy/rl/train.py
+    - outputs/reproduce/cpu/datasets/quantitative
+    - outputs/reproduce/cpu/encoder_ucmr_quantitative/encoder
+    - results/solvability_cpu_quantitative_10.json
+    params:
+    - recipes/configs/policy_cpu.yaml: null
+    outs:
+    - results/reward_landscape_cpu_quantitative_10.json:
+        cache: false
+    - results/reward_landscape_cpu_quantitative_10.md:
+        cache: false
+  cpu_landscape_quantitative_50:
+    cmd: ucmr-reward-landscape --encoder_path=outputs/reproduce/cpu/encoder_ucmr_quantitative/encoder --dataset_root=outputs/reproduce/cpu/datasets/quantitative
+      --train_config=recipes/configs/policy_cpu.yaml '--train_overrides=[--env.task=quantitative, --env.target_fraction=0.5]'
+      --random_episodes=80 --uniform_episodes=40 --solvability=results/solvability_cpu_quantitative_50.json --out=results/reward_landscape_cpu_quantitative_50
+    deps:
+    - data_tools/__init__.py
+    - data_tools/card.py
+    - data_tools/cli.py
+    - data_tools/collect.py
+    - data_tools/dataset.py
+    - data_tools/finalize.py
+    - data_tools/media.py
+    - data_tools/policy_data.py
+    - data_tools/schema.py
+    - data_tools/store.py
+    - recipes/reward_landscape.py
+    - recipes/train_policy.py
+    - ucmr_policy/__init__.py
+    - ucmr_policy/audio/__init__.py
+    - ucmr_policy/audio/formants.py
+    - ucmr_policy/audio/labeler.py
+    - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
+    - ucmr_policy/audio/realism.py
+    - ucmr_policy/audio/resonance.py
+    - ucmr_policy/audio/synthesis.py
+    - ucmr_policy/constants.py
+    - ucmr_policy/encoders/__init__.py
+    - ucmr_policy/encoders/backbones.py
+    - ucmr_policy/encoders/base.py
+    - ucmr_policy/encoders/baselines.py
+    - ucmr_policy/encoders/checkpoint.py
+    - ucmr_policy/encoders/data.py
+    - ucmr_policy/encoders/factory.py
+    - ucmr_policy/encoders/mixup.py
+    - ucmr_policy/encoders/pretrained.py
+    - ucmr_policy/encoders/simsiam.py
+    - ucmr_policy/encoders/ucmr.py
+    - ucmr_policy/envs/__init__.py
+    - ucmr_policy/envs/demonstrator.py
+    - ucmr_policy/envs/flow.py
+    - ucmr_policy/envs/kinematics.py
+    - ucmr_policy/envs/pouring_env.py
+    - ucmr_policy/envs/render.py
+    - ucmr_policy/envs/scene.py
+    - ucmr_policy/envs/specs.py
+    - ucmr_policy/envs/start_states.py
+    - ucmr_policy/envs/variation.py
+    - ucmr_policy/fewshot/__init__.py
+    - ucmr_policy/physics.py
+    - ucmr_policy/policies/__init__.py
+    - ucmr_policy/policies/ucmr/__init__.py
+    - ucmr_policy/policies/ucmr/configuration_ucmr.py
+    - ucmr_policy/policies/ucmr/modeling_ucmr.py
+    - ucmr_policy/policies/ucmr/processor_ucmr.py
+    - ucmr_policy/rewards/__init__.py
+    - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
+    - ucmr_policy/rewards/multimodal.py
+    - ucmr_policy/rl/__init__.py
+    - ucmr_policy/rl/acgd.py
+    - ucmr_policy/rl/checkpoint.py
+    - ucmr_policy/rl/evaluate.py
+    - ucmr_policy/rl/ppo.py
+    - ucmr_policy/rl/rollout.py
+    - ucmr_policy/rl/self_bc.py
+    - ucmr_policy/rl/train.py
+    - outputs/reproduce/cpu/datasets/quantitative
+    - outputs/reproduce/cpu/encoder_ucmr_quantitative/encoder
+    - results/solvability_cpu_quantitative_50.json
+    params:
+    - recipes/configs/policy_cpu.yaml: null
+    outs:
+    - results/reward_landscape_cpu_quantitative_50.json:
+        cache: false
+    - results/reward_landscape_cpu_quantitative_50.md:
+        cache: false
+  cpu_landscape_quantitative_100:
+    cmd: ucmr-reward-landscape --encoder_path=outputs/reproduce/cpu/encoder_ucmr_quantitative/encoder --dataset_root=outputs/reproduce/cpu/datasets/quantitative
+      --train_config=recipes/configs/policy_cpu.yaml '--train_overrides=[--env.task=quantitative, --env.target_fraction=1.0]'
+      --random_episodes=80 --uniform_episodes=40 --solvability=results/solvability_cpu_quantitative_100.json --out=results/reward_landscape_cpu_quantitative_100
+    deps:
+    - data_tools/__init__.py
+    - data_tools/card.py
+    - data_tools/cli.py
+    - data_tools/collect.py
+    - data_tools/dataset.py
+    - data_tools/finalize.py
+    - data_tools/media.py
+    - data_tools/policy_data.py
+    - data_tools/schema.py
+    - data_tools/store.py
+    - recipes/reward_landscape.py
+    - recipes/train_policy.py
+    - ucmr_policy/__init__.py
+    - ucmr_policy/audio/__init__.py
+    - ucmr_policy/audio/formants.py
+    - ucmr_policy/audio/labeler.py
+    - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
+    - ucmr_policy/audio/realism.py
+    - ucmr_policy/audio/resonance.py
+    - ucmr_policy/audio/synthesis.py
+    - ucmr_policy/constants.py
+    - ucmr_policy/encoders/__init__.py
+    - ucmr_policy/encoders/backbones.py
+    - ucmr_policy/encoders/base.py
+    - ucmr_policy/encoders/baselines.py
+    - ucmr_policy/encoders/checkpoint.py
+    - ucmr_policy/encoders/data.py
+    - ucmr_policy/encoders/factory.py
+    - ucmr_policy/encoders/mixup.py
+    - ucmr_policy/encoders/pretrained.py
+    - ucmr_policy/encoders/simsiam.py
+    - ucmr_policy/encoders/ucmr.py
+    - ucmr_policy/envs/__init__.py
+    - ucmr_policy/envs/demonstrator.py
+    - ucmr_policy/envs/flow.py
+    - ucmr_policy/envs/kinematics.py
+    - ucmr_policy/envs/pouring_env.py
+    - ucmr_policy/envs/render.py
+    - ucmr_policy/envs/scene.py
+    - ucmr_policy/envs/specs.py
+    - ucmr_policy/envs/start_states.py
+    - ucmr_policy/envs/variation.py
+    - ucmr_policy/fewshot/__init__.py
+    - ucmr_policy/physics.py
+    - ucmr_policy/policies/__init__.py
+    - ucmr_policy/policies/ucmr/__init__.py
+    - ucmr_policy/policies/ucmr/configuration_ucmr.py
+    - ucmr_policy/policies/ucmr/modeling_ucmr.py
+    - ucmr_policy/policies/ucmr/processor_ucmr.py
+    - ucmr_policy/rewards/__init__.py
+    - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
+    - ucmr_policy/rewards/multimodal.py
+    - ucmr_policy/rl/__init__.py
+    - ucmr_policy/rl/acgd.py
+    - ucmr_policy/rl/checkpoint.py
+    - ucmr_policy/rl/evaluate.py
+    - ucmr_policy/rl/ppo.py
+    - ucmr_policy/rl/rollout.py
+    - ucmr_policy/rl/self_bc.py
+    - ucmr_policy/rl/train.py
+    - outputs/reproduce/cpu/datasets/quantitative
+    - outputs/reproduce/cpu/encoder_ucmr_quantitative/encoder
+    - results/solvability_cpu_quantitative_100.json
+    params:
+    - recipes/configs/policy_cpu.yaml: null
+    outs:
+    - results/reward_landscape_cpu_quantitative_100.json:
+        cache: false
+    - results/reward_landscape_cpu_quantitative_100.md:
+        cache: false
   cpu_part_table2_ours:
     cmd: ucmr-reproduce --scale=cpu --part=table2_ours
     deps:
@@ -513,6 +767,7 @@ stages:
     - data_tools/dataset.py
     - data_tools/encoder_data.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -528,6 +783,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -565,6 +821,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -597,6 +854,7 @@ stages:
     - data_tools/dataset.py
     - data_tools/encoder_data.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -612,6 +870,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -649,6 +908,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -681,6 +941,7 @@ stages:
     - data_tools/dataset.py
     - data_tools/encoder_data.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -696,6 +957,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -733,6 +995,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -765,6 +1028,7 @@ stages:
     - data_tools/dataset.py
     - data_tools/encoder_data.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -780,6 +1044,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -817,6 +1082,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -849,6 +1115,7 @@ stages:
     - data_tools/dataset.py
     - data_tools/encoder_data.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -864,6 +1131,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -901,6 +1169,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -934,6 +1203,7 @@ stages:
     - data_tools/dataset.py
     - data_tools/encoder_data.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -949,6 +1219,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -986,6 +1257,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -1018,6 +1290,7 @@ stages:
     - data_tools/dataset.py
     - data_tools/encoder_data.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -1033,6 +1306,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -1070,6 +1344,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -1102,6 +1377,7 @@ stages:
     - data_tools/dataset.py
     - data_tools/encoder_data.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -1117,6 +1393,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -1154,6 +1431,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -1187,6 +1465,7 @@ stages:
     - data_tools/dataset.py
     - data_tools/encoder_data.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -1202,6 +1481,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -1239,6 +1519,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -1271,6 +1552,7 @@ stages:
     - data_tools/dataset.py
     - data_tools/encoder_data.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -1286,6 +1568,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -1323,6 +1606,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -1355,6 +1639,7 @@ stages:
     - data_tools/dataset.py
     - data_tools/encoder_data.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -1370,6 +1655,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -1407,6 +1693,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -1439,6 +1726,7 @@ stages:
     - data_tools/dataset.py
     - data_tools/encoder_data.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -1454,6 +1742,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -1491,6 +1780,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -1523,6 +1813,7 @@ stages:
     - data_tools/dataset.py
     - data_tools/encoder_data.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -1538,6 +1829,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -1575,6 +1867,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -1605,6 +1898,7 @@ stages:
     - data_tools/cli.py
     - data_tools/dataset.py
     - data_tools/encoder_data.py
+    - data_tools/media.py
     - data_tools/schema.py
     - recipes/stats.py
     - recipes/table1.py
@@ -1614,6 +1908,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
     - ucmr_policy/constants.py
@@ -1655,6 +1950,7 @@ stages:
     - data_tools/collect.py
     - data_tools/dataset.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/schema.py
     - data_tools/store.py
     - recipes/ec2_fewshot.py
@@ -1664,6 +1960,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -1723,6 +2020,7 @@ stages:
     - data_tools/collect.py
     - data_tools/dataset.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -1738,6 +2036,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -1771,6 +2070,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -1814,6 +2114,7 @@ stages:
     - data_tools/collect.py
     - data_tools/dataset.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/schema.py
     - data_tools/store.py
     - ucmr_policy/__init__.py
@@ -1821,6 +2122,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -1851,6 +2153,7 @@ stages:
     - data_tools/collect.py
     - data_tools/dataset.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/schema.py
     - data_tools/store.py
     - ucmr_policy/__init__.py
@@ -1858,6 +2161,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -1888,6 +2192,7 @@ stages:
     - data_tools/collect.py
     - data_tools/dataset.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/schema.py
     - data_tools/store.py
     - ucmr_policy/__init__.py
@@ -1895,6 +2200,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -1924,6 +2230,7 @@ stages:
     - data_tools/cli.py
     - data_tools/dataset.py
     - data_tools/encoder_data.py
+    - data_tools/media.py
     - data_tools/schema.py
     - recipes/train_encoder.py
     - ucmr_policy/__init__.py
@@ -1931,6 +2238,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
     - ucmr_policy/constants.py
@@ -1968,6 +2276,7 @@ stages:
     - data_tools/cli.py
     - data_tools/dataset.py
     - data_tools/encoder_data.py
+    - data_tools/media.py
     - data_tools/schema.py
     - recipes/train_encoder.py
     - ucmr_policy/__init__.py
@@ -1975,6 +2284,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
     - ucmr_policy/constants.py
@@ -2012,6 +2322,7 @@ stages:
     - data_tools/cli.py
     - data_tools/dataset.py
     - data_tools/encoder_data.py
+    - data_tools/media.py
     - data_tools/schema.py
     - recipes/train_encoder.py
     - ucmr_policy/__init__.py
@@ -2019,6 +2330,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
     - ucmr_policy/constants.py
@@ -2056,6 +2368,7 @@ stages:
     - data_tools/cli.py
     - data_tools/dataset.py
     - data_tools/encoder_data.py
+    - data_tools/media.py
     - data_tools/schema.py
     - recipes/train_encoder.py
     - ucmr_policy/__init__.py
@@ -2063,6 +2376,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
     - ucmr_policy/constants.py
@@ -2102,6 +2416,7 @@ stages:
     - data_tools/collect.py
     - data_tools/dataset.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -2112,6 +2427,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -2146,6 +2462,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -2174,6 +2491,7 @@ stages:
     - data_tools/collect.py
     - data_tools/dataset.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -2184,6 +2502,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -2218,6 +2537,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -2246,6 +2566,7 @@ stages:
     - data_tools/collect.py
     - data_tools/dataset.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -2256,6 +2577,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -2290,6 +2612,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -2308,6 +2631,234 @@ stages:
         cache: false
     - results/reward_landscape_paper_sand.md:
         cache: false
+  paper_landscape_quantitative_10:
+    cmd: ucmr-reward-landscape --encoder_path=outputs/reproduce/paper/encoder_ucmr_quantitative/encoder --dataset_root=outputs/reproduce/paper/datasets/quantitative
+      --train_config=recipes/configs/policy_paper.yaml '--train_overrides=[--env.task=quantitative, --env.target_fraction=0.1]'
+      --random_episodes=80 --uniform_episodes=40 --out=results/reward_landscape_paper_quantitative_10
+    deps:
+    - data_tools/__init__.py
+    - data_tools/card.py
+    - data_tools/cli.py
+    - data_tools/collect.py
+    - data_tools/dataset.py
+    - data_tools/finalize.py
+    - data_tools/media.py
+    - data_tools/policy_data.py
+    - data_tools/schema.py
+    - data_tools/store.py
+    - recipes/reward_landscape.py
+    - recipes/train_policy.py
+    - ucmr_policy/__init__.py
+    - ucmr_policy/audio/__init__.py
+    - ucmr_policy/audio/formants.py
+    - ucmr_policy/audio/labeler.py
+    - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
+    - ucmr_policy/audio/realism.py
+    - ucmr_policy/audio/resonance.py
+    - ucmr_policy/audio/synthesis.py
+    - ucmr_policy/constants.py
+    - ucmr_policy/encoders/__init__.py
+    - ucmr_policy/encoders/backbones.py
+    - ucmr_policy/encoders/base.py
+    - ucmr_policy/encoders/baselines.py
+    - ucmr_policy/encoders/checkpoint.py
+    - ucmr_policy/encoders/data.py
+    - ucmr_policy/encoders/factory.py
+    - ucmr_policy/encoders/mixup.py
+    - ucmr_policy/encoders/pretrained.py
+    - ucmr_policy/encoders/simsiam.py
+    - ucmr_policy/encoders/ucmr.py
+    - ucmr_policy/envs/__init__.py
+    - ucmr_policy/envs/demonstrator.py
+    - ucmr_policy/envs/flow.py
+    - ucmr_policy/envs/kinematics.py
+    - ucmr_policy/envs/pouring_env.py
+    - ucmr_policy/envs/render.py
+    - ucmr_policy/envs/scene.py
+    - ucmr_policy/envs/specs.py
+    - ucmr_policy/envs/start_states.py
+    - ucmr_policy/envs/variation.py
+    - ucmr_policy/fewshot/__init__.py
+    - ucmr_policy/physics.py
+    - ucmr_policy/policies/__init__.py
+    - ucmr_policy/policies/ucmr/__init__.py
+    - ucmr_policy/policies/ucmr/configuration_ucmr.py
+    - ucmr_policy/policies/ucmr/modeling_ucmr.py
+    - ucmr_policy/policies/ucmr/processor_ucmr.py
+    - ucmr_policy/rewards/__init__.py
+    - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
+    - ucmr_policy/rewards/multimodal.py
+    - ucmr_policy/rl/__init__.py
+    - ucmr_policy/rl/acgd.py
+    - ucmr_policy/rl/checkpoint.py
+    - ucmr_policy/rl/evaluate.py
+    - ucmr_policy/rl/ppo.py
+    - ucmr_policy/rl/rollout.py
+    - ucmr_policy/rl/self_bc.py
+    - ucmr_policy/rl/train.py
+    - outputs/reproduce/paper/datasets/quantitative
+    - outputs/reproduce/paper/encoder_ucmr_quantitative/encoder
+    params:
+    - recipes/configs/policy_paper.yaml: null
+    outs:
+    - results/reward_landscape_paper_quantitative_10.json:
+        cache: false
+    - results/reward_landscape_paper_quantitative_10.md:
+        cache: false
+  paper_landscape_quantitative_50:
+    cmd: ucmr-reward-landscape --encoder_path=outputs/reproduce/paper/encoder_ucmr_quantitative/encoder --dataset_root=outputs/reproduce/paper/datasets/quantitative
+      --train_config=recipes/configs/policy_paper.yaml '--train_overrides=[--env.task=quantitative, --env.target_fraction=0.5]'
+      --random_episodes=80 --uniform_episodes=40 --out=results/reward_landscape_paper_quantitative_50
+    deps:
+    - data_tools/__init__.py
+    - data_tools/card.py
+    - data_tools/cli.py
+    - data_tools/collect.py
+    - data_tools/dataset.py
+    - data_tools/finalize.py
+    - data_tools/media.py
+    - data_tools/policy_data.py
+    - data_tools/schema.py
+    - data_tools/store.py
+    - recipes/reward_landscape.py
+    - recipes/train_policy.py
+    - ucmr_policy/__init__.py
+    - ucmr_policy/audio/__init__.py
+    - ucmr_policy/audio/formants.py
+    - ucmr_policy/audio/labeler.py
+    - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
+    - ucmr_policy/audio/realism.py
+    - ucmr_policy/audio/resonance.py
+    - ucmr_policy/audio/synthesis.py
+    - ucmr_policy/constants.py
+    - ucmr_policy/encoders/__init__.py
+    - ucmr_policy/encoders/backbones.py
+    - ucmr_policy/encoders/base.py
+    - ucmr_policy/encoders/baselines.py
+    - ucmr_policy/encoders/checkpoint.py
+    - ucmr_policy/encoders/data.py
+    - ucmr_policy/encoders/factory.py
+    - ucmr_policy/encoders/mixup.py
+    - ucmr_policy/encoders/pretrained.py
+    - ucmr_policy/encoders/simsiam.py
+    - ucmr_policy/encoders/ucmr.py
+    - ucmr_policy/envs/__init__.py
+    - ucmr_policy/envs/demonstrator.py
+    - ucmr_policy/envs/flow.py
+    - ucmr_policy/envs/kinematics.py
+    - ucmr_policy/envs/pouring_env.py
+    - ucmr_policy/envs/render.py
+    - ucmr_policy/envs/scene.py
+    - ucmr_policy/envs/specs.py
+    - ucmr_policy/envs/start_states.py
+    - ucmr_policy/envs/variation.py
+    - ucmr_policy/fewshot/__init__.py
+    - ucmr_policy/physics.py
+    - ucmr_policy/policies/__init__.py
+    - ucmr_policy/policies/ucmr/__init__.py
+    - ucmr_policy/policies/ucmr/configuration_ucmr.py
+    - ucmr_policy/policies/ucmr/modeling_ucmr.py
+    - ucmr_policy/policies/ucmr/processor_ucmr.py
+    - ucmr_policy/rewards/__init__.py
+    - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
+    - ucmr_policy/rewards/multimodal.py
+    - ucmr_policy/rl/__init__.py
+    - ucmr_policy/rl/acgd.py
+    - ucmr_policy/rl/checkpoint.py
+    - ucmr_policy/rl/evaluate.py
+    - ucmr_policy/rl/ppo.py
+    - ucmr_policy/rl/rollout.py
+    - ucmr_policy/rl/self_bc.py
+    - ucmr_policy/rl/train.py
+    - outputs/reproduce/paper/datasets/quantitative
+    - outputs/reproduce/paper/encoder_ucmr_quantitative/encoder
+    params:
+    - recipes/configs/policy_paper.yaml: null
+    outs:
+    - results/reward_landscape_paper_quantitative_50.json:
+        cache: false
+    - results/reward_landscape_paper_quantitative_50.md:
+        cache: false
+  paper_landscape_quantitative_100:
+    cmd: ucmr-reward-landscape --encoder_path=outputs/reproduce/paper/encoder_ucmr_quantitative/encoder --dataset_root=outputs/reproduce/paper/datasets/quantitative
+      --train_config=recipes/configs/policy_paper.yaml '--train_overrides=[--env.task=quantitative, --env.target_fraction=1.0]'
+      --random_episodes=80 --uniform_episodes=40 --out=results/reward_landscape_paper_quantitative_100
+    deps:
+    - data_tools/__init__.py
+    - data_tools/card.py
+    - data_tools/cli.py
+    - data_tools/collect.py
+    - data_tools/dataset.py
+    - data_tools/finalize.py
+    - data_tools/media.py
+    - data_tools/policy_data.py
+    - data_tools/schema.py
+    - data_tools/store.py
+    - recipes/reward_landscape.py
+    - recipes/train_policy.py
+    - ucmr_policy/__init__.py
+    - ucmr_policy/audio/__init__.py
+    - ucmr_policy/audio/formants.py
+    - ucmr_policy/audio/labeler.py
+    - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
+    - ucmr_policy/audio/realism.py
+    - ucmr_policy/audio/resonance.py
+    - ucmr_policy/audio/synthesis.py
+    - ucmr_policy/constants.py
+    - ucmr_policy/encoders/__init__.py
+    - ucmr_policy/encoders/backbones.py
+    - ucmr_policy/encoders/base.py
+    - ucmr_policy/encoders/baselines.py
+    - ucmr_policy/encoders/checkpoint.py
+    - ucmr_policy/encoders/data.py
+    - ucmr_policy/encoders/factory.py
+    - ucmr_policy/encoders/mixup.py
+    - ucmr_policy/encoders/pretrained.py
+    - ucmr_policy/encoders/simsiam.py
+    - ucmr_policy/encoders/ucmr.py
+    - ucmr_policy/envs/__init__.py
+    - ucmr_policy/envs/demonstrator.py
+    - ucmr_policy/envs/flow.py
+    - ucmr_policy/envs/kinematics.py
+    - ucmr_policy/envs/pouring_env.py
+    - ucmr_policy/envs/render.py
+    - ucmr_policy/envs/scene.py
+    - ucmr_policy/envs/specs.py
+    - ucmr_policy/envs/start_states.py
+    - ucmr_policy/envs/variation.py
+    - ucmr_policy/fewshot/__init__.py
+    - ucmr_policy/physics.py
+    - ucmr_policy/policies/__init__.py
+    - ucmr_policy/policies/ucmr/__init__.py
+    - ucmr_policy/policies/ucmr/configuration_ucmr.py
+    - ucmr_policy/policies/ucmr/modeling_ucmr.py
+    - ucmr_policy/policies/ucmr/processor_ucmr.py
+    - ucmr_policy/rewards/__init__.py
+    - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
+    - ucmr_policy/rewards/multimodal.py
+    - ucmr_policy/rl/__init__.py
+    - ucmr_policy/rl/acgd.py
+    - ucmr_policy/rl/checkpoint.py
+    - ucmr_policy/rl/evaluate.py
+    - ucmr_policy/rl/ppo.py
+    - ucmr_policy/rl/rollout.py
+    - ucmr_policy/rl/self_bc.py
+    - ucmr_policy/rl/train.py
+    - outputs/reproduce/paper/datasets/quantitative
+    - outputs/reproduce/paper/encoder_ucmr_quantitative/encoder
+    params:
+    - recipes/configs/policy_paper.yaml: null
+    outs:
+    - results/reward_landscape_paper_quantitative_100.json:
+        cache: false
+    - results/reward_landscape_paper_quantitative_100.md:
+        cache: false
   paper_part_table2_ours:
     cmd: ucmr-reproduce --scale=paper --part=table2_ours
     deps:
@@ -2318,6 +2869,7 @@ stages:
     - data_tools/dataset.py
     - data_tools/encoder_data.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -2333,6 +2885,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -2370,6 +2923,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -2402,6 +2956,7 @@ stages:
     - data_tools/dataset.py
     - data_tools/encoder_data.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -2417,6 +2972,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -2454,6 +3010,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -2486,6 +3043,7 @@ stages:
     - data_tools/dataset.py
     - data_tools/encoder_data.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -2501,6 +3059,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -2538,6 +3097,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -2570,6 +3130,7 @@ stages:
     - data_tools/dataset.py
     - data_tools/encoder_data.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -2585,6 +3146,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -2622,6 +3184,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -2654,6 +3217,7 @@ stages:
     - data_tools/dataset.py
     - data_tools/encoder_data.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -2669,6 +3233,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -2706,6 +3271,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -2739,6 +3305,7 @@ stages:
     - data_tools/dataset.py
     - data_tools/encoder_data.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -2754,6 +3321,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -2791,6 +3359,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -2823,6 +3392,7 @@ stages:
     - data_tools/dataset.py
     - data_tools/encoder_data.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -2838,6 +3408,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -2875,6 +3446,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -2907,6 +3479,7 @@ stages:
     - data_tools/dataset.py
     - data_tools/encoder_data.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -2922,6 +3495,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -2959,6 +3533,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -2992,6 +3567,7 @@ stages:
     - data_tools/dataset.py
     - data_tools/encoder_data.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -3007,6 +3583,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -3044,6 +3621,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -3076,6 +3654,7 @@ stages:
     - data_tools/dataset.py
     - data_tools/encoder_data.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -3091,6 +3670,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -3128,6 +3708,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -3160,6 +3741,7 @@ stages:
     - data_tools/dataset.py
     - data_tools/encoder_data.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -3175,6 +3757,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -3212,6 +3795,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -3244,6 +3828,7 @@ stages:
     - data_tools/dataset.py
     - data_tools/encoder_data.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -3259,6 +3844,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -3296,6 +3882,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -3328,6 +3915,7 @@ stages:
     - data_tools/dataset.py
     - data_tools/encoder_data.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -3343,6 +3931,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -3380,6 +3969,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py
@@ -3410,6 +4000,7 @@ stages:
     - data_tools/cli.py
     - data_tools/dataset.py
     - data_tools/encoder_data.py
+    - data_tools/media.py
     - data_tools/schema.py
     - recipes/stats.py
     - recipes/table1.py
@@ -3419,6 +4010,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
     - ucmr_policy/constants.py
@@ -3460,6 +4052,7 @@ stages:
     - data_tools/collect.py
     - data_tools/dataset.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/schema.py
     - data_tools/store.py
     - recipes/ec2_fewshot.py
@@ -3469,6 +4062,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -3528,6 +4122,7 @@ stages:
     - data_tools/collect.py
     - data_tools/dataset.py
     - data_tools/finalize.py
+    - data_tools/media.py
     - data_tools/policy_data.py
     - data_tools/schema.py
     - data_tools/store.py
@@ -3543,6 +4138,7 @@ stages:
     - ucmr_policy/audio/formants.py
     - ucmr_policy/audio/labeler.py
     - ucmr_policy/audio/labels.py
+    - ucmr_policy/audio/listener.py
     - ucmr_policy/audio/realism.py
     - ucmr_policy/audio/resonance.py
     - ucmr_policy/audio/synthesis.py
@@ -3576,6 +4172,7 @@ stages:
     - ucmr_policy/policies/ucmr/processor_ucmr.py
     - ucmr_policy/rewards/__init__.py
     - ucmr_policy/rewards/gaifo.py
+    - ucmr_policy/rewards/listening.py
     - ucmr_policy/rewards/multimodal.py
     - ucmr_policy/rl/__init__.py
     - ucmr_policy/rl/acgd.py

@@ -100,6 +100,16 @@ def _landscapes() -> dict[str, Part]:
     return out
 
 
+def _target_landscapes() -> dict[str, Part]:
+    """One landscape per quantitative target (named `quantitative_<percent>`), with the part that pours to it:
+    no part reads them; they are the evidence for the reward's audio terms at each target (issue 29)."""
+    return {
+        f"{part.task}_{round(100 * part.target_fraction)}": part
+        for part in PARTS.values()
+        if part.target_fraction is not None and part.landscape is None
+    }
+
+
 def part_outs(part: Part, scale: str) -> list[str]:
     out = part.out("results", scale)
     return [str(out.with_suffix(s)) for s in (".json", ".md", ".png")]
@@ -131,6 +141,19 @@ def stages(scale: str) -> dict[str, dict]:
              f"--train_overrides=[{', '.join(part.env_flags())}]", f"--out={out}"],
             ("recipes.reward_landscape",), params=[config("policy", scale)],
             deps=[dataset_dir(scale, task), encoder_dir(scale, encoder, task)], outs=[f"{out}.json", f"{out}.md"],
+        )  # fmt: skip
+    for name, part in _target_landscapes().items():  # the audio terms' evidence at each quantitative target
+        out, encoder, task = str(landscape_path("results", scale, name).with_suffix("")), part.encoder, part.task
+        solvability = REPO / "results" / f"solvability_{scale}_{name}.json"  # its beam-found successes, where run
+        extra = [f"--solvability={solvability.relative_to(REPO)}"] if solvability.exists() else []
+        s[f"{scale}_landscape_{name}"] = _stage(
+            ["ucmr-reward-landscape", f"--encoder_path={encoder_dir(scale, encoder, task)}",
+             f"--dataset_root={dataset_dir(scale, task)}", f"--train_config={config('policy', scale)}",
+             f"--train_overrides=[{', '.join(part.env_flags())}]", "--random_episodes=80", "--uniform_episodes=40",
+             *extra, f"--out={out}"],
+            ("recipes.reward_landscape",), params=[config("policy", scale)],
+            deps=[dataset_dir(scale, task), encoder_dir(scale, encoder, task), *[str(solvability.relative_to(REPO))
+                  for _ in extra]], outs=[f"{out}.json", f"{out}.md"],
         )  # fmt: skip
     for part in PARTS.values():
         deps = [dataset_dir(scale, part.task), encoder_dir(scale, part.encoder, part.task)]
