@@ -58,8 +58,10 @@ class RobustnessConfig:
     vessel_recordings: int = 12  # first-principles recordings per set
     fit_seed: int = 100
     held_seed: int = 200
-    presets: list[str] = field(default_factory=lambda: ["clean", *NUISANCES, "phone"])
-    cross: list[str] = field(default_factory=lambda: ["clean->phone", "clean->noise", "clean->room", "phone->clean"])
+    presets: list[str] = field(default_factory=lambda: ["clean", *NUISANCES, "phone", "kitchen"])
+    cross: list[str] = field(
+        default_factory=lambda: ["clean->phone", "clean->kitchen", "clean->noise", "clean->room", "phone->clean"]
+    )
     snr_db: list[float] = field(default_factory=lambda: [40.0, 30.0, 25.0, 20.0, 15.0, 10.0])
     rt60_s: list[float] = field(default_factory=lambda: [0.2, 0.4, 0.6, 0.9, 1.2])
     sample_rate: int = DEFAULT_SAMPLE_RATE
