@@ -43,6 +43,8 @@ METHOD_FLAGS = {
     # ours with one modality of Eq. 4 (Table III)
     "image_reward_": ["--reward.variant=image"],
     "audio_reward_": ["--reward.variant=audio"],
+    # ours with the listening audio term instead of Eq. 4's formant cosine (docs/policy.md; issue 29)
+    "listening_reward_": ["--reward.audio_term=listening"],
 }
 SELF_BC = {"self_bc": "true", "no_self_bc": "false"}
 VARIANTS = {
