@@ -21,7 +21,7 @@ from pathlib import Path
 
 SETTINGS = (
     "seed", "episodes", "ppo.lr", "ppo.ent_coef", "ppo.anneal_lr", "self_bc.enabled",
-    "reward.alignment", "reward.window",
+    "reward.alignment", "reward.window", "reward.audio_term", "env.task", "env.target_fraction",
 )  # fmt: skip
 
 
@@ -78,6 +78,12 @@ def markdown(summary: dict) -> str:
         "| run | " + " | ".join(varied) + " | " + " | ".join(f"val @ {e}" for e in points) + " | final entropy |",
         "|---|" + "--:|" * (len(varied) + len(points) + 1),
     ]  # fmt: skip
+    if any(p["settings"][k] is None for p in pilots for k in varied):
+        lines[2:2] = [
+            "None: the run's saved config has no such key (made before it existed, or a setting left at "
+            "a default that runs only record when changed, as `reward.audio_term` = formants).",
+            "",
+        ]
     for p in pilots:
         curve = dict(p["validation_success"])
         cells = [f"{100 * curve[e]:.0f} %" if e in curve else "" for e in points]
