@@ -172,9 +172,12 @@ def test_the_policy_config_takes_the_listening_term_as_an_override_and_records_i
         parsed("--reward.audio_term=smell")
 
 
-@pytest.mark.parametrize("module", ["rewards/multimodal.py", "rewards/listening.py"])
+@pytest.mark.parametrize(
+    "module",
+    ["rewards/multimodal.py", "rewards/listening.py", "audio/listener.py", "audio/labeler.py", "audio/resonance.py"],
+)
 def test_the_reward_never_names_the_simulator_s_truth(module):
-    """The fill comes from sound: neither reward module names a truth key (volumes, labels, success)."""
+    """The fill comes from sound: no reward module, nor the listener or the labeler, names a truth key."""
     source = (PACKAGE / module).read_text(encoding="utf-8")
     assert [key for key in TRUTH_INFO_KEYS if key in source] == []
 
