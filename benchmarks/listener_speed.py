@@ -15,14 +15,15 @@ processes hits every workload alike), medians over blocks:
    ticks, uniformly random actions from fixed seeds, resets excluded): bare `env.step`; `env.step` plus the
    step's formants (`step_formants` on `info["audio_chunk"]`, what the loop pays today); and plus the
    listener streaming over the step's 20 windows as well (one `ResonanceListener` per episode, reset with it),
-   window by window (`listen`) and, for comparison, the step's windows in one call to the same streaming
-   state (the private `_step`, which gives the same numbers: what a public chunk method would cost).
+   window by window (`listen`) and the step's windows in one call (`listen_chunk`, the same numbers) with the
+   episode's `FillTracker` updated on them: what the listening reward (`rewards.listening.EpisodeHearing`)
+   does per env and step.
 
 The verdict: `projected_loop_overhead_ratio`, the committed policy-loop ratio (last line of
-`benchmarks/results/policy_speed.txt`, another run) plus the listener's added cost per step over a bare
-step from this run, against the loop's target (<= 1.5). A cProfile of the streaming listener's top lines is
-printed before the JSON. The first line is a header (command, date, commit, load); the last is one JSON
-object.
+`benchmarks/results/policy_speed.txt`, another run) plus the listening reward's added cost per step (the
+chunked listener and fill tracker) over a bare step from this run, against the loop's target (<= 1.5).
+A cProfile of the streaming listener's top lines is printed before the JSON. The first line is a header
+(command, date, commit, load); the last is one JSON object.
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ from bench_common import header, judge, pin_to_one_core, record_machine  # noqa:
 
 import ucmr_policy  # noqa: E402,F401
 from ucmr_policy.audio.formants import formant_features, formant_features_batch  # noqa: E402
-from ucmr_policy.audio.listener import ResonanceListener, fill_estimate, listen  # noqa: E402
+from ucmr_policy.audio.listener import FillTracker, ResonanceListener, fill_estimate, listen  # noqa: E402
 from ucmr_policy.audio.realism import realism_preset  # noqa: E402
 from ucmr_policy.constants import OBS_AUDIO, window_samples  # noqa: E402
 from ucmr_policy.envs.demonstrator import ScriptedPourer  # noqa: E402
@@ -111,10 +112,11 @@ def make_env() -> PouringEnv:
 def time_steps(env: PouringEnv, steps: int, seed: int, work: str) -> float:
     """Seconds per macro step over `steps` random macro actions (episodes from seed, seed + 1, ...), each step
     followed by `work`: "bare", "formants" (of its audio chunk), "formants+listener" (streaming, window by
-    window) or "formants+listener_chunk" (the streaming state fed the step's 20 windows in one call)."""
+    window) or "formants+listener_chunk" (the step's 20 windows in one `listen_chunk`, and the fill tracker)."""
     rng = np.random.default_rng(seed)
     n = window_samples(env.sample_rate)
     listener = ResonanceListener(env.sample_rate, n)
+    fill = FillTracker(env.cup.radius_m, env.cup.height_m)
     elapsed, done, episode = 0.0, 0, seed
     env.reset(seed=episode)
     while done < steps:
@@ -128,13 +130,14 @@ def time_steps(env: PouringEnv, steps: int, seed: int, work: str) -> float:
                 for w in chunk.reshape(-1, n):
                     listener.listen(w)
             elif work == "formants+listener_chunk":  # the same numbers (tested), the step's windows at once
-                listener._step(chunk.reshape(-1, n).astype(np.float64))
+                fill.update(listener.listen_chunk(chunk.reshape(-1, n)).resonance_hz)
         elapsed += time.perf_counter() - t0
         done += 1
         if terminated or truncated:
             episode += 1
             env.reset(seed=episode)
             listener.reset()
+            fill.reset()
     return elapsed / steps
 
 
@@ -209,7 +212,7 @@ def main() -> None:
     result["committed_loop_overhead_ratio"] = loop
     result["committed_loop_commit"] = loop_commit
     if loop is not None:
-        result["projected_loop_overhead_ratio"] = round(loop + steps["listener_added_ratio"], 3)
+        result["projected_loop_overhead_ratio"] = round(loop + steps["listener_chunk_added_ratio"], 3)
         judge(result, result, {"projected_loop_overhead_ratio": ("<=", LOOP_TARGET)})
     repeat = np.resize(windows, (args.profile_windows, windows.shape[1]))
     print("cProfile of the streaming listener (tottime):")
