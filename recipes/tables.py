@@ -114,8 +114,8 @@ def table2_markdown(results_dir: str, scale: str) -> str:
 
 def table3_markdown(results_dir: str, scale: str) -> str:
     """Table III from the part JSONs: the multimodal reward (Table II's ours with Self-BC) vs one modality."""
-    ours, ours_src, _ = _part(results_dir, scale, "table2_ours")
-    single, single_src, _ = _part(results_dir, scale, "table3")
+    ours, ours_src, ours_part = _part(results_dir, scale, "table2_ours")
+    single, single_src, single_part = _part(results_dir, scale, "table3")
     rows = [
         ("multimodal (Eq. 4)", ours.get("self_bc"), policy_results.PAPER_BEST["self_bc"]),
         ("image only", single.get("image_reward_self_bc"), policy_results.PAPER_SINGLE_MODAL),
@@ -134,6 +134,8 @@ def table3_markdown(results_dir: str, scale: str) -> str:
         cells = [_cell(runs, key) for key in (best, final, largest_validation_move)]
         lines.append(f"| {label} | " + " | ".join(cells) + f" | {paper} |")
     lines += against_paper.section(against_paper.table3_comparisons(ours.get("self_bc"), single))
+    parts = {name: data for name, data in (("table2_ours", ours_part), ("table3", single_part)) if data}
+    lines += audio_terms_section(parts)
     lines += ["", "From:", "", *[f"- {s}" for s in (ours_src, single_src) if s]]
     return "\n".join(lines) + "\n"
 
@@ -212,8 +214,31 @@ def identical_self_bc_section(runs: dict[str, dict[str, list[dict]]]) -> list[st
             "diagnostics):", "", *lines]  # fmt: skip
 
 
+def audio_term(train_config: dict) -> str:
+    """Which audio term a run's reward used, from its saved config (runs record `audio_term` only when it is
+    not Eq. 4's formant cosine)."""
+    reward = train_config.get("reward", {})
+    if reward.get("variant") == "image" or train_config.get("method") == "gaifo":
+        return "none"
+    return {"listening": "listening (heard fill, docs/listening.md)"}.get(
+        reward.get("audio_term", "formants"), "formants (Eq. 4's cosine)"
+    )
+
+
+def audio_terms_section(parts: dict[str, dict]) -> list[str]:
+    """Per part and variant, the audio term of its reward (issue 29: every table says which a row used)."""
+    lines = [
+        f"- {name}, {variant}: {audio_term(config)}"
+        for name, data in parts.items()
+        for variant, config in data.get("train_configs", {}).items()
+    ]
+    return ["", "Audio term of each row's reward:", "", *lines] if lines else []
+
+
 def _provenance(parts: dict[str, dict], results_dir: str, scale: str, sources) -> list[str]:
-    lines = encoder_builds_section(parts) + acgd_thresholds_section(parts, results_dir, scale)
+    lines = (
+        audio_terms_section(parts) + encoder_builds_section(parts) + acgd_thresholds_section(parts, results_dir, scale)
+    )
     if parts:
         lines += ["", "Wall time per part (its runs summed; 2 runs side by side on 2 cores):", ""]
         lines += [_wall_time(name, data) for name, data in parts.items()]

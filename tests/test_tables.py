@@ -212,3 +212,16 @@ def test_one_comparison_serves_every_table():
     assert (c.verdict, c.within_spread) == ("reversed", True)
     assert ec2_fewshot.order(list(stats.mean_std(close)), list(stats.mean_std(a))) == "within the spread"
     assert stats.compare((1.0, None), (1.0, None)) == ("tied", False)
+
+
+def test_every_table_says_which_audio_term_each_row_used():
+    """Runs record `reward.audio_term` only when it is not Eq. 4's; an image-only reward has none."""
+    from recipes.tables import audio_term, audio_terms_section
+
+    assert audio_term({"reward": {"variant": "multimodal"}}).startswith("formants")
+    assert audio_term({"reward": {"variant": "multimodal", "audio_term": "listening"}}).startswith("listening")
+    assert audio_term({"reward": {"variant": "image", "audio_term": "listening"}}) == "none"
+    lines = audio_terms_section({"p": {"train_configs": {"self_bc": {"reward": {"audio_term": "listening"}}}}})
+    assert lines[-1].startswith("- p, self_bc: listening")
+    for name in ("table2", "table3", "fig9", "table4"):  # the committed tables carry the section
+        assert "Audio term of each row's reward:" in next(Path("results").glob(f"{name}_cpu_*.md")).read_text()
