@@ -44,7 +44,7 @@ class FillEstimateConfig:
     first_seed: int = HELD_OUT_FIRST_SEED
     tasks: list[str] = field(default_factory=lambda: ["water", "quantitative"])
     quantitative_fractions: list[float] | None = None  # None: the task's (QUANTITATIVE_FRACTIONS)
-    presets: list[str] = field(default_factory=lambda: ["phone", "clean"])  # realism chains
+    presets: list[str] = field(default_factory=lambda: ["clean", "kitchen", "phone"])  # realism chains
     pour_models: list[str] | None = None  # None: every model the synthesiser has (POUR_MODELS)
     performer: str = "robot"
     cup: str | None = None  # None: the default cup

@@ -192,3 +192,16 @@ def test_a_labeler_saves_as_json_and_refuses_bad_input(mixed, tmp_path):
     quiet = pour_dataset([[Segment(NOISE, 60)] for _ in range(4)])
     with pytest.raises(LabelerError, match="single-class"):
         fitted(quiet[0], quiet[2], quiet[3])
+
+
+def test_simulated_sand_on_the_table_is_pour_out():
+    """Sand's table hiss has a sharp spectral edge that reads as a salient "ridge": split by ridge salience
+    and share, its windows became a kind that stands out more than the pour-in kind, which is not physical
+    (a stream on a table has no column), so the fit splits by share alone and the hiss is pour-out."""
+    from data_tools import labeler_robustness as rob
+
+    fit = rob.simulated("sand", demos=8, explore=4, seed=100, sample_rate=SR)
+    held = rob.simulated("sand", demos=8, explore=4, seed=200, sample_rate=SR)
+    labeler = fitted(fit.audio, fit.episode, fit.frame)
+    recall = accuracy_table(labeler.label_audio(held.audio, held.episode, held.frame, SR), held.truth)["recall"]
+    assert recall["pour_out"] >= 0.9 and recall["pour_in"] >= 0.9, recall

@@ -38,7 +38,8 @@ from ucmr_policy.constants import LABEL_NAMES, NOISE, POUR_IN, POUR_OUT
 
 LABELER_VERSION = 3
 EMISSION_FEATURES = ("level_db", "salience_db", "share_db")  # what each class's Gaussian is over
-KIND_FEATURES = (1, 2)  # the columns that tell kinds of loud sound apart: ridge salience and share
+KIND_FEATURES = (1, 2)  # the columns that tell kinds of loud sound apart: ridge salience and share ...
+FALLBACK_KIND_FEATURES = (2,)  # ... or the share alone, where that split is not physical (see `fit`)
 QUIETEST_LEVEL_DB = 10.0  # features: levels below the recording's floor are clamped to -this
 MIN_STDS = (0.5, 0.5, 0.5)  # no class model narrower than this in any feature
 _LOG_2PI = float(np.log(2 * np.pi))
@@ -168,9 +169,12 @@ class AudioLabeler:
         x = tracks.features()
         threshold, gap = _split_quiet_loud(tracks.level_db.astype(np.float64), config)
         loud = tracks.level_db > threshold
-        kinds = _loud_kinds(x[loud], config)
         loud_tracks = tracks.select(loud)
+        kinds = _loud_kinds(x[loud], config, KIND_FEATURES)
         names, evidence = _name_kinds(kinds, loud_tracks, config)
+        if _out_stands_out(names, evidence):  # a stream on a table has no column to stand out: not that split
+            kinds = _loud_kinds(x[loud], config, FALLBACK_KIND_FEATURES)
+            names, evidence = _name_kinds(kinds, loud_tracks, config)
         if len(kinds) == 2 and sorted(names) != [POUR_IN, POUR_OUT]:  # not one of each: one kind
             kinds = [_Kind(1.0, np.ones(int(loud.sum()), bool))]
             names, evidence = _name_kinds(kinds, loud_tracks, config)
@@ -324,11 +328,20 @@ def _expand(mask: np.ndarray, member: np.ndarray) -> np.ndarray:
     return out
 
 
-def _loud_kinds(x: np.ndarray, config: LabelerConfig) -> list[_Kind]:
-    """Step 2: one or two Gaussian kinds of loud window, by their share (`KIND_FEATURES`)."""
+def _out_stands_out(names: list[int], evidence: list[ClimbEvidence]) -> bool:
+    """A split whose pour-out kind's ridge stands out more than its pour-in kind's is not pour-in vs pour-out
+    (on sand, the table hiss's sharp spectral edge reads as a salient "ridge"): `fit` splits by share alone."""
+    if sorted(names) != [POUR_IN, POUR_OUT]:
+        return False
+    salience = {name: ev.ridge_salience_db for name, ev in zip(names, evidence, strict=True)}
+    return salience[POUR_OUT] >= salience[POUR_IN]
+
+
+def _loud_kinds(x: np.ndarray, config: LabelerConfig, features: tuple[int, ...]) -> list[_Kind]:
+    """Step 2: one or two Gaussian kinds of loud window, by the `features` columns (`KIND_FEATURES`)."""
     from sklearn.mixture import GaussianMixture  # fit-time only; prediction is plain numpy
 
-    z = x[:, KIND_FEATURES]
+    z = x[:, features]
     whole = [_Kind(1.0, np.ones(len(z), bool))]
     if config.max_loud_kinds == 1 or len(z) < 2 * config.min_loud_windows:
         return whole

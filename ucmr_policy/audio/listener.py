@@ -67,7 +67,7 @@ class ListenerConfig:
     fill_windows: int = 20  # fill estimate: a line through the last this many resonant windows (1 s) ...
     min_heard_run: int = 3  # ... each within a run of this many heard windows (a clatter is one window) ...
     max_drop_fraction: float = 0.1  # ... and not this far (of the cup) below the estimate: a cup does not empty
-    mode_tolerance: float = 0.1  # ... and within this fraction of the cup's empty..full modes (else not its column)
+    mode_tolerance: float = 0.03  # ... and within this fraction of the cup's empty..full modes (else not its column)
     max_fill_rate_ml_s: float = 60.0  # the line's slope is capped here (a pour faster than any stream is noise)
 
     def problems(self) -> list[str]:
