@@ -50,11 +50,14 @@ def summarise(run: str) -> dict:
     config = json.loads((Path(run) / "train_config.json").read_text())
     rows = [json.loads(line) for line in (Path(run) / "metrics.jsonl").read_text().splitlines() if line]
     curve = [(r["episodes"], r["val_success_rate"]) for r in rows if "val_success_rate" in r]
+    last = next((r for r in reversed(rows) if "val_success_rate" in r), {})
     return {
         "run": run,
         "settings": {k: setting(config, k) for k in SETTINGS},
         "validation_success": curve,
         "final_entropy": rows[-1]["entropy"] if rows else None,
+        # what the last validation's episodes did: ml in the cup and spilled (means; simulator truth, evaluation)
+        "last_validation_ml": [last.get("val_in_target_ml"), last.get("val_spilled_ml")],
     }
 
 
@@ -75,8 +78,9 @@ def markdown(summary: dict) -> str:
     points = sorted({e for p in pilots for e, _ in p["validation_success"]})
     lines = [
         "# Training pilots: validation success over training", "", f"`{summary['command']}`", "",
-        "| run | " + " | ".join(varied) + " | " + " | ".join(f"val @ {e}" for e in points) + " | final entropy |",
-        "|---|" + "--:|" * (len(varied) + len(points) + 1),
+        "| run | " + " | ".join(varied) + " | " + " | ".join(f"val @ {e}" for e in points)
+        + " | final entropy | last validation: in cup / spilled ml |",
+        "|---|" + "--:|" * (len(varied) + len(points) + 2),
     ]  # fmt: skip
     if any(p["settings"][k] is None for p in pilots for k in varied):
         lines[2:2] = [
@@ -88,9 +92,11 @@ def markdown(summary: dict) -> str:
         curve = dict(p["validation_success"])
         cells = [f"{100 * curve[e]:.0f} %" if e in curve else "" for e in points]
         entropy = "" if p["final_entropy"] is None else f"{p['final_entropy']:.2f}"
+        ml = p.get("last_validation_ml") or [None, None]
+        poured = "" if None in ml else f"{ml[0]:.1f} / {ml[1]:.1f}"
         lines.append(
             f"| {p['run']} | " + " | ".join(str(p["settings"][k]) for k in varied) + " | " + " | ".join(cells)
-            + f" | {entropy} |"
+            + f" | {entropy} | {poured} |"
         )  # fmt: skip
     return "\n".join(lines) + "\n"
 
