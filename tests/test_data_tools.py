@@ -276,13 +276,13 @@ def test_labeler_accuracy_on_simulated_water(water):
 
 @pytest.mark.parametrize("task", ["quantitative", "sand"])
 def test_labeler_accuracy_on_other_tasks(task):
-    """Fit on two successes and two spills (no ground truth used), score a third pair against the simulator."""
+    """Fit on three successes and three spills (no ground truth used), score two more pairs against the simulator."""
     from ucmr_policy.audio.labeler import AudioLabeler, accuracy_table
 
     env = _env(task, pixels=False, size=16)
-    plan = make_plan(CollectConfig(demos=6, kinds=["demo"], failure_outcomes=["spill"]), task)
+    plan = make_plan(CollectConfig(demos=10, kinds=["demo"], failure_outcomes=["spill"]), task)
     eps = [run_episode(env, s)[0] for s in plan]
-    fit, held = eps[:4], eps[4:]  # the plan alternates spill, success
+    fit, held = eps[:6], eps[6:]  # the plan alternates spill, success
 
     def windows(part):
         audio = np.concatenate([e.audio for e in part])
