@@ -167,7 +167,9 @@ class AudioLabeler:
         if len(tracks) == 0:
             raise LabelerError("no windows to label")
         x = tracks.features()
-        threshold, gap = _split_quiet_loud(tracks.level_db.astype(np.float64), config)
+        # digital silence (a reset) far below the floor counts as just below it, as in `features`: else the
+        # split falls between silence and the room, and the room's windows are called loud
+        threshold, gap = _split_quiet_loud(x[:, 0], config)
         loud = tracks.level_db > threshold
         loud_tracks = tracks.select(loud)
         kinds = _loud_kinds(x[loud], config, KIND_FEATURES)
