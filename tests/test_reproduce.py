@@ -116,6 +116,7 @@ def test_a_config_change_makes_exactly_the_results_that_depend_on_it_stale(tmp_p
     stale = _stale(root)
     parts = {f"cpu_part_{name}" for name in PARTS}
     landscapes = {f"cpu_landscape_{p.landscape}" for p in PARTS.values() if p.landscape}
+    landscapes |= {f"cpu_landscape_{name}" for name in dvc_stages._target_landscapes()}  # the audio terms' evidence
     assert set(stale) == parts | landscapes | {"cpu_tables"}
     assert any("params recipes/configs/policy_cpu.yaml" in r for r in stale["cpu_part_table2_acgd"])
     assert "upstream cpu_part_table3 is stale" in stale["cpu_tables"]

@@ -56,7 +56,8 @@ class LabelerConfig:
 
     resonance: ResonanceConfig = field(default_factory=ResonanceConfig)
     min_loud_gap_db: float = 6.0  # quiet and loud modes must be at least this far apart
-    max_quiet_db: float = 15.0  # and no window this far above its recording's floor is the room's
+    max_quiet_db: float = 15.0  # and no window this far above its recording's floor is the room's ...
+    min_loud_db: float = 10.0  # ... while the loud windows' median stands at least this far above it (else: the room)
     min_loud_windows: int = 10
     max_loud_kinds: int = 2
     min_kind_separation: float = 2.0  # Ashman's D between two share modes to call them two kinds
@@ -443,11 +444,13 @@ def _split_quiet_loud(level: np.ndarray, config: LabelerConfig) -> tuple[float, 
     threshold = min(_otsu(level), config.max_quiet_db)
     quiet, loud = level[level <= threshold], level[level > threshold]
     gap = float(np.median(loud) - np.median(quiet)) if len(loud) and len(quiet) else 0.0
-    if len(loud) < config.min_loud_windows or gap < config.min_loud_gap_db:
+    if len(loud) < config.min_loud_windows or gap < config.min_loud_gap_db or np.median(loud) < config.min_loud_db:
         raise LabelerError(
             "single-class audio: every window sounds alike (no loud pouring windows stand out from "
-            f"the background: {len(loud)} loud windows, median gap {gap:.1f} dB < "
-            f"{config.min_loud_gap_db} dB), so the labeler cannot find noise / pour-in / pour-out. "
+            f"the background: {len(loud)} loud windows, median gap {gap:.1f} dB (at least "
+            f"{config.min_loud_gap_db} dB needed), loud median {float(np.median(loud)) if len(loud) else 0.0:.1f} dB "
+            f"above the floor (at least {config.min_loud_db} dB needed)), so the labeler cannot find noise / "
+            "pour-in / pour-out. "
             "Fit it on a dataset that contains pours, then apply it with --labeler_path"
         )
     return threshold, gap
