@@ -251,7 +251,35 @@ def _apply_ramp(x: np.ndarray, previous: float, target: float, shape: np.ndarray
     x[m:] *= target
 
 
-class _BubbleBank:
+class _EventBank:
+    """Pre-rendered waveforms sliced into a tick's buffer, the part that rings past its end carried to the
+    next tick: what the bubble and impact banks share."""
+
+    waveforms: list[np.ndarray]
+
+    def reset(self) -> None:
+        self._tail = np.zeros(0)
+
+    @property
+    def ringing(self) -> bool:
+        return self._tail.size > 0
+
+    def _mix(self, n: int, events: list[tuple[int, int, int, float]], gain: float = 1.0) -> np.ndarray:
+        """(start, stop, waveform index, scale) events -> this tick's n samples, times `gain` (the tail is
+        already scaled); the rest of the buffer becomes the next tick's tail."""
+        end = max([self._tail.size, *(stop for _, stop, _, _ in events)])
+        buffer = np.zeros(max(end, n))
+        if events:
+            waveforms = self.waveforms
+            for start, stop, index, scale in events:
+                buffer[start:stop] += scale * waveforms[index]
+            buffer[:end] *= gain  # the rest is silent
+        buffer[: self._tail.size] += self._tail
+        self._tail = buffer[n:end]
+        return buffer[:n]
+
+
+class _BubbleBank(_EventBank):
     """Minnaert bubbles as damped, slightly rising sinusoids (van den Doel 2005).
 
     The bank holds pre-rendered waveforms for every (radius, amplitude level); a tick adds its
@@ -286,20 +314,12 @@ class _BubbleBank:
         self._cumulative = (np.cumsum(weights) / max(weights.sum(), 1e-300)).tolist()
         self.reset()
 
-    def reset(self) -> None:
-        self._tail = np.zeros(0)
-
-    @property
-    def ringing(self) -> bool:
-        return self._tail.size > 0
-
     def render(self, rng: np.random.Generator, n: int, count: int, gain: float) -> np.ndarray | None:
         """`count` bubbles starting uniformly within the tick (Poisson arrivals given the count)."""
         count = count if self._audible else 0
         if count == 0 and not self.ringing:
             return None
-        end = self._tail.size
-        bubbles = []  # (start, stop, waveform index)
+        bubbles = []  # (start, stop, waveform index, scale)
         if count:
             onsets, sizes, strengths = rng.random((3, count)).tolist()
             last_radius, n_levels = len(self._cumulative) - 1, self._levels.size
@@ -307,20 +327,11 @@ class _BubbleBank:
                 radius = min(bisect.bisect_right(self._cumulative, size), last_radius)  # inverse CDF
                 index = radius * n_levels + int(strength * n_levels)
                 start = int(onset * n)
-                bubbles.append((start, start + self._lengths[index], index))
-            end = max(end, max(stop for _, stop, _ in bubbles))
-        buffer = np.zeros(max(end, n))
-        if bubbles:
-            waveforms = self.waveforms
-            for start, stop, index in bubbles:
-                buffer[start:stop] += waveforms[index]
-            buffer[:end] *= gain  # the rest is silent
-        buffer[: self._tail.size] += self._tail
-        self._tail = buffer[n:end]
-        return buffer[:n]
+                bubbles.append((start, start + self._lengths[index], index, 1.0))
+        return self._mix(n, bubbles, gain)
 
 
-class _ImpactBank:
+class _ImpactBank(_EventBank):
     """Broadband impact transients (a drop or the stream's head hitting the surface): pre-rendered
     exponentially decaying noise bursts, one of `_IMPACT_VARIANTS` per event, each event with its own
     log-normal peak. Like `_BubbleBank`, a tick slices its events into a buffer and carries the tail."""
@@ -344,18 +355,10 @@ class _ImpactBank:
         self._spread = config.event_impact_spread
         self.reset()
 
-    def reset(self) -> None:
-        self._tail = np.zeros(0)
-
-    @property
-    def ringing(self) -> bool:
-        return self._tail.size > 0
-
     def render(self, rng: np.random.Generator, n: int, count: int, gain: float) -> np.ndarray | None:
         if count == 0 and not self.ringing:
             return None
         events = []  # (start, stop, waveform index, peak)
-        end = self._tail.size
         if count:
             draws = rng.random((2, count)).tolist()
             peaks = np.exp(self._spread * rng.standard_normal(count)).tolist()
@@ -363,13 +366,7 @@ class _ImpactBank:
                 index = int(which * _IMPACT_VARIANTS)
                 start = int(onset * n)
                 events.append((start, start + self._lengths[index], index, peak * gain))
-            end = max(end, max(stop for _, stop, _, _ in events))
-        buffer = np.zeros(max(end, n))
-        for start, stop, index, peak in events:
-            buffer[start:stop] += peak * self.waveforms[index]
-        buffer[: self._tail.size] += self._tail
-        self._tail = buffer[n:end]
-        return buffer[:n]
+        return self._mix(n, events)
 
 
 _IMPACT_VARIANTS = 16
