@@ -8,7 +8,11 @@ simulator work any learner must pay. The two are timed in interleaved blocks and
 compared, so a noisy machine affects both alike. The encoder is random-init and the demos are
 random arrays: neither changes the cost.
 
-    python benchmarks/policy_speed.py [--blocks 5] [--num_envs 8]
+    python benchmarks/policy_speed.py [--blocks 5] [--num_envs 8] [--audio_term listening]
+
+`--audio_term listening` runs the loop with the listening reward (`ucmr_policy.rewards.listening`: the
+listener and fill tracker over every env's step audio, in the reward thread) instead of Eq. 4's
+formant cosine; the demos' resonance is random within the cup's range (it does not change the cost).
 
 Prints one line per block, then one JSON object on the last line (target: overhead_ratio <= 1.5).
 """
@@ -29,12 +33,14 @@ import numpy as np
 import torch
 
 from ucmr_policy.audio.formants import FORMANT_FEATURE_NAMES
+from ucmr_policy.physics import air_column_resonances
+from ucmr_policy.rewards.listening import CupGeometry
 from ucmr_policy.rewards.multimodal import DemoBank, MultimodalReward
 from ucmr_policy.rl.evaluate import evaluate, random_actions
 from ucmr_policy.rl.train import PolicyTrainConfig, PolicyTrainer
 
 
-def build(num_envs: int, tmp: str):
+def build(num_envs: int, tmp: str, audio_term: str = "formants"):
     from recipes.train_policy import make_vector_env
     from ucmr_policy.policies.ucmr import UCMRConfig, UCMRPolicy
 
@@ -43,15 +49,20 @@ def build(num_envs: int, tmp: str):
     )
     cfg.env.num_envs, cfg.env.image_size = num_envs, 64
     cfg.eval.episodes = 0
+    cfg.reward.audio_term = audio_term
     config = UCMRConfig(
         encoder_backbone="resnet_small", encoder_image_size=64, encoder_proj_dim=512, encoder_pred_dim=128, device="cpu"
     )
     config.default_features((3, 64, 64))
     policy = UCMRPolicy(config).eval()
     rng = np.random.default_rng(0)
+    cup = CupGeometry.of(cfg.env.cup)
+    empty, full = (air_column_resonances(column, cup.radius_m, 1)[0] for column in (cup.height_m, 0.02))
     bank = DemoBank(
         [rng.normal(size=(180, 512)).astype(np.float32) for _ in range(10)],
         [rng.normal(size=(180, len(FORMANT_FEATURE_NAMES))).astype(np.float32) for _ in range(10)],
+        resonance_hz=[np.sort(rng.uniform(empty, full, 180)).astype(np.float32) for _ in range(10)],
+        cups=[cup] * 10,
     )
     trainer = PolicyTrainer(cfg, policy, MultimodalReward(bank, cfg.reward), lambda: None)
     return cfg, trainer, make_vector_env(cfg.env, cfg.max_steps)
@@ -61,12 +72,13 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--blocks", type=int, default=5)
     parser.add_argument("--num_envs", type=int, default=8)
+    parser.add_argument("--audio_term", choices=("formants", "listening"), default="formants")
     args = parser.parse_args()
     torch.set_num_threads(1)
     import tempfile
 
     with tempfile.TemporaryDirectory() as tmp:
-        cfg, trainer, envs = build(args.num_envs, tmp)
+        cfg, trainer, envs = build(args.num_envs, tmp, args.audio_term)
         loop_steps, floor_steps = [], []
         trainer.iterate(envs)  # warm-up: GL contexts, allocator, first formant plans
         loop, floor = [], []
@@ -98,6 +110,7 @@ def main() -> None:
         "loop_block_steps": loop_steps,
         "floor_block_steps": floor_steps,
         "num_envs": args.num_envs,
+        "audio_term": args.audio_term,
         "targets": {"overhead_ratio": "<= 1.5"},
         "commit": subprocess.run(
             ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True

@@ -72,6 +72,28 @@ def test_streaming_gives_the_recordings_numbers_and_gain_cancels(phone):
     assert listener.listen(windows[0])[0] == pytest.approx(float(whole.resonance_hz[0]), abs=1e-3)
 
 
+@needs_real
+@pytest.mark.parametrize("floor_windows", [1, 3, 6])
+def test_streams_heard_side_by_side_give_each_stream_s_own_numbers(phone, floor_windows):
+    """One listener over several streams (a rollout's envs) = one listener per stream, chunk after chunk
+    (the first chunks are shorter than the context: the recording's start)."""
+    config = ListenerConfig(floor_windows=floor_windows)
+    windows = as_windows(phone.samples, N)[:96]
+    streams = np.stack([windows[:48], windows[48:], windows[:48] * 0.01 + windows[48:] * 0.5])
+    together = ResonanceListener(SR, N, config, streams=len(streams))
+    alone = [ResonanceListener(SR, N, config) for _ in streams]
+    edges = [0, 1, 3, 8, 28, 48]
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        heard = together.listen_streams(streams[:, lo:hi])
+        for i, listener in enumerate(alone):
+            own = listener.listen_chunk(streams[i, lo:hi])
+            for name in ("resonance_hz", "salience_db", "level_db", "ridge_hz"):
+                np.testing.assert_array_equal(getattr(heard, name)[i], getattr(own, name), err_msg=f"{name}, {lo}:{hi}")
+    assert np.any(heard.heard) and not np.array_equal(heard.resonance_hz[0], heard.resonance_hz[1])
+    with pytest.raises(ValueError, match="use listen_streams"):
+        together.listen_chunk(windows[:4])
+
+
 LEAD_IN = 10  # quiet room windows before the pour: the listener's floor
 
 

@@ -76,6 +76,22 @@ def test_the_final_target_compares_every_step_with_the_demo_s_end():
     assert listening_return(reward, np.full(len(STEPS), 0.6)) > listening_return(reward, np.linspace(0, 0.6, 10))
 
 
+def test_scaled_by_the_demo_s_pour_doing_nothing_at_a_small_target_earns_nothing():
+    """At 10 % of the cup, the cup-scaled term pays a robot that never pours 0.9 a step (a pour is worth
+    a tenth more); scaled by what the demo poured, not pouring is paid 0 and the demo's pour 1."""
+    bank = constructed_bank(final_fraction=0.1)
+    final = dataclasses.replace(LISTENING, listening_target="final")
+    by_cup = MultimodalReward(bank, final)
+    by_pour = MultimodalReward(bank, dataclasses.replace(final, listening_scale="demo_fill"))
+    nothing, target = np.zeros(len(STEPS)), np.full(len(STEPS), 0.1)
+    assert listening_return(by_cup, nothing) == pytest.approx(0.9 * len(STEPS), abs=0.3)
+    assert listening_return(by_pour, nothing) == pytest.approx(0.0, abs=0.3)
+    assert listening_return(by_pour, target) == pytest.approx(len(STEPS), abs=0.3)
+    # an overfilled cup costs at most twice the demo's pour: the term floors at -1 a step
+    assert listening_return(by_pour, np.full(len(STEPS), 0.9)) == pytest.approx(-len(STEPS), abs=1e-4)
+    assert listening_return(by_cup, np.full(len(STEPS), 0.9)) == pytest.approx(0.2 * len(STEPS), abs=0.3)
+
+
 def test_hearing_an_episode_step_by_step_gives_what_listening_to_all_of_it_gives():
     """The listener keeps its state across steps: each step's fill is the whole recording's at that point."""
     rng = np.random.default_rng(0)
@@ -150,9 +166,11 @@ def test_the_listening_term_needs_the_demos_resonance_and_what_the_robot_heard()
 
 
 def test_the_reward_config_lists_every_problem_at_once():
-    problems = MultimodalRewardConfig(audio_term="smell", listening_target="soon", pour_out_penalty=-1.0).problems()
-    assert len(problems) == 3
-    for name in ("audio_term", "listening_target", "pour_out_penalty"):
+    problems = MultimodalRewardConfig(
+        audio_term="smell", listening_target="soon", pour_out_penalty=-1.0, listening_scale="litres"
+    ).problems()
+    assert len(problems) == 4
+    for name in ("audio_term", "listening_target", "pour_out_penalty", "listening_scale"):
         assert sum(f"reward.{name}" in p for p in problems) == 1, problems
 
 

@@ -160,80 +160,105 @@ def _moving_median(x: np.ndarray, half: int) -> np.ndarray:
 
 
 class ResonanceListener:
-    """Window-by-window listener (the robot's loop); `listen` gives the same numbers for a recording."""
+    """Window-by-window listener (the robot's loop); `listen` gives the same numbers for a recording.
 
-    def __init__(self, sample_rate: int, window: int, config: ListenerConfig | None = None):
+    `streams` recordings that start together (the envs of one rollout) are heard side by side: the
+    state carries a leading stream axis, and `listen_streams` runs a step of every stream in one pass
+    (the same numbers as one listener per stream, tested; the vector env's audio, batched)."""
+
+    def __init__(self, sample_rate: int, window: int, config: ListenerConfig | None = None, streams: int = 1):
         self.config = config or ListenerConfig()
-        self.sample_rate, self.window = int(sample_rate), int(window)
+        self.sample_rate, self.window, self.streams = int(sample_rate), int(window), int(streams)
+        if self.streams < 1:
+            raise ValueError(f"streams must be >= 1, got {streams}")
         self._a = _Analysis(self.window, self.sample_rate, self.config)
         c = self.config
         self._moves = np.arange(-c.max_fall_bands, c.max_rise_bands + 1)
         self._move_cost = np.abs(self._moves) * c.move_penalty_db
+        n = self._a.n_track
+        sources = np.arange(n)[None, :] - self._moves[:, None]
+        self._valid = (sources >= 0) & (sources < n)
+        self._sources = np.clip(sources, 0, n - 1)
         self.reset()
 
     def reset(self) -> None:
-        self._recent = np.zeros((0, len(self._a.centres)))  # the last context_windows - 1 band powers
-        self._levels: list[float] = []  # the last floor_windows levels
-        self._floor = np.inf
-        self._score: np.ndarray | None = None
+        s = self.streams
+        self._recent = np.zeros((s, 0, len(self._a.centres)))  # the last context_windows - 1 band powers
+        self._levels = np.zeros((s, 0))  # the last floor_windows levels
+        self._floor = np.full(s, np.inf)
+        self._score: np.ndarray | None = None  # (streams, n_track)
 
     def listen(self, window: np.ndarray) -> tuple[float, float, float, float]:
-        """One window -> (resonance_hz, salience_db, level_db, ridge_hz)."""
-        return tuple(float(v[0]) for v in self._step(np.asarray(window, np.float64)[None]))
+        """One window (one stream) -> (resonance_hz, salience_db, level_db, ridge_hz)."""
+        self._require_streams(1)
+        return tuple(float(v[0, 0]) for v in self._step(np.asarray(window, np.float64)[None, None]))
 
     def listen_chunk(self, windows: np.ndarray) -> ListenedTrack:
-        """Consecutive (T, n) windows, continuing from the last one heard (a step's audio) -> their track;
-        the same numbers as `listen` one by one, computed together."""
+        """Consecutive (T, n) windows of one stream, continuing from the last one heard (a step's audio) ->
+        their track; the same numbers as `listen` one by one, computed together."""
+        self._require_streams(1)
         windows = np.asarray(windows, np.float64)
         if windows.ndim != 2 or windows.shape[1] != self.window:
             raise ValueError(f"windows must be (T, {self.window}) samples, got shape {windows.shape}")
+        return ListenedTrack(*(np.asarray(v[0], np.float32) for v in self._step(windows[None])))
+
+    def listen_streams(self, windows: np.ndarray) -> ListenedTrack:
+        """(streams, T, n) consecutive windows of every stream -> a track of (streams, T) arrays."""
+        windows = np.asarray(windows, np.float64)
+        if windows.ndim != 3 or windows.shape[0] != self.streams or windows.shape[2] != self.window:
+            raise ValueError(f"windows must be ({self.streams}, T, {self.window}) samples, got shape {windows.shape}")
         return ListenedTrack(*(np.asarray(v, np.float32) for v in self._step(windows)))
 
+    def _require_streams(self, count: int) -> None:
+        if self.streams != count:
+            raise ValueError(f"this listener hears {self.streams} streams: use listen_streams")
+
     def _step(self, windows: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Run consecutive (T, n) windows through the state; per-window arrays out."""
+        """Run consecutive (S, T, n) windows through the state; per-window (S, T) arrays out."""
         c, a = self.config, self._a
-        bands, power = a.band_power(windows)
-        history = np.concatenate([self._recent, bands]) if len(self._recent) else bands
-        start, k = len(self._recent), c.context_windows
-        if start + len(bands) >= k:  # every window with a full context: one batched median
-            full = np.median(np.lib.stride_tricks.sliding_window_view(history, k, axis=0), axis=-1)
+        s, t_count = windows.shape[:2]
+        bands, power = a.band_power(windows.reshape(s * t_count, -1))
+        bands, power = bands.reshape(s, t_count, -1), power.reshape(s, t_count)
+        history = np.concatenate([self._recent, bands], axis=1)
+        start, k = self._recent.shape[1], c.context_windows
+        if start + t_count >= k:  # every window with a full context: one batched median
+            full = np.median(np.lib.stride_tricks.sliding_window_view(history, k, axis=1), axis=-1)
         first_full = k - 1 - start  # windows before this one see a shorter context (a recording's start)
         median = np.empty_like(bands)
-        for t in range(len(bands)):
-            if t < first_full:
-                median[t] = np.median(history[: start + t + 1], axis=0)
-            else:
-                median[t] = full[start + t - (k - 1)]
-        self._recent = history[-(k - 1) :] if k > 1 else history[:0]
-        path_score, white = a.salience(median)
+        for t in range(min(max(first_full, 0), t_count)):
+            median[:, t] = np.median(history[:, : start + t + 1], axis=1)
+        if first_full < t_count:
+            lo = max(first_full, 0)
+            median[:, lo:] = full[:, start + lo - (k - 1) :]
+        self._recent = history[:, -(k - 1) :] if k > 1 else history[:, :0]
+        path_score, white = a.salience(median.reshape(s * t_count, -1))
+        path_score, white = path_score.reshape(s, t_count, -1), white.reshape(s, t_count, -1)
 
         level = 10.0 * np.log10(np.maximum(power, 10.0 ** (SILENCE_DB / 10.0)))
-        out_level = np.empty(len(windows))
-        for t, lv in enumerate(level):
-            self._levels = [*self._levels[-(c.floor_windows - 1) :], float(lv)] if c.floor_windows > 1 else [float(lv)]
-            if len(self._levels) == c.floor_windows:
-                self._floor = min(self._floor, float(np.median(self._levels)))
-            floor = self._floor if np.isfinite(self._floor) else float(np.median(self._levels))
-            out_level[t] = lv - floor
+        out_level = np.empty((s, t_count))
+        for t in range(t_count):
+            kept = self._levels[:, max(0, self._levels.shape[1] - (c.floor_windows - 1)) :]
+            self._levels = np.concatenate([kept, level[:, t : t + 1]], axis=1)
+            if self._levels.shape[1] == c.floor_windows:
+                self._floor = np.minimum(self._floor, np.median(self._levels, axis=1))
+            floor = np.where(np.isfinite(self._floor), self._floor, np.median(self._levels, axis=1))
+            out_level[:, t] = level[:, t] - floor
 
-        n = a.n_track
-        bands = np.arange(n)
-        sources = bands[None, :] - self._moves[:, None]
-        valid = (sources >= 0) & (sources < n)
-        sources = np.clip(sources, 0, n - 1)
-        best_band = np.empty(len(windows), dtype=np.int64)
-        for t in range(len(windows)):
+        best_band = np.empty((s, t_count), dtype=np.int64)
+        for t in range(t_count):
             if self._score is None:
-                score = path_score[t].copy()
+                score = path_score[:, t].copy()
             else:
-                moved = np.where(valid, self._score[sources] - self._move_cost[:, None], -np.inf).max(axis=0)
-                score = np.maximum(moved, self._score.max() - c.jump_penalty_db) + path_score[t]
-            self._score = score - score.max()
-            best_band[t] = int(np.argmax(score))
+                from_sources = self._score[:, self._sources] - self._move_cost[:, None]  # (S, moves, n_track)
+                moved = np.where(self._valid, from_sources, -np.inf).max(axis=1)
+                score = np.maximum(moved, self._score.max(axis=1, keepdims=True) - c.jump_penalty_db) + path_score[:, t]
+            self._score = score - score.max(axis=1, keepdims=True)
+            best_band[:, t] = np.argmax(score, axis=1)
 
-        rows = np.arange(len(windows))
-        salience = white[rows, best_band]
-        ridge = a.centres[best_band] * 2.0 ** (_parabolic_offset(white, best_band) / c.bands_per_octave)
+        flat_white, flat_band = white.reshape(s * t_count, -1), best_band.reshape(-1)
+        salience = flat_white[np.arange(len(flat_band)), flat_band].reshape(s, t_count)
+        offset = _parabolic_offset(flat_white, flat_band).reshape(s, t_count)
+        ridge = a.centres[best_band] * 2.0 ** (offset / c.bands_per_octave)
         resonance = np.where((salience >= c.min_salience_db) & (out_level >= c.min_level_db), ridge, 0.0)
         return resonance, salience, out_level, ridge
 

@@ -11,10 +11,16 @@ A LeRobot frame (H, W, 3) uint8 is turned into this with `images_from_hwc`.
 
 from __future__ import annotations
 
+import logging
+import warnings
+
 import numpy as np
 import torch
+import torch.fx
 import torch.nn.functional as F
 from torch import nn
+
+logger = logging.getLogger(__name__)
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -66,8 +72,51 @@ class ImageEncoder(nn.Module):
         raise NotImplementedError
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
-        return self.encode(self.preprocess(images))
+        x = self.preprocess(images)
+        if self.training or torch.is_grad_enabled():
+            return self.encode(x)
+        return self._inference_encode(x)
+
+    def _inference_encode(self, x: torch.Tensor) -> torch.Tensor:
+        """`encode` of a frozen encoder (eval mode, no grad: the policy loop's and the reward's frames),
+        through a copy with each BatchNorm folded into its conv and channels-last memory: the same
+        features to float rounding, about twice as fast on one CPU thread (benchmarks/encoder_speed.py).
+        The copy is rebuilt whenever a weight or buffer changes (loaded, trained); an encode that
+        torch.fx cannot trace runs unfused."""
+        key = tuple((t.data_ptr(), t._version, t.device, t.dtype) for t in (*self.parameters(), *self.buffers()))
+        cache = self.__dict__.get("_inference_cache")
+        if cache is None or cache[0] != key:
+            self.__dict__.pop("_inference_cache", None)  # not into the copy that replaces it
+            cache = (key, _fused_encode(self))
+            self.__dict__["_inference_cache"] = cache  # not a submodule: never saved, moved or trained
+        if cache[1] is None:
+            return self.encode(x)
+        return cache[1](x.contiguous(memory_format=torch.channels_last))
 
     def gradcam_layer(self) -> nn.Module:
         """The spatial feature map Grad-CAM visualises (the last conv stage)."""
         raise NotImplementedError
+
+
+class _Encode(nn.Module):
+    """`encoder.encode` as a module's forward, so torch.fx can trace it."""
+
+    def __init__(self, encoder: ImageEncoder):
+        super().__init__()
+        self.encoder = encoder
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.encoder.encode(x)
+
+
+def _fused_encode(encoder: ImageEncoder) -> nn.Module | None:
+    """An eval-mode copy of `encoder.encode` with conv + BatchNorm folded, channels-last; None if untraceable."""
+    with warnings.catch_warnings():  # the module imports torch.jit's deprecated script_method on load
+        warnings.simplefilter("ignore", DeprecationWarning)
+        from torch.fx.experimental.optimization import fuse as fuse_conv_bn
+    try:
+        fused = fuse_conv_bn(_Encode(encoder).eval())  # traces and folds a deep copy; `encoder` is untouched
+    except (torch.fx.proxy.TraceError, TypeError, NotImplementedError) as error:
+        logger.debug("%s: unfused inference (%s)", type(encoder).__name__, error)
+        return None
+    return fused.to(memory_format=torch.channels_last).requires_grad_(False)

@@ -13,9 +13,9 @@ cup teaches a robot pouring into another.
 `fill_demo_k` is the demo's fill at the moment robot step k is aligned with ("aligned", the same
 alignment as the image target) or at the demo's end ("final": the fill the pour is heading for).
 
-`EpisodeHearing` keeps one causal listener per env across an episode's steps (the listener needs
-the windows before a step to hear it: its context median and ridge path run over them); one is made
-per rollout, whose envs each play one episode.
+`EpisodeHearing` keeps one causal listener state per env across an episode's steps (the listener
+needs the windows before a step to hear it: its context median and ridge path run over them), all
+envs heard in one pass; one is made per rollout, whose envs each play one episode.
 """
 
 from __future__ import annotations
@@ -71,18 +71,16 @@ class EpisodeHearing:
     def __init__(self, num_envs: int, sample_rate: int, cup: CupGeometry, config: ListenerConfig | None = None):
         self.sample_rate, self.cup, self.config = int(sample_rate), cup, config or ListenerConfig()
         self.window = window_samples(self.sample_rate)
-        self._listeners = [ResonanceListener(self.sample_rate, self.window, self.config) for _ in range(num_envs)]
+        self._listener = ResonanceListener(self.sample_rate, self.window, self.config, streams=num_envs)
         self._fills = [FillTracker(cup.radius_m, cup.height_m, self.config) for _ in range(num_envs)]
 
     def hear(self, audio_chunks: np.ndarray) -> StepHearing:
         """(B, W * window) audio of one step per env -> its `StepHearing`."""
         audio_chunks = np.asarray(audio_chunks, np.float64)
-        b = len(self._listeners)
+        b = len(self._fills)
         if audio_chunks.ndim != 2 or len(audio_chunks) != b or audio_chunks.shape[1] % self.window:
             raise ValueError(f"audio chunks must be ({b}, W * {self.window}) samples, got {audio_chunks.shape}")
-        fill, pour_out = np.zeros(b), np.zeros(b)
-        for i, (listener, tracker, chunk) in enumerate(zip(self._listeners, self._fills, audio_chunks, strict=True)):
-            track = listener.listen_chunk(chunk.reshape(-1, self.window))
-            fill[i] = tracker.update(track.resonance_hz).ml[-1] / self.cup.capacity_ml
-            pour_out[i] = float(pour_out_heard(track, self.config).mean())
-        return StepHearing(fill, pour_out)
+        track = self._listener.listen_streams(audio_chunks.reshape(b, -1, self.window))
+        fill = np.array([t.update(hz).ml[-1] for t, hz in zip(self._fills, track.resonance_hz, strict=True)])
+        pour_out = pour_out_heard(track, self.config).mean(axis=1).astype(np.float64)
+        return StepHearing(fill / self.cup.capacity_ml, pour_out)

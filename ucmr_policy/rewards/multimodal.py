@@ -49,6 +49,9 @@ ALIGNMENTS = ("progress", "time")
 COMBINES = ("max", "mean")
 AUDIO_TERMS = ("formants", "listening")
 LISTENING_TARGETS = ("aligned", "final")
+LISTENING_SCALES = ("cup", "demo_fill")
+MIN_DEMO_FILL_SCALE = 0.05  # demo_fill: a demo heard to pour under 5 % of its cup (10 ml of 200) is scaled as 5 %
+MAX_RELATIVE_FILL_ERROR = 2.0  # demo_fill: the error counts up to twice the demo's pour (a floor of -1 on the term)
 
 
 @dataclass
@@ -63,6 +66,7 @@ class MultimodalRewardConfig:
     audio_term: str = "formants"  # "listening": the listener's fill against the demos' (module docstring)
     listening_target: str = "aligned"  # listening: the demo's fill at the aligned moment, or "final": at its end
     pour_out_penalty: float = 1.0  # listening: subtracted per share of the step's windows where pour-out is heard
+    listening_scale: str = "cup"  # listening: the fill error as a fraction of the cup, or "demo_fill": of the pour
     episode_steps: int = EPISODE_MACRO_STEPS
     macro_duration_s: float = MACRO_DURATION_S
 
@@ -74,6 +78,7 @@ class MultimodalRewardConfig:
             ("combine", COMBINES),
             ("audio_term", AUDIO_TERMS),
             ("listening_target", LISTENING_TARGETS),
+            ("listening_scale", LISTENING_SCALES),
         ):
             if getattr(self, name) not in allowed:
                 out.append(f"reward.{name} must be one of {allowed}, got {getattr(self, name)!r}")
@@ -207,6 +212,9 @@ class MultimodalReward:
             else:
                 per_demo = [f[_step_points(len(f), cfg)[1:]] for f in fills]
             self.fill_targets = torch.as_tensor(np.stack(per_demo, 1), dtype=torch.float32)
+            by_pour = cfg.listening_scale == "demo_fill"
+            scale = [max(float(f[-1]), MIN_DEMO_FILL_SCALE) if by_pour else 1.0 for f in fills]
+            self.fill_scale = torch.as_tensor(scale, dtype=torch.float32)  # (M,)
 
     @property
     def num_demos(self) -> int:
@@ -239,7 +247,8 @@ class MultimodalReward:
             fill = torch.as_tensor(heard.fill_fraction, dtype=torch.float32)
             pour_out = torch.as_tensor(heard.pour_out_share, dtype=torch.float32)
             penalty = self.cfg.pour_out_penalty * pour_out[:, None]
-            audio_sim = 1.0 - (fill[:, None] - self.fill_targets[k]).abs() - penalty  # (B, M)
+            error = ((fill[:, None] - self.fill_targets[k]).abs() / self.fill_scale).clamp(max=MAX_RELATIVE_FILL_ERROR)
+            audio_sim = 1.0 - error - penalty  # (B, M)
             extra = {"heard_fill": fill, "pour_out_share": pour_out}
         else:
             robot_audio = torch.as_tensor(self.standardise(step_formants).mean(1), dtype=torch.float32)  # (B, F)

@@ -66,7 +66,7 @@ POLICY_ENCODERS = ("frozen", "simple_cnn")
 # A method's own section, recorded (and compared on resume) only for runs of that method.
 METHOD_SECTIONS = {"gaifo": "gaifo", "acgd": "curriculum"}
 # The reward's fields of the listening audio term, recorded only for runs that use it.
-LISTENING_FIELDS = ("audio_term", "listening_target", "pour_out_penalty")
+LISTENING_FIELDS = ("audio_term", "listening_target", "pour_out_penalty", "listening_scale")
 
 
 @dataclass

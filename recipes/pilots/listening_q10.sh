@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Training pilots at the smallest quantitative target (10 % of the cup), validation episodes only
+# (eval seeds from 500000; training seeds 101, 102): Eq. 4's formant cosine against the listening term,
+# the latter with its error a fraction of the cup ("cup") and of the demos' pour ("demo_fill").
+# Needs the CPU pipeline's quantitative dataset and encoder (dvc repro cpu_encoder_ucmr_quantitative).
+# Rerunning resumes each run from its checkpoint; finished runs are skipped. Then the table:
+#   ucmr-pilot-table --runs '[...]' --out results/policy_cpu_pilots_listening_q10
+set -euo pipefail
+out=${OUT:-outputs/pilots/q10}
+common=(--config_path recipes/configs/policy_cpu.yaml
+  --encoder_path outputs/reproduce/cpu/encoder_ucmr_quantitative/encoder
+  --dataset.root outputs/reproduce/cpu/datasets/quantitative
+  --env.task quantitative --env.target_fraction 0.1
+  --episodes 1008 --self_bc.start_episode 512 --eval.episodes 32 --eval.every_episodes 250 --eval.seed_start 500000)
+declare -A variants=(
+  [formants]=""
+  [listening]="--reward.audio_term listening"
+  [listening_final_pour]="--reward.audio_term listening --reward.listening_target final --reward.listening_scale demo_fill"
+  [listening_aligned_pour]="--reward.audio_term listening --reward.listening_scale demo_fill"
+)
+run() {  # name seed
+  local dir=$out/$1_s$2
+  [[ -f $dir/DONE ]] && return 0
+  # shellcheck disable=SC2086
+  ucmr-train-policy "${common[@]}" ${variants[$1]} --seed "$2" --output_dir "$dir" > "$dir.log" 2>&1
+  touch "$dir/DONE"
+}
+mkdir -p "$out"
+for name in ${PILOTS:-formants listening listening_final_pour listening_aligned_pour}; do
+  run "$name" 101 & run "$name" 102 & wait
+done
