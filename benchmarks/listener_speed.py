@@ -19,9 +19,13 @@ processes hits every workload alike), medians over blocks:
    episode's `FillTracker` updated on them: what the listening reward (`rewards.listening.EpisodeHearing`)
    does per env and step.
 
-The verdict: `projected_loop_overhead_ratio`, the committed policy-loop ratio (last line of
-`benchmarks/results/policy_speed.txt`, another run) plus the listening reward's added cost per step (the
-chunked listener and fill tracker) over a bare step from this run, against the loop's target (<= 1.5).
+The verdict is the policy loop's own, measured with the listening reward in it
+(`benchmarks/policy_speed.py --audio_term listening`, committed as
+`benchmarks/results/policy_speed_listening.txt`, another run): `listening_loop_overhead_ratio` against the
+loop's target (<= 1.5). `projected_loop_overhead_ratio` is kept beside it for reference: the committed
+Eq. 4 loop's ratio (`policy_speed.txt`) plus this run's chunked listener and fill tracker over a bare step,
+an upper bound (in the loop the listener runs in the reward thread, beside the envs, and batched over
+them: `listener_8_streams_per_env_ms_per_window`).
 A cProfile of the streaming listener's top lines is printed before the JSON. The first line is a header
 (command, date, commit, load); the last is one JSON object.
 """
@@ -57,6 +61,7 @@ from ucmr_policy.rewards.multimodal import step_formants  # noqa: E402
 
 LOOP_TARGET = 1.5  # the policy loop against bare env stepping (benchmarks/policy_speed.py)
 POLICY_SPEED = Path(__file__).resolve().parent / "results" / "policy_speed.txt"
+POLICY_SPEED_LISTENING = Path(__file__).resolve().parent / "results" / "policy_speed_listening.txt"
 
 
 def pour_windows(seed: int = 0) -> tuple[np.ndarray, int, float, float]:
@@ -85,9 +90,18 @@ def per_window_costs(windows: np.ndarray, sr: int, radius: float, height: float,
         for w in windows:
             listener.listen(w)
 
+    def streams(count: int = 8, per_step: int = 20):
+        """`count` envs' recordings heard side by side a step at a time (the listening reward's
+        `EpisodeHearing`: one `listen_streams` per step); per window of one recording."""
+        listener = ResonanceListener(sr, n, streams=count)
+        together = np.broadcast_to(windows, (count, *windows.shape))
+        for lo in range(0, len(windows), per_step):
+            listener.listen_streams(together[:, lo : lo + per_step])
+
     resonance = listen(windows, sr).resonance_hz
     workloads = {
         "listener_stream": stream,
+        "listener_8_streams_per_env": lambda: streams(8),
         "listener_batch": lambda: listen(windows, sr),
         "fill_estimate": lambda: fill_estimate(resonance, radius, height),
         "formants_single": lambda: [formant_features(w, sr) for w in windows],
@@ -100,7 +114,8 @@ def per_window_costs(windows: np.ndarray, sr: int, radius: float, height: float,
         for key, fn in workloads.items():
             t0 = time.perf_counter()
             fn()
-            times[key].append((time.perf_counter() - t0) * 1e3 / len(windows))
+            per = 8 if key.startswith("listener_8_streams") else 1  # one env's share of the eight
+            times[key].append((time.perf_counter() - t0) * 1e3 / len(windows) / per)
     return {f"{key}_ms_per_window": round(float(np.median(v)), 4) for key, v in times.items()}
 
 
@@ -164,11 +179,11 @@ def per_step_costs(steps: int, blocks: int) -> dict:
     }
 
 
-def committed_loop_ratio() -> tuple[float | None, str | None]:
-    """The policy loop's overhead ratio and commit from the committed policy_speed result, if there is one."""
-    if not POLICY_SPEED.exists():
+def committed_loop_ratio(path: Path = POLICY_SPEED) -> tuple[float | None, str | None]:
+    """The policy loop's overhead ratio and commit from a committed policy_speed result, if there is one."""
+    if not path.exists():
         return None, None
-    last = json.loads(POLICY_SPEED.read_text().strip().splitlines()[-1])
+    last = json.loads(path.read_text().strip().splitlines()[-1])
     return float(last["overhead_ratio"]), last.get("commit")
 
 
@@ -213,7 +228,11 @@ def main() -> None:
     result["committed_loop_commit"] = loop_commit
     if loop is not None:
         result["projected_loop_overhead_ratio"] = round(loop + steps["listener_chunk_added_ratio"], 3)
-        judge(result, result, {"projected_loop_overhead_ratio": ("<=", LOOP_TARGET)})
+    listening, listening_commit = committed_loop_ratio(POLICY_SPEED_LISTENING)
+    result["listening_loop_overhead_ratio"] = listening
+    result["listening_loop_commit"] = listening_commit
+    if listening is not None:
+        judge(result, result, {"listening_loop_overhead_ratio": ("<=", LOOP_TARGET)})
     repeat = np.resize(windows, (args.profile_windows, windows.shape[1]))
     print("cProfile of the streaming listener (tottime):")
     print(profile(repeat, sr))

@@ -14,7 +14,9 @@ random arrays: neither changes the cost.
 listener and fill tracker over every env's step audio, in the reward thread) instead of Eq. 4's
 formant cosine; the demos' resonance is random within the cup's range (it does not change the cost).
 
-Prints one line per block, then one JSON object on the last line (target: overhead_ratio <= 1.5).
+Prints a header (command, date, commit, load), one line per block, then one JSON object on the last line
+(target: overhead_ratio <= 1.5). Committed runs: `benchmarks/results/policy_speed.txt` (formants) and
+`benchmarks/results/policy_speed_listening.txt`.
 """
 
 from __future__ import annotations
@@ -27,10 +29,12 @@ import argparse
 import json
 import platform
 import subprocess
+import sys
 import time
 
 import numpy as np
 import torch
+from bench_common import header  # benchmarks/ is the script's folder
 
 from ucmr_policy.audio.formants import FORMANT_FEATURE_NAMES
 from ucmr_policy.physics import air_column_resonances
@@ -74,6 +78,7 @@ def main() -> None:
     parser.add_argument("--num_envs", type=int, default=8)
     parser.add_argument("--audio_term", choices=("formants", "listening"), default="formants")
     args = parser.parse_args()
+    print(header("policy_speed.py", sys.argv[1:]), flush=True)
     torch.set_num_threads(1)
     import tempfile
 

@@ -5,13 +5,15 @@
 # Needs the CPU pipeline's quantitative dataset and encoder (dvc repro cpu_encoder_ucmr_quantitative).
 # Rerunning resumes each run from its checkpoint; finished runs are skipped. Then the table:
 #   ucmr-pilot-table --runs '[...]' --out results/policy_cpu_pilots_listening_q10
+# The longer pilots: EPISODES=2000 SELF_BC_START=1000 OUT=outputs/pilots/q10_2000 \
+#   PILOTS="formants listening_final_pour" recipes/pilots/listening_q10.sh
 set -euo pipefail
 out=${OUT:-outputs/pilots/q10}
 common=(--config_path recipes/configs/policy_cpu.yaml
   --encoder_path outputs/reproduce/cpu/encoder_ucmr_quantitative/encoder
   --dataset.root outputs/reproduce/cpu/datasets/quantitative
   --env.task quantitative --env.target_fraction 0.1
-  --episodes 1008 --self_bc.start_episode 512 --eval.episodes 32 --eval.every_episodes 250 --eval.seed_start 500000)
+  --episodes "${EPISODES:-1008}" --self_bc.start_episode "${SELF_BC_START:-512}" --eval.episodes 32 --eval.every_episodes 250 --eval.seed_start 500000)
 declare -A variants=(
   [formants]=""
   [listening]="--reward.audio_term listening"
