@@ -21,7 +21,8 @@ from pathlib import Path
 
 SETTINGS = (
     "seed", "episodes", "ppo.lr", "ppo.ent_coef", "ppo.anneal_lr", "self_bc.enabled",
-    "reward.alignment", "reward.window", "reward.audio_term", "reward.listening_target", "reward.listening_scale",
+    "reward.variant", "reward.alignment", "reward.window", "reward.audio_term", "reward.listening_target",
+    "reward.pour_out_penalty", "reward.listening_scale",
     "env.task", "env.target_fraction",
 )  # fmt: skip
 

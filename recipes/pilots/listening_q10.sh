@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Training pilots at the smallest quantitative target (10 % of the cup), validation episodes only
 # (eval seeds from 500000; training seeds 101, 102): Eq. 4's formant cosine against the listening term,
-# the latter with its error a fraction of the cup ("cup") and of the demos' pour ("demo_fill").
+# the latter with its error a fraction of the cup ("cup") and of the demos' pour ("demo_fill"), and at the
+# setting results/reward_landscape_cpu_quantitative_10.json ranks first.
 # Needs the CPU pipeline's quantitative dataset and encoder (dvc repro cpu_encoder_ucmr_quantitative).
 # Rerunning resumes each run from its checkpoint; finished runs are skipped. Then the table:
 #   ucmr-pilot-table --runs '[...]' --out results/policy_cpu_pilots_listening_q10
@@ -19,6 +20,12 @@ declare -A variants=(
   [listening]="--reward.audio_term listening"
   [listening_final_pour]="--reward.audio_term listening --reward.listening_target final --reward.listening_scale demo_fill"
   [listening_aligned_pour]="--reward.audio_term listening --reward.listening_scale demo_fill"
+  # the setting the 10 % landscape ranks first (final target, no pour-out penalty; listening alone, and with
+  # the image term), scaled by the demos' pour; and alone with a third of the pour-out penalty (the first
+  # setting's pilots poured about the target into the cup and spilled more beside it)
+  [listening_chosen]="--reward.variant audio --reward.gamma_audio 1.0 --reward.audio_term listening --reward.listening_target final --reward.pour_out_penalty 0 --reward.listening_scale demo_fill"
+  [listening_chosen_penalty]="--reward.variant audio --reward.gamma_audio 1.0 --reward.audio_term listening --reward.listening_target final --reward.pour_out_penalty 0.3 --reward.listening_scale demo_fill"
+  [listening_chosen_image]="--reward.audio_term listening --reward.listening_target final --reward.pour_out_penalty 0 --reward.listening_scale demo_fill"
 )
 run() {  # name seed
   local dir=$out/$1_s$2
