@@ -7,7 +7,8 @@
 # Rerunning resumes each run from its checkpoint; finished runs are skipped. Then the table:
 #   ucmr-pilot-table --runs '[...]' --out results/policy_cpu_pilots_listening_q10
 # The longer pilots: EPISODES=2000 SELF_BC_START=1000 OUT=outputs/pilots/q10_2000 \
-#   PILOTS="formants listening_final_pour" recipes/pilots/listening_q10.sh
+#   PILOTS="listening_chosen_image formants" recipes/pilots/listening_q10.sh
+#   (table: results/policy_cpu_pilots_listening_q10_2000)
 set -euo pipefail
 out=${OUT:-outputs/pilots/q10}
 common=(--config_path recipes/configs/policy_cpu.yaml
