@@ -774,6 +774,7 @@ stages:
     - recipes/eval_policy.py
     - recipes/parts.py
     - recipes/policy_results.py
+    - recipes/report_looks.py
     - recipes/reproduce.py
     - recipes/stats.py
     - recipes/train_encoder.py
@@ -861,6 +862,7 @@ stages:
     - recipes/eval_policy.py
     - recipes/parts.py
     - recipes/policy_results.py
+    - recipes/report_looks.py
     - recipes/reproduce.py
     - recipes/stats.py
     - recipes/train_encoder.py
@@ -948,6 +950,7 @@ stages:
     - recipes/eval_policy.py
     - recipes/parts.py
     - recipes/policy_results.py
+    - recipes/report_looks.py
     - recipes/reproduce.py
     - recipes/stats.py
     - recipes/train_encoder.py
@@ -1035,6 +1038,7 @@ stages:
     - recipes/eval_policy.py
     - recipes/parts.py
     - recipes/policy_results.py
+    - recipes/report_looks.py
     - recipes/reproduce.py
     - recipes/stats.py
     - recipes/train_encoder.py
@@ -1122,6 +1126,7 @@ stages:
     - recipes/eval_policy.py
     - recipes/parts.py
     - recipes/policy_results.py
+    - recipes/report_looks.py
     - recipes/reproduce.py
     - recipes/stats.py
     - recipes/train_encoder.py
@@ -1210,6 +1215,7 @@ stages:
     - recipes/eval_policy.py
     - recipes/parts.py
     - recipes/policy_results.py
+    - recipes/report_looks.py
     - recipes/reproduce.py
     - recipes/stats.py
     - recipes/train_encoder.py
@@ -1297,6 +1303,7 @@ stages:
     - recipes/eval_policy.py
     - recipes/parts.py
     - recipes/policy_results.py
+    - recipes/report_looks.py
     - recipes/reproduce.py
     - recipes/stats.py
     - recipes/train_encoder.py
@@ -1384,6 +1391,7 @@ stages:
     - recipes/eval_policy.py
     - recipes/parts.py
     - recipes/policy_results.py
+    - recipes/report_looks.py
     - recipes/reproduce.py
     - recipes/stats.py
     - recipes/train_encoder.py
@@ -1472,6 +1480,7 @@ stages:
     - recipes/eval_policy.py
     - recipes/parts.py
     - recipes/policy_results.py
+    - recipes/report_looks.py
     - recipes/reproduce.py
     - recipes/stats.py
     - recipes/train_encoder.py
@@ -1559,6 +1568,7 @@ stages:
     - recipes/eval_policy.py
     - recipes/parts.py
     - recipes/policy_results.py
+    - recipes/report_looks.py
     - recipes/reproduce.py
     - recipes/stats.py
     - recipes/train_encoder.py
@@ -1646,6 +1656,7 @@ stages:
     - recipes/eval_policy.py
     - recipes/parts.py
     - recipes/policy_results.py
+    - recipes/report_looks.py
     - recipes/reproduce.py
     - recipes/stats.py
     - recipes/train_encoder.py
@@ -1733,6 +1744,7 @@ stages:
     - recipes/eval_policy.py
     - recipes/parts.py
     - recipes/policy_results.py
+    - recipes/report_looks.py
     - recipes/reproduce.py
     - recipes/stats.py
     - recipes/train_encoder.py
@@ -1820,6 +1832,7 @@ stages:
     - recipes/eval_policy.py
     - recipes/parts.py
     - recipes/policy_results.py
+    - recipes/report_looks.py
     - recipes/reproduce.py
     - recipes/stats.py
     - recipes/train_encoder.py
@@ -2028,6 +2041,7 @@ stages:
     - recipes/eval_policy.py
     - recipes/parts.py
     - recipes/policy_results.py
+    - recipes/report_looks.py
     - recipes/stats.py
     - recipes/tables.py
     - recipes/train_policy.py
@@ -2876,6 +2890,7 @@ stages:
     - recipes/eval_policy.py
     - recipes/parts.py
     - recipes/policy_results.py
+    - recipes/report_looks.py
     - recipes/reproduce.py
     - recipes/stats.py
     - recipes/train_encoder.py
@@ -2963,6 +2978,7 @@ stages:
     - recipes/eval_policy.py
     - recipes/parts.py
     - recipes/policy_results.py
+    - recipes/report_looks.py
     - recipes/reproduce.py
     - recipes/stats.py
     - recipes/train_encoder.py
@@ -3050,6 +3066,7 @@ stages:
     - recipes/eval_policy.py
     - recipes/parts.py
     - recipes/policy_results.py
+    - recipes/report_looks.py
     - recipes/reproduce.py
     - recipes/stats.py
     - recipes/train_encoder.py
@@ -3137,6 +3154,7 @@ stages:
     - recipes/eval_policy.py
     - recipes/parts.py
     - recipes/policy_results.py
+    - recipes/report_looks.py
     - recipes/reproduce.py
     - recipes/stats.py
     - recipes/train_encoder.py
@@ -3224,6 +3242,7 @@ stages:
     - recipes/eval_policy.py
     - recipes/parts.py
     - recipes/policy_results.py
+    - recipes/report_looks.py
     - recipes/reproduce.py
     - recipes/stats.py
     - recipes/train_encoder.py
@@ -3312,6 +3331,7 @@ stages:
     - recipes/eval_policy.py
     - recipes/parts.py
     - recipes/policy_results.py
+    - recipes/report_looks.py
     - recipes/reproduce.py
     - recipes/stats.py
     - recipes/train_encoder.py
@@ -3399,6 +3419,7 @@ stages:
     - recipes/eval_policy.py
     - recipes/parts.py
     - recipes/policy_results.py
+    - recipes/report_looks.py
     - recipes/reproduce.py
     - recipes/stats.py
     - recipes/train_encoder.py
@@ -3486,6 +3507,7 @@ stages:
     - recipes/eval_policy.py
     - recipes/parts.py
     - recipes/policy_results.py
+    - recipes/report_looks.py
     - recipes/reproduce.py
     - recipes/stats.py
     - recipes/train_encoder.py
@@ -3574,6 +3596,7 @@ stages:
     - recipes/eval_policy.py
     - recipes/parts.py
     - recipes/policy_results.py
+    - recipes/report_looks.py
     - recipes/reproduce.py
     - recipes/stats.py
     - recipes/train_encoder.py
@@ -3661,6 +3684,7 @@ stages:
     - recipes/eval_policy.py
     - recipes/parts.py
     - recipes/policy_results.py
+    - recipes/report_looks.py
     - recipes/reproduce.py
     - recipes/stats.py
     - recipes/train_encoder.py
@@ -3748,6 +3772,7 @@ stages:
     - recipes/eval_policy.py
     - recipes/parts.py
     - recipes/policy_results.py
+    - recipes/report_looks.py
     - recipes/reproduce.py
     - recipes/stats.py
     - recipes/train_encoder.py
@@ -3835,6 +3860,7 @@ stages:
     - recipes/eval_policy.py
     - recipes/parts.py
     - recipes/policy_results.py
+    - recipes/report_looks.py
     - recipes/reproduce.py
     - recipes/stats.py
     - recipes/train_encoder.py
@@ -3922,6 +3948,7 @@ stages:
     - recipes/eval_policy.py
     - recipes/parts.py
     - recipes/policy_results.py
+    - recipes/report_looks.py
     - recipes/reproduce.py
     - recipes/stats.py
     - recipes/train_encoder.py
@@ -4130,6 +4157,7 @@ stages:
     - recipes/eval_policy.py
     - recipes/parts.py
     - recipes/policy_results.py
+    - recipes/report_looks.py
     - recipes/stats.py
     - recipes/tables.py
     - recipes/train_policy.py

@@ -3,7 +3,9 @@
     ucmr-eval-policy --policy.path outputs/policy_cpu/seed0/checkpoint/policy --n_episodes 100
     ucmr-eval-policy --policy.path ... --env.cup blue_tall --out results/eval_blue_tall
 
-Episodes use seeds `seed_start, seed_start + 1, ...` (default 1000, as `lerobot-eval`), the robot
+Episodes use seeds `seed_start, seed_start + 1, ...` from the `split`'s range (docs/protocol.md):
+`report` (default: a result's final policy), `selection` (a choice) or `monitor`; the seeds must lie
+in that range, and the report names it. `lerobot_eval_command` plays the same seeds. The robot
 performer and the macro-action env. Rows: the policy (most likely action), a uniformly random policy
 (the floor) and the scripted robot demonstrator (the ceiling). Writes `<out>.json` and `<out>.md`.
 """
@@ -23,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ucmr_policy.constants import CUP_NAMES, ENV_TASKS, EPISODE_MACRO_STEPS
+from ucmr_policy.constants import CUP_NAMES, ENV_TASKS, EPISODE_MACRO_STEPS, EVAL_SPLITS, REPORT_SEEDS
 from ucmr_policy.rl.evaluate import evaluate, greedy_actions, random_actions, summarise
 from ucmr_policy.rl.train import PolicyEnvConfig
 
@@ -41,7 +43,8 @@ class EvalPolicyConfig:
     policy: PolicyPath = field(default_factory=PolicyPath)
     env: PolicyEnvConfig = field(default_factory=PolicyEnvConfig)
     n_episodes: int = 100
-    seed_start: int = 1000  # lerobot-eval's default seed: the two evaluations see the same episodes
+    split: str = "report"  # which seed range the episodes come from (docs/protocol.md)
+    seed_start: int | None = None  # default: the split's first seed
     rows: list[str] = field(default_factory=lambda: list(ROWS))
     out: str = "outputs/eval/policy"
 
@@ -49,6 +52,14 @@ class EvalPolicyConfig:
         problems = []
         if self.n_episodes < 1:
             problems.append(f"n_episodes must be >= 1, got {self.n_episodes}")
+        if self.split not in EVAL_SPLITS:
+            problems.append(f"split must be one of {list(EVAL_SPLITS)}, got {self.split!r}")
+        else:
+            seeds = EVAL_SPLITS[self.split]
+            if self.seed_start is None:
+                self.seed_start = seeds.start
+            if not seeds.holds(self.seed_start, max(self.n_episodes, 1)):
+                problems.append(f"seeds {self.seed_start}+{self.n_episodes} are not all {seeds!r} seeds")
         bad = [r for r in self.rows if r not in ROWS]
         if bad:
             problems.append(f"rows must be a subset of {ROWS}, got {bad}")
@@ -112,13 +123,16 @@ def run(cfg: EvalPolicyConfig, command: str | None = None) -> dict:
         "task": cfg.env.task,
         "cup": cfg.env.cup,
         "seeds": [seeds[0], seeds[-1]],
+        "split": cfg.split,
         "rows": results,
     }
     write_report(report, Path(cfg.out))
     return report
 
 
-def lerobot_eval_command(policy_path, env: PolicyEnvConfig, n_episodes: int, out, seed: int = 1000) -> list[str]:
+def lerobot_eval_command(
+    policy_path, env: PolicyEnvConfig, n_episodes: int, out, seed: int = REPORT_SEEDS.start
+) -> list[str]:
     """The `lerobot-eval` command line that plays the same episodes as `ucmr-eval-policy` with `env`."""
     task = next(name for name, t in ENV_TASKS.items() if t == env.task)
     return [

@@ -65,6 +65,7 @@ def run(cfg: PipelineConfig, argv: list[str] | None = None) -> dict:
     from recipes import train_encoder, train_policy
     from recipes.eval_policy import EvalPolicyConfig, PolicyPath
     from recipes.eval_policy import run as run_eval
+    from ucmr_policy.constants import MONITOR_SEEDS
     from ucmr_policy.rl.train import CHECKPOINT_DIR, POLICY_DIR, PolicyTrainConfig
 
     out = Path(cfg.out)
@@ -96,7 +97,7 @@ def run(cfg: PipelineConfig, argv: list[str] | None = None) -> dict:
         PolicyTrainConfig,
         [f"--config_path={configs / f'policy_{config_scale}.yaml'}",
          f"--encoder_path={out / 'encoder_run' / 'encoder'}", f"--dataset.root={data}",
-         f"--output_dir={out / 'policy_run'}", *policy_args],
+         f"--output_dir={out / 'policy_run'}", f"--eval.seed_start={MONITOR_SEEDS.start}", *policy_args],
     )  # fmt: skip
     timed("policy_s", lambda: train_policy.train(pol_cfg))
     eval_cfg = EvalPolicyConfig(

@@ -4,8 +4,8 @@
         --encoder_path outputs/encoder_cpu/encoder --dataset.root outputs/datasets/cpu/water
 
 Trains every (variant, seed) with `ucmr-train-policy` (`parallel` at a time, each resumable: rerun
-the command after a kill), then evaluates each *final* policy on `n_test_episodes` fresh seeds from
-1000 (the test split; training and validation use other seeds), and writes
+the command after a kill), their validation curves on *monitor* seeds, then evaluates each *final*
+policy on `n_test_episodes` *report* seeds (docs/protocol.md: no choice is made on either), and writes
 `<out>.json`, `<out>.md` and `<out>.png` (validation success over training, mean +- sample std over seeds).
 The headline is the final policy's test success, mean +- sample std over training seeds; the best validation
 success during training (what the paper reports) and the episodes needed to reach 80 % are beside it.
@@ -30,9 +30,11 @@ from pathlib import Path
 
 import numpy as np
 
+from recipes.report_looks import record_report_look
 from recipes.stats import pm as _pm
 from recipes.stats import seeds_label
-from ucmr_policy.rl.train import CHECKPOINT_DIR, METRICS_FILE, POLICY_DIR
+from ucmr_policy.constants import MONITOR_SEEDS, REPORT_SEEDS
+from ucmr_policy.rl.train import CHECKPOINT_DIR, METRICS_FILE, POLICY_DIR, TRAIN_SEED_BASE
 
 # A variant is "<method prefix><self_bc | no_self_bc>": the method's flags, then Self-BC on or off.
 METHOD_FLAGS = {
@@ -73,7 +75,8 @@ class PolicyResultsConfig:
     runs_dir: str = "outputs/policy_cpu/results"
     parallel: int = 2
     n_test_episodes: int = 100
-    test_seed_start: int = 1000
+    test_seed_start: int = REPORT_SEEDS.start  # the final policies' episodes: report seeds
+    monitor_seed_start: int = MONITOR_SEEDS.start  # the runs' validation curves ("best during training")
     success_goal: float = 0.8  # "episodes needed to reach 80 %" (validation success)
     lerobot_eval_check: bool = True
     out: str = "results/policy_cpu_water"
@@ -92,6 +95,14 @@ class PolicyResultsConfig:
             problems.append(f"variants must be a subset of {list(VARIANTS)}, got {bad}")
         if self.parallel < 1 or self.n_test_episodes < 1 or not self.seeds:
             problems.append("parallel and n_test_episodes must be >= 1 and seeds non-empty")
+        elif not REPORT_SEEDS.holds(self.test_seed_start, self.n_test_episodes):
+            problems.append(
+                f"test seeds {self.test_seed_start}+{self.n_test_episodes} are not all {REPORT_SEEDS!r} seeds"
+            )
+        if self.monitor_seed_start not in MONITOR_SEEDS:
+            problems.append(f"monitor_seed_start {self.monitor_seed_start} is not a {MONITOR_SEEDS!r} seed")
+        if any(o.startswith("--eval.seed_start") for o in self.train_overrides):
+            problems.append("set the runs' validation seeds with monitor_seed_start, not --eval.seed_start")
         if problems:
             raise ValueError("; ".join(problems))
 
@@ -108,6 +119,7 @@ def train_command(cfg: PolicyResultsConfig, variant: str, seed: int) -> list[str
         f"--dataset.root={cfg.dataset_root}",
         f"--seed={seed}",
         *VARIANTS[variant],
+        f"--eval.seed_start={cfg.monitor_seed_start}",
         f"--output_dir={run_dir(cfg, variant, seed)}",
         "--progress=false",
         *cfg.train_overrides,
@@ -187,6 +199,7 @@ def evaluate_runs(cfg: PolicyResultsConfig) -> dict:
                 policy=PolicyPath(str(path / CHECKPOINT_DIR / POLICY_DIR)),
                 env=dataclasses.replace(env, cup=cup),
                 n_episodes=cfg.n_test_episodes,
+                split="report",
                 seed_start=cfg.test_seed_start,
                 rows=["policy"],
                 out=str(out),
@@ -213,7 +226,8 @@ def evaluate_runs(cfg: PolicyResultsConfig) -> dict:
                 row["test_other_cups"] = {c: test(path, c, f"test_eval_{c}") for c in cfg.generalization_cups}
             runs.setdefault(v, []).append(row)
     floor_cfg = EvalPolicyConfig(
-        env=env, n_episodes=cfg.n_test_episodes, seed_start=cfg.test_seed_start, rows=["random", "scripted"],
+        env=env, n_episodes=cfg.n_test_episodes, split="report", seed_start=cfg.test_seed_start,
+        rows=["random", "scripted"],
         out=str(Path(cfg.runs_dir) / "floor_ceiling"),
     )  # fmt: skip
     floor = run_eval(floor_cfg, command="python -m recipes.policy_results (floor and ceiling rows)")
@@ -279,6 +293,27 @@ def train_configs(cfg: PolicyResultsConfig) -> dict[str, dict]:
     return out
 
 
+def seed_ranges(cfg: PolicyResultsConfig) -> dict:
+    """Which seeds each part of the result played (docs/protocol.md), first and last."""
+    train = parse_train_config(cfg)
+    return {
+        "training": [
+            TRAIN_SEED_BASE * (min(cfg.seeds) + 1),
+            TRAIN_SEED_BASE * (max(cfg.seeds) + 1) + train.episodes - 1,
+        ],
+        "monitor": [cfg.monitor_seed_start, cfg.monitor_seed_start + train.eval.episodes - 1],
+        "report": [cfg.test_seed_start, cfg.test_seed_start + cfg.n_test_episodes - 1],
+    }
+
+
+def parse_train_config(cfg: PolicyResultsConfig):
+    """The training config the runs use (variant flags aside), as `ucmr-train-policy` parses it."""
+    from recipes.train_policy import PolicyTrainConfig
+
+    flags = [f"--config_path={cfg.train_config}", f"--eval.seed_start={cfg.monitor_seed_start}", *cfg.train_overrides]
+    return cli.parse_config(PolicyTrainConfig, flags)
+
+
 def protocol(cfg: PolicyResultsConfig) -> dict:
     """What the JSON's numbers mean and what produced them (`markdown` reads nothing else)."""
     return {
@@ -286,6 +321,7 @@ def protocol(cfg: PolicyResultsConfig) -> dict:
         "seeds": list(cfg.seeds),
         "n_test_episodes": cfg.n_test_episodes,
         "test_seed_start": cfg.test_seed_start,
+        "seed_ranges": seed_ranges(cfg),
         "success_goal": cfg.success_goal,
         "generalization_cups": list(cfg.generalization_cups),
         "paper_best": dict(cfg.paper_best),
@@ -298,9 +334,30 @@ def write(
 ) -> dict:
     """`<out>.json`, `.md` and `.png`; `command` (default: this recipe with `argv`) and `extra` go into the JSON."""
     command = command or cli.command_line("ucmr-policy-results", argv)
-    results = cli.write_result({"command": command, **protocol(cfg), **results, **(extra or {})}, cfg.out, markdown)
+    looks = {"report_looks": record_report_look(cfg.out)}
+    results = cli.write_result(
+        {"command": command, **protocol(cfg), **looks, **results, **(extra or {})}, cfg.out, markdown
+    )
     plot_curves(results, Path(cfg.out).with_suffix(".png"))
     return results
+
+
+def episodes_line(results: dict) -> str:
+    """Which episodes the table's columns come from (results made before the seed protocol: its test seeds)."""
+    label = f"{seeds_label(len(runs) for runs in results['runs'].values())} (training seeds {results['seeds']})"
+    if "seed_ranges" not in results:
+        return (
+            f"Final policy: success on {results['n_test_episodes']} test episodes "
+            f"(seeds {results['test_seed_start']}+); {label}. "
+            "Best: the best validation success seen during training (what the paper reports)."
+        )
+    report, monitor = results["seed_ranges"]["report"], results["seed_ranges"]["monitor"]
+    return (
+        f"Final policy: success on {results['n_test_episodes']} report episodes (seeds {report[0]}-{report[1]}, "
+        f"look {results['report_looks']} at them); {label}. Best: the best success on the monitor episodes "
+        f"(seeds {monitor[0]}-{monitor[1]}) seen during training (what the paper reports); no choice was made "
+        "on either (docs/protocol.md)."
+    )
 
 
 def markdown(results: dict) -> str:
@@ -310,9 +367,7 @@ def markdown(results: dict) -> str:
         "",
         f"`{results['command']}`",
         "",
-        f"Final policy: success on {results['n_test_episodes']} test episodes (seeds {results['test_seed_start']}+); "
-        f"{seeds_label(len(runs) for runs in results['runs'].values())} (training seeds {results['seeds']}). "
-        "Best: the best validation success seen during training (what the paper reports).",
+        episodes_line(results),
         "",
         f"| variant | final success % (test) | in target ml | spilled ml | best val success % | episodes to "
         f"{100 * results['success_goal']:.0f} % | paper best % |",

@@ -38,11 +38,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ucmr_policy.constants import DEFAULT_CUP, EPISODE_MACRO_STEPS, MACRO_ACTIONS
+from ucmr_policy.constants import DEFAULT_CUP, EPISODE_MACRO_STEPS, MACRO_ACTIONS, SELECTION_SEEDS
 from ucmr_policy.encoders.checkpoint import saved_weights_fingerprint
 
 TILT, UNTILT, UP, DOWN = (MACRO_ACTIONS.index(a) for a in ("+tilt", "-tilt", "+z", "-z"))
-VALIDATION_SEED_START = 500_000  # the policy's validation seeds (ucmr_policy.rl.train)
+VALIDATION_SEED_START = SELECTION_SEEDS.start  # every choice the landscapes inform is made on these (docs/protocol.md)
 
 
 @dataclass

@@ -25,7 +25,7 @@ from data_tools.schema import SchemaError
 from recipes import train_policy
 from recipes.eval_policy import EvalPolicyConfig, PolicyPath, lerobot_eval_command, lerobot_eval_successes
 from recipes.eval_policy import run as run_eval
-from ucmr_policy.constants import EPISODE_MACRO_STEPS, TRUTH_INFO_KEYS
+from ucmr_policy.constants import EPISODE_MACRO_STEPS, MONITOR_SEEDS, REPORT_SEEDS, TRAINING_SEEDS, TRUTH_INFO_KEYS
 from ucmr_policy.encoders import make_encoder
 from ucmr_policy.envs.start_states import StartStateWrapper, set_start_states
 from ucmr_policy.policies.ucmr import UCMRPolicy
@@ -319,7 +319,8 @@ def test_lerobot_eval_runs_a_saved_policy_and_agrees_with_our_evaluation(saved_p
         out=str(tmp_path / "ours"),
     )
     ours = run_eval(ours_cfg)["rows"]["policy"]["per_episode"]
-    assert [e["seed"] for e in ours] == [1000, 1001]  # lerobot-eval's default seeds, 1000 + episode
+    first = REPORT_SEEDS.start  # the command passes the report range's first seed; ours defaults to it
+    assert [e["seed"] for e in ours] == [first, first + 1]
     assert theirs == [e["success"] for e in ours]
 
 
@@ -424,6 +425,13 @@ def test_policy_results_recipe_trains_evaluates_and_writes_table_and_curve(encod
     assert (tmp_path / "results" / "ablation.png").stat().st_size > 1000
     again = run_results(cfg, argv=["--seeds=[0]"])  # rerun: nothing retrained, the same numbers back
     assert again["runs"]["self_bc"][0]["test"] == results["runs"]["self_bc"][0]["test"]
+    # docs/protocol.md: which seeds played what, and each write of report numbers is one more look
+    ranges = results["seed_ranges"]
+    assert ranges["report"][0] in REPORT_SEEDS and ranges["monitor"][0] in MONITOR_SEEDS
+    assert ranges["training"][0] in TRAINING_SEEDS
+    assert (results["report_looks"], again["report_looks"]) == (1, 2) and "look 1 at them" in table
+    assert "look 2 at them" in (tmp_path / "results" / "ablation.md").read_text()
+    assert json.loads((tmp_path / "results" / "report_looks.json").read_text()) == {"ablation": 2}
 
 
 @pytest.mark.parametrize("fraction", [0.1, 1.0])

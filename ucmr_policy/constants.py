@@ -22,6 +22,32 @@ def window_samples(sample_rate: int) -> int:
     return int(round(WINDOW_S * sample_rate))
 
 
+# --- seed ranges (docs/protocol.md) -------------------------------------------------------------
+class SeedRange:
+    """A named half-open range of env reset seeds, [start, stop) (stop None: unbounded)."""
+
+    def __init__(self, name: str, start: int, stop: int | None):
+        self.name, self.start, self.stop = name, int(start), stop
+
+    def __contains__(self, seed: int) -> bool:
+        return seed >= self.start and (self.stop is None or seed < self.stop)
+
+    def holds(self, first: int, count: int) -> bool:
+        """Whether seeds first .. first + count - 1 all lie in the range."""
+        return count >= 1 and first in self and (first + count - 1) in self
+
+    def __repr__(self) -> str:
+        return f"{self.name} [{self.start}, {'...' if self.stop is None else self.stop})"
+
+
+# Training episodes: 1,000,000 x (run seed + 1) + episode number (`rl.train`), never below 1,000,000.
+TRAINING_SEEDS = SeedRange("training", 1_000_000, None)
+SELECTION_SEEDS = SeedRange("selection", 500_000, 600_000)  # every choice is made on these
+MONITOR_SEEDS = SeedRange("monitor", 600_000, 700_000)  # "best during training" of a result run; no choice
+REPORT_SEEDS = SeedRange("report", 800_000, 900_000)  # a committed result's final policy, looked at once
+RETIRED_SEEDS = SeedRange("retired", 1000, 1100)  # the former test seeds: looked at too often to report on
+EVAL_SPLITS = {r.name: r for r in (SELECTION_SEEDS, MONITOR_SEEDS, REPORT_SEEDS)}
+
 # --- sizes --------------------------------------------------------------------------------------
 DEFAULT_IMAGE_SIZE = 96
 STATE_DIM = 7  # UR5: 6 joints + gripper opening; human arm: 7 joints

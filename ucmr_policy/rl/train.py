@@ -18,8 +18,9 @@ offered to the Self-BC pool, a Self-BC phase when the pool is ready, a validatio
 env state crosses them, the checkpoint (policy, optimizer, RNG, alpha, pool, history) resumes
 *exactly*: a run killed after iteration i and resumed ends with the same weights as one never killed.
 
-Seeds: training episodes from 1_000_000 up, validation episodes from `eval.seed_start` (500_000),
-and the final test from 1000 (what `lerobot-eval --seed` defaults to): three disjoint sets.
+Seeds (the ranges of `constants`, docs/protocol.md): training episodes from 1_000_000 up, the
+validation curve from `eval.seed_start` (selection seeds for a pilot, the default; monitor seeds for a
+result's runs), never report seeds: those are for the final policy, evaluated by the recipes.
 """
 
 from __future__ import annotations
@@ -36,7 +37,15 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from ucmr_policy.constants import DEFAULT_CUP, DEFAULT_SAMPLE_RATE, EPISODE_MACRO_STEPS, TASK_NAMES
+from ucmr_policy.constants import (
+    DEFAULT_CUP,
+    DEFAULT_SAMPLE_RATE,
+    EPISODE_MACRO_STEPS,
+    MONITOR_SEEDS,
+    SELECTION_SEEDS,
+    TASK_NAMES,
+    TRAINING_SEEDS,
+)
 from ucmr_policy.envs.pouring_env import PouringConfig
 from ucmr_policy.envs.specs import MATERIALS, resolve_task
 from ucmr_policy.envs.start_states import set_start_states
@@ -51,7 +60,7 @@ from ucmr_policy.rl.rollout import EpisodeBatch, collect_episodes, images_of
 from ucmr_policy.rl.self_bc import SelfBCConfig, SelfBCPool
 
 logger = logging.getLogger(__name__)
-TRAIN_SEED_BASE = 1_000_000
+TRAIN_SEED_BASE = TRAINING_SEEDS.start
 WARMUP_SEED_BASE = 900_000  # random-action episodes whose frames set the feature standardisation
 VECTOR_KINDS = ("sync", "async")
 METHODS = ("ucmr", "gaifo", "acgd")
@@ -96,9 +105,12 @@ class DemoDatasetConfig:
 
 @dataclass
 class ValidationConfig:
+    """The validation curve during training: on *selection* seeds for runs that choose something (pilots),
+    on *monitor* seeds for a result's runs (their "best during training"); never on report seeds."""
+
     every_episodes: int = 500
     episodes: int = 50
-    seed_start: int = 500_000
+    seed_start: int = SELECTION_SEEDS.start
 
 
 @dataclass
@@ -159,6 +171,13 @@ class PolicyTrainConfig:
                 problems.append(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.eval.every_episodes < 1 or self.eval.episodes < 0:
             problems.append("eval.every_episodes must be >= 1 and eval.episodes >= 0")
+        elif self.eval.episodes and not any(
+            r.holds(self.eval.seed_start, self.eval.episodes) for r in (SELECTION_SEEDS, MONITOR_SEEDS)
+        ):
+            problems.append(
+                f"eval seeds {self.eval.seed_start}+{self.eval.episodes} must lie in {SELECTION_SEEDS!r} or "
+                f"{MONITOR_SEEDS!r} (docs/protocol.md: report seeds are for a result's final policy only)"
+            )
         if self.reward.episode_steps != self.max_steps:
             problems.append(
                 f"reward.episode_steps ({self.reward.episode_steps}) must equal max_steps ({self.max_steps})"
