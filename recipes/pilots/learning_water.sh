@@ -3,7 +3,8 @@
 # curve from 500000; training seeds 101, 102), the CPU config's 2,000 episodes, on the CPU pipeline's
 # water dataset and encoder (dvc repro cpu_encoder_ucmr_water): the CPU config as committed, CleanRL's
 # linear learning-rate anneal, and the anneal with twice the rollout per PPO update (4 rounds x 8 envs
-# = 32 episodes = 320 steps). Rerunning resumes each run; finished runs are skipped. Then the table:
+# = 32 episodes = 320 steps; 2,016 episodes, a whole number of updates). Rerunning resumes each run;
+# finished runs are skipped. Then the table:
 #   ucmr-pilot-table --runs '[...]' --out results/policy_cpu_pilots_learning_water
 set -euo pipefail
 out=${OUT:-outputs/pilots/water}
@@ -14,7 +15,7 @@ common=(--config_path recipes/configs/policy_cpu.yaml
 declare -A variants=(
   [config]=""
   [anneal]="--ppo.anneal_lr true"
-  [anneal_rounds4]="--ppo.anneal_lr true --rounds_per_iteration 4"
+  [anneal_rounds4]="--ppo.anneal_lr true --rounds_per_iteration 4 --episodes 2016"  # a multiple of 32
 )
 run() {  # name seed
   local dir=$out/$1_s$2
