@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 SETTINGS = (
-    "seed", "episodes", "ppo.lr", "ppo.ent_coef", "ppo.anneal_lr", "self_bc.enabled",
+    "seed", "episodes", "rounds_per_iteration", "ppo.lr", "ppo.ent_coef", "ppo.anneal_lr", "self_bc.enabled",
     "reward.variant", "reward.alignment", "reward.window", "reward.audio_term", "reward.listening_target",
     "reward.pour_out_penalty", "reward.listening_scale",
     "env.task", "env.target_fraction",
