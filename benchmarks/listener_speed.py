@@ -61,6 +61,7 @@ from ucmr_policy.rewards.multimodal import step_formants  # noqa: E402
 
 LOOP_TARGET = 1.5  # the policy loop against bare env stepping (benchmarks/policy_speed.py)
 POLICY_SPEED = Path(__file__).resolve().parent / "results" / "policy_speed.txt"
+SIDE_BY_SIDE = 8  # envs heard together, as the CPU config's rollout has
 POLICY_SPEED_LISTENING = Path(__file__).resolve().parent / "results" / "policy_speed_listening.txt"
 
 
@@ -90,7 +91,7 @@ def per_window_costs(windows: np.ndarray, sr: int, radius: float, height: float,
         for w in windows:
             listener.listen(w)
 
-    def streams(count: int = 8, per_step: int = 20):
+    def streams(count: int = SIDE_BY_SIDE, per_step: int = 20):
         """`count` envs' recordings heard side by side a step at a time (the listening reward's
         `EpisodeHearing`: one `listen_streams` per step); per window of one recording."""
         listener = ResonanceListener(sr, n, streams=count)
@@ -101,7 +102,7 @@ def per_window_costs(windows: np.ndarray, sr: int, radius: float, height: float,
     resonance = listen(windows, sr).resonance_hz
     workloads = {
         "listener_stream": stream,
-        "listener_8_streams_per_env": lambda: streams(8),
+        f"listener_{SIDE_BY_SIDE}_streams_per_env": streams,
         "listener_batch": lambda: listen(windows, sr),
         "fill_estimate": lambda: fill_estimate(resonance, radius, height),
         "formants_single": lambda: [formant_features(w, sr) for w in windows],
@@ -114,7 +115,7 @@ def per_window_costs(windows: np.ndarray, sr: int, radius: float, height: float,
         for key, fn in workloads.items():
             t0 = time.perf_counter()
             fn()
-            per = 8 if key.startswith("listener_8_streams") else 1  # one env's share of the eight
+            per = SIDE_BY_SIDE if key.startswith(f"listener_{SIDE_BY_SIDE}_streams") else 1  # one env's share
             times[key].append((time.perf_counter() - t0) * 1e3 / len(windows) / per)
     return {f"{key}_ms_per_window": round(float(np.median(v)), 4) for key, v in times.items()}
 

@@ -185,9 +185,8 @@ def last_iteration(rows: list[dict]) -> dict:
 def evaluate_runs(cfg: PolicyResultsConfig) -> dict:
     from recipes.eval_policy import EvalPolicyConfig, PolicyPath
     from recipes.eval_policy import run as run_eval
-    from recipes.train_policy import PolicyTrainConfig
 
-    env = cli.parse_config(PolicyTrainConfig, [f"--config_path={cfg.train_config}", *cfg.train_overrides]).env
+    env = parse_train_config(cfg).env
 
     def test(path: Path, cup: str, name: str) -> dict:
         """The final policy on the test seeds with this cup (cached next to the run)."""
@@ -244,9 +243,8 @@ def _summary(row: dict) -> dict:
 def lerobot_eval_check(cfg: PolicyResultsConfig, ours: dict) -> dict:
     """The first run's final policy through `lerobot-eval` on the same seeds: success rates must agree."""
     from recipes.eval_policy import lerobot_eval_command, lerobot_eval_successes
-    from recipes.train_policy import PolicyTrainConfig
 
-    env = cli.parse_config(PolicyTrainConfig, [f"--config_path={cfg.train_config}", *cfg.train_overrides]).env
+    env = parse_train_config(cfg).env
     v, s = cfg.variants[0], cfg.seeds[0]
     path = run_dir(cfg, v, s)
     out = path / "lerobot_eval"

@@ -17,14 +17,7 @@ declare -A variants=(
   [anneal]="--ppo.anneal_lr true"
   [anneal_rounds4]="--ppo.anneal_lr true --rounds_per_iteration 4 --episodes 2016"  # a multiple of 32
 )
-run() {  # name seed
-  local dir=$out/$1_s$2
-  [[ -f $dir/DONE ]] && return 0
-  # shellcheck disable=SC2086
-  ucmr-train-policy "${common[@]}" ${variants[$1]} --seed "$2" --output_dir "$dir" > "$dir.log" 2>&1
-  touch "$dir/DONE"
-}
-mkdir -p "$out"
-for name in ${PILOTS:-config anneal anneal_rounds4}; do
-  run "$name" 101 & run "$name" 102 & wait
-done
+# shellcheck source=recipes/pilots/run_pilots.sh
+source "$(dirname "$0")/run_pilots.sh"
+# shellcheck disable=SC2086
+run_pilots ${PILOTS:-config anneal anneal_rounds4}

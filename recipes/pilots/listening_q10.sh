@@ -28,14 +28,7 @@ declare -A variants=(
   [listening_chosen_penalty]="--reward.variant audio --reward.gamma_audio 1.0 --reward.audio_term listening --reward.listening_target final --reward.pour_out_penalty 0.3 --reward.listening_scale demo_fill"
   [listening_chosen_image]="--reward.audio_term listening --reward.listening_target final --reward.pour_out_penalty 0 --reward.listening_scale demo_fill"
 )
-run() {  # name seed
-  local dir=$out/$1_s$2
-  [[ -f $dir/DONE ]] && return 0
-  # shellcheck disable=SC2086
-  ucmr-train-policy "${common[@]}" ${variants[$1]} --seed "$2" --output_dir "$dir" > "$dir.log" 2>&1
-  touch "$dir/DONE"
-}
-mkdir -p "$out"
-for name in ${PILOTS:-formants listening listening_final_pour listening_aligned_pour}; do
-  run "$name" 101 & run "$name" 102 & wait
-done
+# shellcheck source=recipes/pilots/run_pilots.sh
+source "$(dirname "$0")/run_pilots.sh"
+# shellcheck disable=SC2086
+run_pilots ${PILOTS:-formants listening listening_final_pour listening_aligned_pour}

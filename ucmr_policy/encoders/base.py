@@ -80,7 +80,8 @@ class ImageEncoder(nn.Module):
     def _inference_encode(self, x: torch.Tensor) -> torch.Tensor:
         """`encode` of a frozen encoder (eval mode, no grad: the policy loop's and the reward's frames),
         through a copy with each BatchNorm folded into its conv and channels-last memory: the same
-        features to float rounding, about twice as fast on one CPU thread (benchmarks/encoder_speed.py).
+        features to float rounding (tests/test_encoder_inference.py), and faster: its effect on the policy
+        loop is in benchmarks/results/policy_speed.txt.
         The copy is rebuilt whenever a weight or buffer changes (loaded, trained); an encode that
         torch.fx cannot trace runs unfused."""
         key = tuple((t.data_ptr(), t._version, t.device, t.dtype) for t in (*self.parameters(), *self.buffers()))
