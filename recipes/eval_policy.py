@@ -109,7 +109,8 @@ def run(cfg: EvalPolicyConfig, command: str | None = None) -> dict:
             envs = make_vector_env(cfg.env)
         if "policy" in cfg.rows:
             policy = load_policy(cfg.policy.path)
-            results["policy"] = _row(evaluate(envs, greedy_actions(policy, envs), seeds, EPISODE_MACRO_STEPS))
+            greedy = greedy_actions(policy, envs, EPISODE_MACRO_STEPS)
+            results["policy"] = _row(evaluate(envs, greedy, seeds, EPISODE_MACRO_STEPS))
         if "random" in cfg.rows:
             results["random"] = _row(evaluate(envs, random_actions(envs, cfg.seed_start), seeds, EPISODE_MACRO_STEPS))
     finally:

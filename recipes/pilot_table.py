@@ -23,7 +23,7 @@ SETTINGS = (
     "seed", "episodes", "rounds_per_iteration", "ppo.lr", "ppo.ent_coef", "ppo.anneal_lr", "self_bc.enabled",
     "reward.variant", "reward.alignment", "reward.window", "reward.audio_term", "reward.listening_target",
     "reward.pour_out_penalty", "reward.listening_scale",
-    "env.task", "env.target_fraction",
+    "actor_inputs", "env.task", "env.target_fraction",
 )  # fmt: skip
 
 

@@ -91,7 +91,7 @@ def candidate_rewards(base) -> list:
 def play(
     envs, policy, sample_rate: int, seeds: list[int], sequences=None, actor=None, cup: str = DEFAULT_CUP
 ) -> list[dict]:
-    """Each episode from its seed, driven by its fixed macro-action sequence or by `actor(obs)` (env
+    """Each episode from its seed, driven by its fixed macro-action sequence or by `actor(obs, t)` (env
     actions, e.g. a trained policy's greedy ones): the sequence, per-step features (T, D) and formants
     (T, W, F) through `policy`'s encoder, what the listener heard per step in `cup` (the envs' cup: the
     fill fraction at the step's end and the pour-out share of its windows, (T,) each), and the outcome."""
@@ -112,11 +112,11 @@ def play(
         hearing = EpisodeHearing(n, sample_rate, CupGeometry.of(cup))
         feats, forms, taken, lengths, fills, pour_outs = [], [], [], np.zeros(n, int), [], []
         for t in range(EPISODE_MACRO_STEPS):
-            action = np.array([s[t] for s in seqs]) if seqs is not None else actor(obs)
+            action = np.array([s[t] for s in seqs]) if seqs is not None else actor(obs, t)
             taken.append(action.argmax(-1) if action.ndim == 2 else action)
             obs, _, term, trunc, info = envs.step(action)
             done = np.asarray(term) | np.asarray(trunc)
-            images, audio = final_view(obs, info, done)
+            images, _, audio = final_view(obs, info, done)
             feats.append(policy.features(images))
             forms.append(step_formants(audio, sample_rate))
             heard = hearing.hear(audio)
@@ -148,7 +148,7 @@ def greedy_actor(envs, policy_dir: str):
     path = Path(policy_dir)
     if (path / "checkpoint" / "policy").is_dir():
         path = path / "checkpoint" / "policy"
-    return greedy_actions(UCMRPolicy.from_pretrained(str(path)).eval(), envs)
+    return greedy_actions(UCMRPolicy.from_pretrained(str(path)).eval(), envs, EPISODE_MACRO_STEPS)
 
 
 def searched_successes(report_path: str, task: str, target_ml: float) -> tuple[list[list[int]], list[int]]:

@@ -60,8 +60,9 @@ def make_vector_env(
     return gym.vector.SyncVectorEnv(fns, autoreset_mode=AutoresetMode.SAME_STEP)
 
 
-def build_policy(encoder_path: str):
-    """A fresh UCMR policy around the saved encoder (architecture from its config, weights copied in)."""
+def build_policy(encoder_path: str, actor_inputs: str = "features", clock_steps: int = EPISODE_MACRO_STEPS):
+    """A fresh UCMR policy around the saved encoder (architecture from its config, weights copied in),
+    whose actor takes `actor_inputs` (with the clock: steps counted against `clock_steps`)."""
     from ucmr_policy.encoders import make_encoder
     from ucmr_policy.policies.ucmr import UCMRConfig, UCMRPolicy
 
@@ -75,6 +76,8 @@ def build_policy(encoder_path: str):
         encoder_proj_dim=ec.proj_dim,
         encoder_pred_dim=ec.pred_dim,
         encoder_source=str(encoder_path),
+        actor_inputs=actor_inputs,
+        clock_steps=clock_steps,
         device="cpu",
     )
     config.default_features((3, ec.image_size, ec.image_size))
@@ -174,7 +177,7 @@ def train(cfg: PolicyTrainConfig, wrappers=()) -> dict:
     torch.manual_seed(cfg.seed)  # the actor's and critic's initial weights
     extra = {}
     if cfg.policy_encoder == "frozen":
-        policy = build_policy(cfg.encoder_path)
+        policy = build_policy(cfg.encoder_path, cfg.actor_inputs, cfg.max_steps)
         bank = build_demo_bank(cfg, policy.features)
     else:  # end to end: the policy's CNN trains; the reward (and demo bank) see through the frozen encoder
         from ucmr_policy.encoders import make_encoder

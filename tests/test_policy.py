@@ -29,8 +29,9 @@ from ucmr_policy.constants import EPISODE_MACRO_STEPS, MONITOR_SEEDS, REPORT_SEE
 from ucmr_policy.encoders import make_encoder
 from ucmr_policy.envs.start_states import StartStateWrapper, set_start_states
 from ucmr_policy.policies.ucmr import UCMRPolicy
+from ucmr_policy.rl import evaluate as evaluate_module
 from ucmr_policy.rl.acgd import CurriculumConfig
-from ucmr_policy.rl.rollout import collect_episodes, images_of
+from ucmr_policy.rl.rollout import collect_episodes, images_of, states_of
 from ucmr_policy.rl.self_bc import SelfBCConfig
 from ucmr_policy.rl.train import (
     CHECKPOINT_DIR,
@@ -264,6 +265,73 @@ def test_the_critic_reads_the_episode_clock(encoder_dir):
     with torch.no_grad():
         early, late = policy.value(features, torch.zeros(3)), policy.value(features, torch.full((3,), 0.9))
     assert not torch.allclose(early, late)
+
+
+CLOCKED = "features+clock+state"
+
+
+def test_an_actor_on_the_clock_and_joints_trains_and_resumes_exactly(encoder_dir, demos, tmp_path, one_torch_thread):
+    """`actor_inputs` features+clock+state: the rollout, the warm-up standardiser, PPO and the Self-BC
+    pool all carry the wider input, and a stopped run resumes to the same weights."""
+    state = straight_and_resumed(encoder_dir, demos, tmp_path, actor_inputs=CLOCKED)
+    policy = UCMRPolicy.from_pretrained(tmp_path / "straight" / CHECKPOINT_DIR / POLICY_DIR)
+    dim = policy.config.encoder_feature_dim + 1 + policy.config.state_dim
+    assert policy.config.actor_inputs == CLOCKED and policy.input_dim == dim
+    clock = policy.config.encoder_feature_dim  # the column after the features
+    assert policy.standardizer.mean.shape == (dim,) and policy.standardizer.std[clock] > 0.1  # set from the clock
+    assert state["self_bc.features"].shape[1:] == (dim,)  # the pool holds what the actor takes
+
+
+def _clocked_policy(encoder_dir):
+    policy = train_policy.build_policy(str(encoder_dir), CLOCKED)
+    torch.manual_seed(3)
+    for p in policy.actor.parameters():  # a policy whose choice depends on its inputs
+        p.data.normal_()
+    policy.standardizer.std[policy.config.encoder_feature_dim] = 0.05  # ... the clock's among them
+    return policy
+
+
+def test_the_clocked_actor_acts_alike_through_select_action_and_our_evaluation(encoder_dir, demos, tmp_path):
+    """LeRobot's path (`reset`, then `select_action` once per step: the policy counts the clock) gives
+    the actions our evaluation gives with the clock passed explicitly; the clock changes them."""
+    policy = _clocked_policy(encoder_dir)
+    cfg = tiny_config(encoder_dir, demos, tmp_path / "unused")
+    envs = train_policy.make_vector_env(cfg.env, EPISODE_MACRO_STEPS)
+    greedy = evaluate_module.greedy_actions(policy, envs, EPISODE_MACRO_STEPS)
+    seeds = [5, 6]
+    ours = []
+    evaluate_module.evaluate(envs, lambda obs, t: ours.append(greedy(obs, t)) or ours[-1], seeds, EPISODE_MACRO_STEPS)
+    obs, _ = envs.reset(seed=seeds)
+    policy.reset()
+    theirs = []
+    for _ in range(len(ours)):
+        batch = {"observation.image": images_of(obs).float() / 255, "observation.state": states_of(obs)}
+        theirs.append(policy.select_action(batch).argmax(-1).numpy())
+        obs, *_ = envs.step(theirs[-1])
+    envs.close()
+    np.testing.assert_array_equal(np.stack(ours), np.stack(theirs))
+    frozen_clock = [
+        policy.actor(policy.observe(images_of(obs), states_of(obs), torch.tensor(k / 10))).argmax(-1) for k in range(10)
+    ]
+    assert len({tuple(a.tolist()) for a in frozen_clock}) > 1  # the clock moves the choice: equality means something
+
+
+def test_the_clocked_actor_refuses_inputs_without_its_joints(encoder_dir, tmp_path):
+    policy = _clocked_policy(encoder_dir)
+    images = torch.rand(2, 3, IMAGE_SIZE, IMAGE_SIZE)
+    with pytest.raises(ValueError, match="needs the joints"):
+        policy.observe(images)
+    with pytest.raises(ValueError, match="observation.state"):
+        policy.select_action({"observation.image": images})
+    with pytest.raises(ValueError, match="frame_index"):
+        unclocked = {"observation.image": images, "observation.state": torch.zeros(2, 7), "action": torch.eye(6)[:2]}
+        policy.forward(unclocked)
+    with pytest.raises(ValueError, match="3 values, the policy takes 7"):
+        policy.observe(images, torch.zeros(2, 3), torch.zeros(2))
+    with pytest.raises(ValueError, match="actor_inputs must be one of"):
+        train_policy.build_policy(str(encoder_dir), "features+wishes")
+    with pytest.raises(ValueError, match="actor_inputs 'features\\+clock\\+state' needs policy_encoder frozen"):
+        tiny_config(encoder_dir, tmp_path, tmp_path / "x", actor_inputs=CLOCKED, policy_encoder="simple_cnn")
 
 
 def test_a_vector_env_without_same_step_autoreset_is_refused(encoder_dir, demos, tmp_path):

@@ -52,6 +52,9 @@ EVAL_SPLITS = {r.name: r for r in (SELECTION_SEEDS, MONITOR_SEEDS, REPORT_SEEDS)
 DEFAULT_IMAGE_SIZE = 96
 STATE_DIM = 7  # UR5: 6 joints + gripper opening; human arm: 7 joints
 STATE_NAMES = tuple(f"joint_{i}" for i in range(STATE_DIM))
+# What the UCMR policy's actor takes: the paper's image features alone (§4.1.3), or with what a real
+# robot also knows, the elapsed fraction of the episode and its joint positions.
+ACTOR_INPUTS = ("features", "features+clock+state")
 # Discrete macro actions (paper §4.1.2: a six-way action); "x" points from the start towards the cup.
 MACRO_ACTIONS = ("+x", "-x", "+z", "-z", "+tilt", "-tilt")
 N_MACRO_ACTIONS = len(MACRO_ACTIONS)

@@ -13,13 +13,14 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from ucmr_policy.rl.rollout import env_actions, images_of
+from ucmr_policy.rl.rollout import env_actions, images_of, states_of
+
+Actor = Callable[[dict, int], np.ndarray]  # (vector observation, steps since reset) -> env actions
 
 
-def evaluate(
-    envs, act: Callable[[dict], np.ndarray], seeds: list[int], max_steps: int, truth: bool = True
-) -> list[dict]:
-    """Per-episode {seed, success, in_target_ml, spilled_ml, steps}; `act(obs)` returns env actions.
+def evaluate(envs, act: Actor, seeds: list[int], max_steps: int, truth: bool = True) -> list[dict]:
+    """Per-episode {seed, success, in_target_ml, spilled_ml, steps}; `act(obs, t)` returns env actions
+    for step t (0 at reset) of every env's episode (they start together).
 
     `truth=False` plays the episodes without reading any truth key (per episode: seed and steps only).
     """
@@ -32,7 +33,7 @@ def evaluate(
         alive = np.ones(n, bool)
         results: list[dict | None] = [None] * n
         for t in range(max_steps):
-            obs, _, terminated, truncated, info = envs.step(act(obs))
+            obs, _, terminated, truncated, info = envs.step(act(obs, t))
             done = (np.asarray(terminated) | np.asarray(truncated)) & alive
             for i in np.flatnonzero(done):
                 if not truth:
@@ -55,7 +56,7 @@ def evaluate(
     return out
 
 
-def evaluate_without_truth(envs, act: Callable[[dict], np.ndarray], seeds: list[int], max_steps: int) -> list[dict]:
+def evaluate_without_truth(envs, act: Actor, seeds: list[int], max_steps: int) -> list[dict]:
     """`evaluate` for training-time use (warm-up): plays the episodes, reads nothing of the truth."""
     return evaluate(envs, act, seeds, max_steps, truth=False)
 
@@ -70,23 +71,24 @@ def summarise(episodes: list[dict]) -> dict:
     }
 
 
-def greedy_actions(policy, envs) -> Callable[[dict], np.ndarray]:
-    """The policy's most likely action on each env's camera frame, in the env's action format."""
+def greedy_actions(policy, envs, max_steps: int) -> Actor:
+    """The policy's most likely action on each env's camera frame (and, for an actor that takes them,
+    its joints and the clock t / max_steps), in the env's action format."""
 
-    def act(obs: dict) -> np.ndarray:
+    def act(obs: dict, t: int) -> np.ndarray:
         with torch.no_grad():
-            index = policy.actor(policy.observe(images_of(obs))).argmax(-1)
+            index = policy.actor(policy.observe(images_of(obs), states_of(obs), torch.tensor(t / max_steps))).argmax(-1)
         return env_actions(envs, index)
 
     return act
 
 
-def random_actions(envs, seed: int) -> Callable[[dict], np.ndarray]:
+def random_actions(envs, seed: int) -> Actor:
     """Uniformly random macro actions (the floor row of the evaluation table)."""
     rng = np.random.default_rng(seed)
     n_actions = int(getattr(envs.single_action_space, "n", 0) or envs.single_action_space.shape[0])
 
-    def act(obs: dict) -> np.ndarray:
+    def act(obs: dict, t: int) -> np.ndarray:
         return env_actions(envs, torch.as_tensor(rng.integers(n_actions, size=envs.num_envs)))
 
     return act

@@ -9,8 +9,9 @@ in `info["final_info"]`. The rollout takes the robot's view after each step from
 that has finished is masked (`valid`) until every env has. Nothing is carried over between calls, so
 a training run can be checkpointed between rollouts without any env state.
 
-What is read from the env: the camera image and the step's audio (`info["audio_chunk"]`) - what a
-robot perceives. The env's own reward and its truth keys (volumes, labels, success) are not read.
+What is read from the env: the camera image, the joints (`agent_pos`, for an actor that takes them)
+and the step's audio (`info["audio_chunk"]`) - what a robot perceives. The env's own reward and its
+truth keys (volumes, labels, success) are not read.
 
 The next action needs only the encoder's features, so each step's reward (formants of its audio and
 the similarities) is computed on a worker thread while the envs simulate the next step; rewards are
@@ -29,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ucmr_policy.constants import OBS_PIXELS
+from ucmr_policy.constants import OBS_AGENT_POS, OBS_PIXELS
 
 AUDIO_CHUNK_KEY = "audio_chunk"
 
@@ -70,9 +71,15 @@ def images_of(observations: dict) -> torch.Tensor:
     return torch.as_tensor(np.asarray(observations[OBS_PIXELS])).permute(0, 3, 1, 2).contiguous()
 
 
-def final_view(next_obs: dict, info: dict, done: np.ndarray) -> tuple[torch.Tensor, np.ndarray]:
-    """The robot's image and audio at the end of this step, for every env (final ones where it ended)."""
+def states_of(observations: dict) -> torch.Tensor:
+    """(N, S) joint positions of a vector observation."""
+    return torch.as_tensor(np.asarray(observations[OBS_AGENT_POS], dtype=np.float32))
+
+
+def final_view(next_obs: dict, info: dict, done: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, np.ndarray]:
+    """The robot's image, joints and audio at the end of this step, for every env (final ones where it ended)."""
     images = np.array(next_obs[OBS_PIXELS], copy=True)
+    states = np.array(next_obs[OBS_AGENT_POS], dtype=np.float32, copy=True)
     audio = np.array(info[AUDIO_CHUNK_KEY], dtype=np.float32, copy=True)
     if done.any():
         final_obs, final_info = info.get("final_obs"), info.get("final_info")
@@ -83,8 +90,9 @@ def final_view(next_obs: dict, info: dict, done: np.ndarray) -> tuple[torch.Tens
             )
         for i in np.flatnonzero(done):
             images[i] = final_obs[i][OBS_PIXELS]
+            states[i] = final_obs[i][OBS_AGENT_POS]
             audio[i] = final_info[AUDIO_CHUNK_KEY][i]
-    return torch.as_tensor(images).permute(0, 3, 1, 2).contiguous(), audio
+    return torch.as_tensor(images).permute(0, 3, 1, 2).contiguous(), torch.as_tensor(states), audio
 
 
 def collect_episodes(
@@ -99,10 +107,11 @@ def collect_episodes(
 ) -> EpisodeBatch:
     """Run one episode per env, sampling actions from `policy`; reward each step with `reward_fn`.
 
-    `policy` needs `observe(images)` (what its heads take), `distribution(x)` and `value(x, elapsed)`;
-    `reward_fn(features_after, audio_after, step_number)` returns (rewards, parts), where the features
-    are `reward_features(images)` (default: what the policy observes, i.e. its frozen encoder's
-    features; a policy that trains its encoder end to end is rewarded through a frozen one). `start_steps`
+    `policy` needs `observe(images, state, elapsed)` (what its heads take), `encoder_part(x)`,
+    `distribution(x)` and `value(x, elapsed)`; `reward_fn(features_after, audio_after, step_number)`
+    returns (rewards, parts), where the features are `reward_features(images)` (default: the frozen
+    encoder's features inside what the policy observes; a policy that trains its encoder end to end
+    is rewarded through a frozen one). `start_steps`
     (per env, default 0) are the steps an episode starts at: an ACGD start mid-demo begins at step k
     of the episode (the env was reset with `elapsed_steps=k`), so its clock and step numbers do too.
     """
@@ -113,7 +122,7 @@ def collect_episodes(
     if start.shape != (n,) or start.min() < 0 or start.max() >= max_steps:
         raise ValueError(f"start_steps must be one step in [0, {max_steps}) per env, got {start.tolist()}")
     obs, _ = envs.reset(seed=list(seeds))
-    features = policy.observe(images_of(obs))
+    features = policy.observe(images_of(obs), states_of(obs), torch.as_tensor(start / max_steps, dtype=torch.float32))
     rows: dict[str, list[torch.Tensor]] = {
         k: [] for k in ("features", "next_features", "actions", "logprobs", "values")
     }
@@ -127,11 +136,15 @@ def collect_episodes(
             values = policy.value(features, clock)
             next_obs, _, terminated, truncated, info = envs.step(env_actions(envs, actions))
             done = np.asarray(terminated) | np.asarray(truncated)
-            images_after, audio_after = final_view(next_obs, info, done)
-            features_after = policy.observe(images_after)
-            rewarded = features_after if reward_features is None else reward_features(images_after)
+            images_after, states_after, audio_after = final_view(next_obs, info, done)
             # An env that already ended (masked) would count past the episode's last step: hold it there.
             steps = np.minimum(start + t + 1, max_steps)
+            clock_after = torch.as_tensor(steps / max_steps, dtype=torch.float32)
+            features_after = policy.observe(images_after, states_after, clock_after)
+            if reward_features is None:
+                rewarded = policy.encoder_part(features_after)
+            else:
+                rewarded = reward_features(images_after)
             pending.append(rewarder.submit(reward_fn, rewarded, audio_after, steps))
             rows["features"].append(features)
             rows["next_features"].append(rewarded)

@@ -38,6 +38,7 @@ import torch
 from tqdm.auto import tqdm
 
 from ucmr_policy.constants import (
+    ACTOR_INPUTS,
     DEFAULT_CUP,
     DEFAULT_SAMPLE_RATE,
     EPISODE_MACRO_STEPS,
@@ -56,7 +57,7 @@ from ucmr_policy.rl import checkpoint as ckpt
 from ucmr_policy.rl.acgd import Curriculum, CurriculumConfig
 from ucmr_policy.rl.evaluate import evaluate, evaluate_without_truth, greedy_actions, random_actions, summarise
 from ucmr_policy.rl.ppo import PPOBatch, PPOConfig, annealed_lr, clocked, compute_gae, ppo_update
-from ucmr_policy.rl.rollout import EpisodeBatch, collect_episodes, images_of
+from ucmr_policy.rl.rollout import EpisodeBatch, collect_episodes, images_of, states_of
 from ucmr_policy.rl.self_bc import SelfBCConfig, SelfBCPool
 
 logger = logging.getLogger(__name__)
@@ -129,6 +130,8 @@ class PolicyTrainConfig:
     # What the actor and critic look through: "frozen" (the encoder at encoder_path) or "simple_cnn"
     # (a 3-layer CNN trained end to end with them; the reward still sees through the frozen encoder).
     policy_encoder: str = "frozen"
+    # What the actor takes (`UCMRConfig.actor_inputs`): "features" (the paper's) or "features+clock+state".
+    actor_inputs: str = "features"
     episodes: int = 10_000  # paper §4.2: 10,000 training episodes
     rounds_per_iteration: int = 2  # episodes per PPO update = env.num_envs * rounds_per_iteration
     max_steps: int = EPISODE_MACRO_STEPS  # paper §4.1.3: at most 10 macro actions
@@ -158,6 +161,10 @@ class PolicyTrainConfig:
             problems.append(f"policy_encoder must be one of {POLICY_ENCODERS}, got {self.policy_encoder!r}")
         elif self.policy_encoder != "frozen" and self.method == "gaifo":
             problems.append("method gaifo needs policy_encoder frozen (its discriminator reads the policy's features)")
+        if self.actor_inputs not in ACTOR_INPUTS:
+            problems.append(f"actor_inputs must be one of {ACTOR_INPUTS}, got {self.actor_inputs!r}")
+        elif self.actor_inputs != "features" and self.policy_encoder != "frozen":
+            problems.append(f"actor_inputs {self.actor_inputs!r} needs policy_encoder frozen")
         if self.env.task not in TASK_NAMES:
             problems.append(f"env.task must be one of {TASK_NAMES}, got {self.env.task!r}")
         if self.env.vector not in VECTOR_KINDS:
@@ -283,9 +290,8 @@ class PolicyTrainer:
         self.out = Path(cfg.output_dir)
         self.generator = torch.Generator().manual_seed(cfg.seed)
         self.optimizer = torch.optim.Adam(policy.get_optim_params(), lr=cfg.ppo.lr, eps=cfg.ppo.adam_eps)
-        # The pool holds what the actor takes: features, or (end to end) the pixels
-        input_dim = int(np.prod(policy.config.image_shape())) if policy.config.train_encoder else None
-        self.pool = SelfBCPool(cfg.self_bc, input_dim or policy.config.encoder_feature_dim)
+        # The pool holds what the actor takes: features [+ clock + joints], or (end to end) the pixels
+        self.pool = SelfBCPool(cfg.self_bc, policy.input_dim)
         self.iteration, self.episodes_done = 0, 0
         self.history: list[dict] = []  # validation success over training: the learning curve
 
@@ -342,9 +348,11 @@ class PolicyTrainer:
         if self.gaifo is not None:
             # Rewarded by the discriminator as it stood during the rollout, then trained on it.
             t, n = batch.valid.shape
-            before_after = batch.features.flatten(0, 1), batch.next_features.flatten(0, 1)
+            before_after = self.policy.encoder_part(batch.features.flatten(0, 1)), batch.next_features.flatten(0, 1)
             batch.rewards = self.gaifo.reward(*before_after).view(t, n)
-            method_stats.update(self.gaifo.update(batch.flat("features"), batch.flat("next_features")))
+            method_stats.update(
+                self.gaifo.update(self.policy.encoder_part(batch.flat("features")), batch.flat("next_features"))
+            )
         if self.curriculum is not None:
             method_stats.update(self._record_outcomes(batch, np.concatenate(starts)))
 
@@ -428,12 +436,17 @@ class PolicyTrainer:
         }
 
     def warmup_features(self, envs) -> torch.Tensor:
-        """Encoder features of every frame of `warmup_episodes` uniformly random episodes."""
+        """What the standardiser sees, for every frame of `warmup_episodes` uniformly random episodes: the
+        actor's inputs (features [+ clock + joints]), or (end to end) the encoder's features of the pixels."""
         frames = []
 
-        def act(obs):
-            frames.append(self.policy.features(images_of(obs)))
-            return random_act(obs)
+        def act(obs, t):
+            images = images_of(obs)
+            if self.policy.config.train_encoder:
+                frames.append(self.policy.features(images))
+            else:
+                frames.append(self.policy.observe(images, states_of(obs), torch.tensor(t / self.cfg.max_steps)))
+            return random_act(obs, t)
 
         random_act = random_actions(envs, WARMUP_SEED_BASE)
         seeds = list(range(WARMUP_SEED_BASE, WARMUP_SEED_BASE + self.cfg.warmup_episodes))
@@ -463,7 +476,8 @@ class PolicyTrainer:
 
     def validate(self, envs) -> dict:
         seeds = list(range(self.cfg.eval.seed_start, self.cfg.eval.seed_start + self.cfg.eval.episodes))
-        summary = summarise(evaluate(envs, greedy_actions(self.policy, envs), seeds, self.cfg.max_steps))
+        greedy = greedy_actions(self.policy, envs, self.cfg.max_steps)
+        summary = summarise(evaluate(envs, greedy, seeds, self.cfg.max_steps))
         # "episodes" is the training episodes so far (the x of the curve), not the evaluation's count
         self.history.append({**summary, "eval_episodes": summary["episodes"], "episodes": self.episodes_done})
         return {f"val_{k}": v for k, v in summary.items() if k != "episodes"}

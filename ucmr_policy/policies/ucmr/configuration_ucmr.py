@@ -12,7 +12,16 @@ from lerobot.configs.policies import PreTrainedConfig
 from lerobot.configs.types import FeatureType, NormalizationMode, PolicyFeature
 from lerobot.optim.optimizers import AdamConfig
 
-from ucmr_policy.constants import ACTION_KEY, ENCODER_FEATURE_DIM, IMAGE_KEY, N_MACRO_ACTIONS
+from ucmr_policy.constants import (
+    ACTION_KEY,
+    ACTOR_INPUTS,
+    ENCODER_FEATURE_DIM,
+    EPISODE_MACRO_STEPS,
+    IMAGE_KEY,
+    N_MACRO_ACTIONS,
+    STATE_DIM,
+    STATE_KEY,
+)
 
 
 @PreTrainedConfig.register_subclass("ucmr")
@@ -34,6 +43,12 @@ class UCMRConfig(PreTrainedConfig):
     n_actions: int = N_MACRO_ACTIONS
     deterministic: bool = True  # select_action: the most likely action (evaluation); False samples
     image_key: str = IMAGE_KEY
+    # "features" (paper §4.1.3: the image's features only) or "features+clock+state": the features, the
+    # elapsed fraction of the episode (step / clock_steps) and the joints (`state_key`). A 10-step pour
+    # needs "tilt three or four times, then untilt", and before / after the pour can look alike.
+    actor_inputs: str = "features"
+    clock_steps: int = EPISODE_MACRO_STEPS  # the episode length the clock counts against
+    state_key: str = STATE_KEY
     normalization_mapping: dict[str, NormalizationMode] = field(
         default_factory=lambda: {
             "VISUAL": NormalizationMode.IDENTITY,  # the encoder normalises its own input
@@ -55,8 +70,30 @@ class UCMRConfig(PreTrainedConfig):
             problems.append(f"hidden_dims must be positive sizes, got {self.hidden_dims}")
         if self.n_actions < 2:
             problems.append(f"n_actions must be >= 2, got {self.n_actions}")
+        if self.actor_inputs not in ACTOR_INPUTS:
+            problems.append(f"actor_inputs must be one of {ACTOR_INPUTS}, got {self.actor_inputs!r}")
+        elif self.uses_state and self.train_encoder:
+            problems.append("actor_inputs with the clock and state needs a frozen encoder (train_encoder false)")
+        if self.clock_steps < 1:
+            problems.append(f"clock_steps must be >= 1, got {self.clock_steps}")
         if problems:
             raise ValueError("invalid UCMRConfig: " + "; ".join(problems))
+
+    @property
+    def uses_state(self) -> bool:
+        """Whether the actor takes the clock and the joints beside the image features."""
+        return self.actor_inputs == "features+clock+state"
+
+    @property
+    def state_dim(self) -> int:
+        if self.input_features and self.state_key in self.input_features:
+            return int(self.input_features[self.state_key].shape[0])
+        return STATE_DIM
+
+    @property
+    def actor_input_dim(self) -> int:
+        """Width of what `UCMRPolicy.observe` returns for a frozen encoder: features [+ clock + joints]."""
+        return self.encoder_feature_dim + (1 + self.state_dim if self.uses_state else 0)
 
     def encoder_kwargs(self) -> dict:
         """Keyword arguments of `make_encoder(encoder_type, ...)` that rebuild the encoder's architecture."""
@@ -81,6 +118,11 @@ class UCMRConfig(PreTrainedConfig):
             raise ValueError(
                 f"the UCMR policy needs the image feature {self.image_key!r}; got {list(self.input_features)}"
             )
+        if self.input_features and self.uses_state and self.state_key not in self.input_features:
+            raise ValueError(
+                f"actor_inputs {self.actor_inputs!r} needs the state feature {self.state_key!r}; "
+                f"got {list(self.input_features)}"
+            )
         if self.output_features:
             action = self.output_features.get(ACTION_KEY)
             if action is None or tuple(action.shape) != (self.n_actions,):
@@ -92,6 +134,8 @@ class UCMRConfig(PreTrainedConfig):
     def default_features(self, image_shape: tuple[int, int, int]) -> None:
         """Fill input/output features for an env whose camera gives (C, H, W) images (when not set by LeRobot)."""
         self.input_features = {self.image_key: PolicyFeature(type=FeatureType.VISUAL, shape=tuple(image_shape))}
+        if self.uses_state:
+            self.input_features[self.state_key] = PolicyFeature(type=FeatureType.STATE, shape=(STATE_DIM,))
         self.output_features = {ACTION_KEY: PolicyFeature(type=FeatureType.ACTION, shape=(self.n_actions,))}
 
     def get_optimizer_preset(self) -> AdamConfig:

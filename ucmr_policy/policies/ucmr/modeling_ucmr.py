@@ -5,7 +5,10 @@ plugin (`--env.type=ucmr`, `discrete_onehot`) takes. Training (PPO + Self-BC) li
 `ucmr_policy.rl` and works on `observe()` of the images, computed once per observation: the frozen
 encoder's features, or, for a policy that trains its encoder end to end (`train_encoder`, the
 paper's simple-CNN baseline), the pixels, which the actor and critic encode with their shared
-encoder. `forward` is the behavioural-cloning cross-entropy on one-hot actions, what `lerobot-train`
+encoder. With `actor_inputs` "features+clock+state" the features are followed by the elapsed fraction
+of the episode and the joint positions (`observe(images, state, elapsed)`); `select_action` counts
+its own calls since `reset()` for the clock, as LeRobot's rollout resets a policy at each episode's
+start. `forward` is the behavioural-cloning cross-entropy on one-hot actions, what `lerobot-train`
 can optimise offline.
 """
 
@@ -69,8 +72,8 @@ class PixelFeatures(nn.Module):
 class TimeAwareCritic(nn.Module):
     """V(features, elapsed fraction of the episode): in a 10-step episode the same picture (the
     container upright over the table) comes at the start and at the end, with very different rewards
-    still to come, so the value needs the time (Pardo et al. 2018, "Time limits in RL"). The actor
-    does not: it acts on the image alone, as in the paper."""
+    still to come, so the value needs the time (Pardo et al. 2018, "Time limits in RL"). The paper's
+    actor acts on the image alone (`actor_inputs` "features")."""
 
     def __init__(
         self, standardizer: FeatureStandardizer, dim: int, hidden: list[int], pixels: PixelFeatures | None = None
@@ -100,9 +103,11 @@ class UCMRPolicy(PreTrainedPolicy):
         self.encoder = make_encoder(config.encoder_type, **config.encoder_kwargs())
         self.encoder.requires_grad_(config.train_encoder)
         self.encoder.eval()
-        dim = config.encoder_feature_dim
-        if self.encoder.feature_dim != dim:
-            raise ValueError(f"encoder gives {self.encoder.feature_dim}-d features, config says {dim}")
+        if self.encoder.feature_dim != config.encoder_feature_dim:
+            raise ValueError(
+                f"encoder gives {self.encoder.feature_dim}-d features, config says {config.encoder_feature_dim}"
+            )
+        dim = config.actor_input_dim
         # One standardiser in front of both heads (shared, so the actor and critic see the same inputs).
         self.standardizer = FeatureStandardizer(dim)
         head = mlp(dim, config.hidden_dims, config.n_actions, head_std=0.01)
@@ -113,6 +118,7 @@ class UCMRPolicy(PreTrainedPolicy):
         else:
             self.actor = nn.Sequential(self.standardizer, head)
             self.critic = TimeAwareCritic(self.standardizer, dim, config.hidden_dims)
+        self._steps_since_reset = 0  # select_action's clock
 
     def train(self, mode: bool = True):
         super().train(mode)
@@ -146,7 +152,15 @@ class UCMRPolicy(PreTrainedPolicy):
         return list(unique.values())
 
     def reset(self) -> None:
-        """Nothing to reset: the policy is reactive (one image in, one action out)."""
+        """A new episode: the clock of `select_action` starts again (the rest is reactive)."""
+        self._steps_since_reset = 0
+
+    @property
+    def input_dim(self) -> int:
+        """Width of what `observe` returns: features [+ clock + joints], or (end to end) the pixels."""
+        if self.config.train_encoder:
+            return int(torch.tensor(self.config.image_shape()).prod())
+        return self.config.actor_input_dim
 
     @torch.no_grad()
     def features(self, images: torch.Tensor) -> torch.Tensor:
@@ -154,12 +168,43 @@ class UCMRPolicy(PreTrainedPolicy):
         return self.encoder(images.to(next(self.actor.parameters()).device))
 
     @torch.no_grad()
-    def observe(self, images: torch.Tensor) -> torch.Tensor:
-        """What the actor and critic take for these images: the frozen encoder's features, or (end to
-        end) the flattened pixels, which they encode themselves so that PPO's gradient reaches the encoder."""
-        if not self.config.train_encoder:
-            return self.features(images)
-        return images.to(next(self.actor.parameters()).device).reshape(len(images), -1).float()
+    def observe(
+        self, images: torch.Tensor, state: torch.Tensor | None = None, elapsed: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """What the actor and critic take: the frozen encoder's features of the (B, 3, H, W) images, or
+        (end to end) the flattened pixels, which they encode themselves so that PPO's gradient reaches
+        the encoder; with the clock and state, the features then the (B,) elapsed fractions of the
+        episode and the (B, S) joints. `state` and `elapsed` are ignored by the paper's actor."""
+        device = next(self.actor.parameters()).device
+        if self.config.train_encoder:
+            return images.to(device).reshape(len(images), -1).float()
+        features = self.features(images)
+        if not self.config.uses_state:
+            return features
+        if state is None or elapsed is None:
+            raise ValueError(
+                f"actor_inputs {self.config.actor_inputs!r}: observe needs the joints ({self.config.state_key}) "
+                "and the elapsed episode fraction beside the images"
+            )
+        state = torch.as_tensor(state, dtype=features.dtype, device=device).reshape(len(features), -1)
+        if state.shape[1] != self.config.state_dim:
+            raise ValueError(f"the state has {state.shape[1]} values, the policy takes {self.config.state_dim}")
+        clock = torch.as_tensor(elapsed, dtype=features.dtype, device=device).reshape(-1, 1).expand(len(features), 1)
+        return torch.cat([features, clock, state], -1)
+
+    def encoder_part(self, observed: torch.Tensor) -> torch.Tensor:
+        """The encoder's features inside what `observe` returned (the reward's and GAIfO's view)."""
+        if self.config.train_encoder:
+            raise ValueError("an end-to-end policy observes pixels: its reward sees through a frozen encoder")
+        return observed[:, : self.config.encoder_feature_dim]
+
+    def _observe_batch(self, batch: dict[str, torch.Tensor], elapsed: torch.Tensor | float) -> torch.Tensor:
+        images = batch[self.config.image_key]
+        if not self.config.uses_state:
+            return self.observe(images)
+        if self.config.state_key not in batch:
+            raise ValueError(f"actor_inputs {self.config.actor_inputs!r} needs {self.config.state_key!r} in the batch")
+        return self.observe(images, batch[self.config.state_key], elapsed)
 
     def distribution(self, features: torch.Tensor) -> Categorical:
         return Categorical(logits=self.actor(features))
@@ -170,7 +215,9 @@ class UCMRPolicy(PreTrainedPolicy):
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, torch.Tensor], **kwargs) -> torch.Tensor:
-        dist = self.distribution(self.observe(batch[self.config.image_key]))
+        elapsed = self._steps_since_reset / self.config.clock_steps
+        dist = self.distribution(self._observe_batch(batch, elapsed))
+        self._steps_since_reset += 1
         index = dist.probs.argmax(-1) if self.config.deterministic else dist.sample()
         return F.one_hot(index, self.config.n_actions).float()
 
@@ -178,8 +225,14 @@ class UCMRPolicy(PreTrainedPolicy):
         return self.select_action(batch)[:, None]
 
     def forward(self, batch: dict[str, torch.Tensor], reduction: str = "mean"):
-        """Behavioural cloning: cross-entropy of the actor against the one-hot `action` of each frame."""
-        logits = self.actor(self.observe(batch[self.config.image_key]))
+        """Behavioural cloning: cross-entropy of the actor against the one-hot `action` of each frame (with
+        the clock, a frame's macro step is its `frame_index`, as in a dataset of macro-action episodes)."""
+        elapsed = None
+        if self.config.uses_state:
+            if "frame_index" not in batch:
+                raise ValueError(f"actor_inputs {self.config.actor_inputs!r}: the batch needs frame_index (the clock)")
+            elapsed = batch["frame_index"].float() / self.config.clock_steps
+        logits = self.actor(self._observe_batch(batch, elapsed))
         target = batch[ACTION_KEY].reshape(len(logits), -1).argmax(-1)
         loss = F.cross_entropy(logits, target, reduction="none")
         if reduction == "none":

@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# Pilots on PourWater (issues 29 and 30), selection seeds only (validation curve from 500000; training
+# seeds 101, 102), the CPU config's 2,000 episodes, on the CPU pipeline's water dataset and encoder
+# (dvc repro cpu_encoder_ucmr_water). On that encoder Eq. 4 learns to pour everything
+# (results/policy_cpu_pilots_learning_water.md); here the listening audio term with the image term
+# (the demos' final heard fill, the pour-out penalty), on the paper's actor (image features) and on an
+# actor that also takes the clock and the joints, and Eq. 4 on that actor. Rerunning resumes each run;
+# finished runs are skipped. Then the table:
+#   ucmr-pilot-table --runs '[...]' --out results/policy_cpu_pilots_listening_water
+set -euo pipefail
+out=${OUT:-outputs/pilots/water_listening}
+common=(--config_path recipes/configs/policy_cpu.yaml
+  --encoder_path outputs/reproduce/cpu/encoder_ucmr/encoder
+  --dataset.root outputs/reproduce/cpu/datasets/water
+  --eval.episodes 32 --eval.every_episodes 250 --eval.seed_start 500000)
+listening="--reward.audio_term listening --reward.listening_target final --reward.pour_out_penalty 1"
+clock="--actor_inputs features+clock+state"
+declare -A variants=(
+  [listening]="$listening"
+  [listening_clock]="$listening $clock"
+  [eq4_clock]="$clock"
+)
+# shellcheck source=recipes/pilots/run_pilots.sh
+source "$(dirname "$0")/run_pilots.sh"
+# shellcheck disable=SC2086
+run_pilots ${PILOTS:-listening listening_clock eq4_clock}
