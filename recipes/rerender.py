@@ -14,6 +14,7 @@ from pathlib import Path
 
 from data_tools.schema import DataToolsError
 from recipes import (
+    actor_probe,
     ec2_fewshot,
     fill_estimate,
     pilot_table,
@@ -36,6 +37,7 @@ FAMILIES = {
     "fill_estimate_*.json": fill_estimate.markdown,
     "start_sweep_*.json": start_sweep.markdown,
     "scene_probe_*.json": scene_probe.markdown,
+    "actor_probe_*.json": actor_probe.markdown,
     "pipeline_*.json": pipeline.markdown,
     "policy_cpu_pilots_*.json": pilot_table.markdown,
     "policy_cpu_water_curves.json": pilot_table.markdown,
