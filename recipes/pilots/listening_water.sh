@@ -4,7 +4,8 @@
 # (dvc repro cpu_encoder_ucmr_water). On that encoder Eq. 4 learns to pour everything
 # (results/policy_cpu_pilots_learning_water.md); here the listening audio term with the image term
 # (the demos' final heard fill, the pour-out penalty), on the paper's actor (image features) and on an
-# actor that also takes the clock and the joints, and Eq. 4 on that actor. Rerunning resumes each run;
+# actor that also takes the clock and the joints, and Eq. 4 on that actor; then, on the clocked actor, a
+# triple pour-out penalty and CleanRL's entropy coefficient. Rerunning resumes each run;
 # finished runs are skipped. Then the table:
 #   ucmr-pilot-table --runs '[...]' --out results/policy_cpu_pilots_listening_water
 set -euo pipefail
@@ -13,12 +14,15 @@ common=(--config_path recipes/configs/policy_cpu.yaml
   --encoder_path outputs/reproduce/cpu/encoder_ucmr/encoder
   --dataset.root outputs/reproduce/cpu/datasets/water
   --eval.episodes 32 --eval.every_episodes 250 --eval.seed_start 500000)
-listening="--reward.audio_term listening --reward.listening_target final --reward.pour_out_penalty 1"
+heard="--reward.audio_term listening --reward.listening_target final"
+listening="$heard --reward.pour_out_penalty 1"
 clock="--actor_inputs features+clock+state"
 declare -A variants=(
   [listening]="$listening"
   [listening_clock]="$listening $clock"
   [eq4_clock]="$clock"
+  [listening_clock_pen3]="$heard --reward.pour_out_penalty 3 $clock"
+  [listening_clock_ent01]="$listening $clock --ppo.ent_coef 0.01"  # CleanRL's entropy coefficient
 )
 # shellcheck source=recipes/pilots/run_pilots.sh
 source "$(dirname "$0")/run_pilots.sh"
