@@ -6,7 +6,7 @@
 # (the demos' final heard fill, the pour-out penalty), on the paper's actor (image features) and on an
 # actor that also takes the clock and the joints, and Eq. 4 on that actor; then, on the clocked actor, a
 # triple pour-out penalty, CleanRL's entropy coefficient, and CleanRL's LR anneal over twice the
-# budget (4,000 episodes). Rerunning resumes each run;
+# budget (4,000 episodes), and Eq. 4 on that budget. Rerunning resumes each run;
 # finished runs are skipped. Then the table:
 #   ucmr-pilot-table --runs '[...]' --out results/policy_cpu_pilots_listening_water
 set -euo pipefail
@@ -25,6 +25,7 @@ declare -A variants=(
   [listening_clock_pen3]="$heard --reward.pour_out_penalty 3 $clock"
   [listening_clock_ent01]="$listening $clock --ppo.ent_coef 0.01"  # CleanRL's entropy coefficient
   [listening_clock_anneal_4000]="$listening $clock --ppo.anneal_lr true --episodes 4000"  # twice the budget
+  [eq4_clock_anneal_4000]="$clock --ppo.anneal_lr true --episodes 4000"  # Eq. 4 on the same budget
 )
 # shellcheck source=recipes/pilots/run_pilots.sh
 source "$(dirname "$0")/run_pilots.sh"
