@@ -28,7 +28,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from ucmr_policy.constants import ACTOR_INPUTS, EPISODE_MACRO_STEPS, MACRO_ACTIONS, SELECTION_SEEDS
+from recipes.reward_landscape import tilt_biased_sequences
+from ucmr_policy.constants import ACTOR_INPUTS, EPISODE_MACRO_STEPS, SELECTION_SEEDS
 from ucmr_policy.encoders.checkpoint import saved_weights_fingerprint
 
 PROBE_INPUTS = (*ACTOR_INPUTS, "clock+state")
@@ -59,14 +60,6 @@ class ActorProbeConfig:
             problems.append(f"{self.episodes} episodes from seed {SEED_START} leave {SELECTION_SEEDS!r}")
         if problems:
             raise cli.ConfigError("; ".join(problems))
-
-
-def tilt_biased_sequences(rng: np.random.Generator, count: int) -> list[list[int]]:
-    """Random macro sequences that tilt and untilt more often than they move (the landscape's mix)."""
-    probs = np.full(len(MACRO_ACTIONS), 0.1)
-    probs[MACRO_ACTIONS.index("+tilt")], probs[MACRO_ACTIONS.index("-tilt")] = 0.35, 0.2
-    probs /= probs.sum()
-    return [rng.choice(len(MACRO_ACTIONS), size=EPISODE_MACRO_STEPS, p=probs).tolist() for _ in range(count)]
 
 
 def _truth(info: dict, i: int) -> tuple[float, float, float]:

@@ -347,6 +347,14 @@ def own_success_signal(tcfg, bank, episodes: list[dict]) -> dict:
     }  # fmt: skip
 
 
+def tilt_biased_sequences(rng: np.random.Generator, count: int) -> list[list[int]]:
+    """Random macro sequences that tilt and untilt more often than they move (the random part of a landscape)."""
+    probs = np.full(len(MACRO_ACTIONS), 0.1)
+    probs[TILT], probs[UNTILT] = 0.35, 0.2
+    probs /= probs.sum()
+    return [rng.choice(len(MACRO_ACTIONS), size=EPISODE_MACRO_STEPS, p=probs).tolist() for _ in range(count)]
+
+
 def run(cfg: RewardLandscapeConfig, argv: list[str] | None = None) -> dict:
     from recipes.train_policy import build_demo_bank, build_policy, make_vector_env
     from ucmr_policy.rl.train import PolicyTrainConfig
@@ -364,14 +372,9 @@ def run(cfg: RewardLandscapeConfig, argv: list[str] | None = None) -> dict:
     policy = build_policy(cfg.encoder_path)
     envs = make_vector_env(tcfg.env, tcfg.max_steps)
     rng = np.random.default_rng(cfg.seed)
-    probs = np.full(len(MACRO_ACTIONS), 0.1)
-    probs[TILT], probs[UNTILT] = 0.35, 0.2
-    probs /= probs.sum()
     fixed = [s for s in grammar() for _ in range(cfg.seeds_per_sequence)]
     fixed_seeds = [VALIDATION_SEED_START + i % cfg.seeds_per_sequence for i in range(len(fixed))]
-    rand = [
-        rng.choice(len(MACRO_ACTIONS), size=EPISODE_MACRO_STEPS, p=probs).tolist() for _ in range(cfg.random_episodes)
-    ]
+    rand = tilt_biased_sequences(rng, cfg.random_episodes)
     rand += [rng.integers(len(MACRO_ACTIONS), size=EPISODE_MACRO_STEPS).tolist() for _ in range(cfg.uniform_episodes)]
     rand_seeds = [VALIDATION_SEED_START + i for i in range(len(rand))]
     target_ml = float(envs.get_attr("target_ml")[0])

@@ -8,16 +8,13 @@
 #   ucmr-pilot-table --runs '[...]' --out results/policy_cpu_pilots_learning_water
 set -euo pipefail
 out=${OUT:-outputs/pilots/water}
-common=(--config_path recipes/configs/policy_cpu.yaml
-  --encoder_path outputs/reproduce/cpu/encoder_ucmr/encoder
-  --dataset.root outputs/reproduce/cpu/datasets/water
-  --eval.episodes 32 --eval.every_episodes 250 --eval.seed_start 500000)
+# shellcheck source=recipes/pilots/run_pilots.sh
+source "$(dirname "$0")/run_pilots.sh"
+common=("${water_common[@]}")
 declare -A variants=(
   [config]=""
   [anneal]="--ppo.anneal_lr true"
   [anneal_rounds4]="--ppo.anneal_lr true --rounds_per_iteration 4 --episodes 2016"  # a multiple of 32
 )
-# shellcheck source=recipes/pilots/run_pilots.sh
-source "$(dirname "$0")/run_pilots.sh"
 # shellcheck disable=SC2086
 run_pilots ${PILOTS:-config anneal anneal_rounds4}

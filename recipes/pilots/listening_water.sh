@@ -11,10 +11,9 @@
 #   ucmr-pilot-table --runs '[...]' --out results/policy_cpu_pilots_listening_water
 set -euo pipefail
 out=${OUT:-outputs/pilots/water_listening}
-common=(--config_path recipes/configs/policy_cpu.yaml
-  --encoder_path outputs/reproduce/cpu/encoder_ucmr/encoder
-  --dataset.root outputs/reproduce/cpu/datasets/water
-  --eval.episodes 32 --eval.every_episodes 250 --eval.seed_start 500000)
+# shellcheck source=recipes/pilots/run_pilots.sh
+source "$(dirname "$0")/run_pilots.sh"
+common=("${water_common[@]}")
 heard="--reward.audio_term listening --reward.listening_target final"
 listening="$heard --reward.pour_out_penalty 1"
 clock="--actor_inputs features+clock+state"
@@ -27,7 +26,5 @@ declare -A variants=(
   [listening_clock_anneal_4000]="$listening $clock --ppo.anneal_lr true --episodes 4000"  # twice the budget
   [eq4_clock_anneal_4000]="$clock --ppo.anneal_lr true --episodes 4000"  # Eq. 4 on the same budget
 )
-# shellcheck source=recipes/pilots/run_pilots.sh
-source "$(dirname "$0")/run_pilots.sh"
 # shellcheck disable=SC2086
 run_pilots ${PILOTS:-listening listening_clock eq4_clock}

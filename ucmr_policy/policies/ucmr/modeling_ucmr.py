@@ -14,6 +14,7 @@ can optimise offline.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import torch
@@ -159,7 +160,7 @@ class UCMRPolicy(PreTrainedPolicy):
     def input_dim(self) -> int:
         """Width of what `observe` returns: features [+ clock + joints], or (end to end) the pixels."""
         if self.config.train_encoder:
-            return int(torch.tensor(self.config.image_shape()).prod())
+            return math.prod(self.config.image_shape())
         return self.config.actor_input_dim
 
     @torch.no_grad()
